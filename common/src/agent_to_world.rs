@@ -1,0 +1,1 @@
+//! Agent → world payloads (filled in with the IPC transport).

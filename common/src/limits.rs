@@ -1,0 +1,22 @@
+//! Limits on everything: the IPC services are sized for these, and scenarios are checked
+//! against them before any process starts.
+
+/// Largest swarm the iceoryx2 services are sized for. Above it a run is refused up front:
+/// the services cannot be resized once created.
+pub const MAX_AGENTS: usize = 256;
+
+/// Words in the alive bit mask (one bit per agent).
+pub const ALIVE_MASK_WORDS: usize = MAX_AGENTS.div_ceil(64);
+
+/// Largest terrain side in cells; 4096² cells is 16 M cells, a few hundred MB of state at most.
+pub const MAX_GRID_SIDE_CELLS: usize = 4096;
+
+/// Largest number of ignition points in a scenario.
+pub const MAX_IGNITIONS: usize = 64;
+
+/// Largest number of ticks a run may take (duration_s / dt_s): about 11.5 sim-days at 0.1 s.
+pub const MAX_TICKS: u64 = 10_000_000;
+
+/// Largest number of burning cells one broadcast carries; a larger fire is truncated and the
+/// truncation counted, never written past the shared-memory segment.
+pub const MAX_BROADCAST_CELLS: usize = 4 * 1024 * 1024;

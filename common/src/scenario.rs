@@ -1,0 +1,696 @@
+//! Scenarios: what a run simulates, as a TOML file or a built-in preset.
+//!
+//! A file may start from a preset (`preset = "NAME"`) and override any field; every key it
+//! does not name keeps the preset's value. Unknown keys, wrong types, NaN and impossible
+//! values are refused with an error naming the file, the key and (for parse errors) the line
+//! and column: a typo must never silently fall back to a default.
+
+use std::cell::RefCell;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::limits::{MAX_AGENTS, MAX_GRID_SIDE_CELLS, MAX_IGNITIONS, MAX_TICKS};
+use crate::presets;
+
+/// What the swarm does (the paper's two tasks).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Task {
+    /// Task 1: keep the UAVs on the fire front, spread evenly along it.
+    Track,
+    /// Task 2: fly over burning cells and put them out.
+    Suppress,
+}
+
+impl Task {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Task::Track => "track",
+            Task::Suppress => "suppress",
+        }
+    }
+}
+
+/// How the fire is represented.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FireModel {
+    /// Cells on a grid, each burning cell a Huygens source (suppress task).
+    Grid,
+    /// Richards' envelope model on a vertex polygon (track task, growing front).
+    Envelope,
+    /// A fixed ellipse that never moves (the paper's Fig. 5).
+    StaticEllipse,
+}
+
+/// Vehicle dynamics.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum VehicleModel {
+    /// Unicycle with point-P feedback linearisation (paper eqs. 5–11).
+    Unicycle,
+    /// q̈ = u (paper eq. 18).
+    DoubleIntegrator,
+}
+
+/// A whole run's description. Field names are the TOML keys.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scenario {
+    /// Preset this scenario starts from (informational once resolved).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub preset: Option<String>,
+    pub task: Task,
+    pub agents: usize,
+    pub seed: u64,
+    /// Sim time the UAVs fly, from the moment their control starts.
+    pub duration_s: f64,
+    /// Vehicle/control step.
+    pub dt_s: f64,
+    pub terrain: Terrain,
+    pub fire: Fire,
+    pub vehicle: Vehicle,
+    pub control: Gains,
+    pub start: Start,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Terrain {
+    pub width_m: f64,
+    pub height_m: f64,
+    /// Side of one square grid cell.
+    pub cell_m: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Fire {
+    pub model: FireModel,
+    /// Ignition points `[x_m, y_m]`.
+    pub ignitions: Vec<[f64; 2]>,
+    /// Mid-flame wind speed in m/s; sets the length-to-breadth ratio (Anderson 1983).
+    pub wind_speed_mps: f64,
+    /// Direction the fire is pushed toward (direction of maximum spread), degrees clockwise
+    /// from north (+y), as a compass bearing.
+    pub wind_dir_deg: f64,
+    /// Head (maximum) rate of spread R.
+    pub head_rate_mps: f64,
+    /// How long a cell burns before it is burnt out.
+    pub residence_s: f64,
+    /// Free burning before the UAVs' control starts (sim time 0).
+    pub preburn_s: f64,
+    /// Fire stepping interval (a multiple of dt_s is best; it is rounded to ticks).
+    pub step_s: f64,
+    /// Grid model: cells within this many cells of a burning cell are its Huygens neighbours.
+    pub neighbourhood_cells: u32,
+    /// Envelope model: radius of the initial vertex circle around each ignition.
+    pub initial_radius_m: f64,
+    /// Envelope model: target spacing of front vertices.
+    pub vertex_spacing_m: f64,
+    /// Static-ellipse model: the fixed front.
+    pub ellipse: EllipseSpec,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EllipseSpec {
+    pub xc_m: f64,
+    pub yc_m: f64,
+    /// Semi-axis along `alpha_deg`.
+    pub e_m: f64,
+    /// Semi-axis across.
+    pub f_m: f64,
+    /// Angle of the `e` axis, degrees counter-clockwise from +x (paper eq. 26).
+    pub alpha_deg: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Vehicle {
+    pub model: VehicleModel,
+    /// Speed limit of the controlled point; 0 = no limit.
+    pub max_speed_mps: f64,
+    /// Limit on |u|; 0 = no limit.
+    pub max_accel_mps2: f64,
+    /// Unicycle turn-rate limit; 0 = no limit.
+    pub max_turn_rate_radps: f64,
+    pub mass_kg: f64,
+    pub inertia_kgm2: f64,
+    /// Unicycle: distance L from the centre to the controlled point P.
+    pub offset_m: f64,
+    /// Suppress task: a UAV puts out burning cells within this radius beneath it.
+    pub suppress_radius_m: f64,
+}
+
+/// Gains of the control laws (paper eqs. 13–15, 28–31).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Gains {
+    /// Damping c in g = −c·p (both tasks).
+    pub c_damping: f64,
+    /// Task 1: weight k_h of the shape function h.
+    pub track_k_h: f64,
+    /// Task 1: repulsion strength a in V = a/r^k.
+    pub track_a: f64,
+    /// Task 1: exponent k.
+    pub track_k: f64,
+    /// Task 2: weight b of f(r) = b(ln r + d/r).
+    pub suppress_b: f64,
+    /// Task 2: d in f(r).
+    pub suppress_d_m: f64,
+    /// Task 2: strength a of V = a(ln r + d0/r).
+    pub suppress_a: f64,
+    /// Task 2: inter-UAV distance d0 where V is minimal.
+    pub suppress_d0_m: f64,
+    /// Both tasks: vehicles whose agent is dead still repel within this distance (collision
+    /// avoidance), but no longer count for coverage.
+    pub dead_repulsion_m: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Start {
+    /// UAVs start uniformly at random in `[x_min, y_min, x_max, y_max]` (metres).
+    pub region_m: [f64; 4],
+    /// No two UAVs start closer than this.
+    pub min_separation_m: f64,
+}
+
+thread_local! {
+    /// The preset a file is being read on top of: serde's container `default` fills every
+    /// key the file leaves out from here, which is exactly "the file overrides the preset".
+    static BASE: RefCell<Option<Scenario>> = const { RefCell::new(None) };
+}
+
+fn base() -> Scenario {
+    BASE.with(|b| b.borrow().clone())
+        .unwrap_or_else(presets::default_scenario)
+}
+
+macro_rules! default_from_base {
+    ($t:ty, $field:ident) => {
+        impl Default for $t {
+            fn default() -> Self {
+                base().$field
+            }
+        }
+    };
+}
+default_from_base!(Terrain, terrain);
+default_from_base!(Fire, fire);
+default_from_base!(Vehicle, vehicle);
+default_from_base!(Gains, control);
+default_from_base!(Start, start);
+
+impl Default for Scenario {
+    fn default() -> Self {
+        base()
+    }
+}
+
+impl Default for EllipseSpec {
+    fn default() -> Self {
+        base().fire.ellipse
+    }
+}
+
+/// Why a scenario was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// Syntax, unknown key or wrong type; the message carries line, column and key.
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    /// A value outside what firefleet can simulate.
+    #[error("{path}: `{key}`: {message}")]
+    Invalid {
+        path: PathBuf,
+        key: String,
+        message: String,
+    },
+    #[error("unknown preset `{name}` (known: {known})")]
+    UnknownPreset { name: String, known: String },
+}
+
+impl Scenario {
+    /// Reads and validates a scenario file.
+    pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::from_toml(&text, path)
+    }
+
+    /// Parses and validates scenario text; `path` only names the source in errors.
+    pub fn from_toml(text: &str, path: &Path) -> Result<Self, ScenarioError> {
+        let parse_err = |e: toml::de::Error| ScenarioError::Parse {
+            path: path.to_owned(),
+            message: one_line(&e.to_string()),
+        };
+        // First pass: only to learn which preset the file starts from.
+        let table: toml::Table = toml::from_str(text).map_err(parse_err)?;
+        let preset = match table.get("preset") {
+            None => None,
+            Some(toml::Value::String(s)) => Some(s.clone()),
+            Some(other) => {
+                return Err(ScenarioError::Invalid {
+                    path: path.to_owned(),
+                    key: "preset".into(),
+                    message: format!("must be a string, found {}", other.type_str()),
+                });
+            }
+        };
+        let base = match &preset {
+            Some(name) => presets::by_name(name).ok_or_else(|| ScenarioError::Invalid {
+                path: path.to_owned(),
+                key: "preset".into(),
+                message: format!(
+                    "unknown preset `{name}` (known: {})",
+                    presets::names().join(", ")
+                ),
+            })?,
+            None => presets::default_scenario(),
+        };
+        BASE.with(|b| *b.borrow_mut() = Some(base));
+        let parsed = toml::from_str::<Scenario>(text);
+        BASE.with(|b| *b.borrow_mut() = None);
+        let mut sc = parsed.map_err(parse_err)?;
+        sc.preset = preset;
+        sc.validate()
+            .map_err(|(key, message)| ScenarioError::Invalid {
+                path: path.to_owned(),
+                key,
+                message,
+            })?;
+        Ok(sc)
+    }
+
+    /// A preset by name, validated.
+    pub fn preset(name: &str) -> Result<Self, ScenarioError> {
+        presets::by_name(name).ok_or_else(|| ScenarioError::UnknownPreset {
+            name: name.into(),
+            known: presets::names().join(", "),
+        })
+    }
+
+    /// This scenario as a TOML file that [`Scenario::from_toml`] reads back to the same value.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a scenario always serialises")
+    }
+
+    /// Number of control ticks of the run.
+    pub fn ticks(&self) -> u64 {
+        (self.duration_s / self.dt_s).round() as u64
+    }
+
+    /// Fire step as a whole number of ticks (at least one).
+    pub fn fire_step_ticks(&self) -> u64 {
+        ((self.fire.step_s / self.dt_s).round() as u64).max(1)
+    }
+
+    pub fn grid_cols(&self) -> usize {
+        (self.terrain.width_m / self.terrain.cell_m).round() as usize
+    }
+
+    pub fn grid_rows(&self) -> usize {
+        (self.terrain.height_m / self.terrain.cell_m).round() as usize
+    }
+
+    /// Checks every value against the range firefleet can simulate; on failure returns the
+    /// key and what is allowed.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let bad = |key: &str, msg: String| Err((key.to_string(), msg));
+        // Every float first: NaN and infinities are never meaningful.
+        for (key, v) in self.float_fields() {
+            if !v.is_finite() {
+                return bad(&key, format!("must be a finite number, found {v}"));
+            }
+        }
+        if self.agents == 0 || self.agents > MAX_AGENTS {
+            return bad(
+                "agents",
+                format!("must be 1..={MAX_AGENTS}, found {}", self.agents),
+            );
+        }
+        if !(self.dt_s > 0.0 && self.dt_s <= 1.0) {
+            return bad("dt_s", format!("must be in (0, 1] s, found {}", self.dt_s));
+        }
+        if self.duration_s <= 0.0 {
+            return bad(
+                "duration_s",
+                format!("must be > 0 s, found {}", self.duration_s),
+            );
+        }
+        if self.ticks() > MAX_TICKS {
+            return bad(
+                "duration_s",
+                format!(
+                    "duration_s / dt_s = {} ticks, more than the limit {MAX_TICKS}",
+                    self.ticks()
+                ),
+            );
+        }
+        let t = &self.terrain;
+        if !(t.cell_m > 0.0 && t.cell_m <= 100.0) {
+            return bad(
+                "terrain.cell_m",
+                format!("must be in (0, 100] m, found {}", t.cell_m),
+            );
+        }
+        for (key, side) in [
+            ("terrain.width_m", t.width_m),
+            ("terrain.height_m", t.height_m),
+        ] {
+            let cells = side / t.cell_m;
+            if !(side > 0.0 && cells >= 1.0 && cells <= MAX_GRID_SIDE_CELLS as f64) {
+                return bad(
+                    key,
+                    format!(
+                        "must be > 0 and at most {MAX_GRID_SIDE_CELLS} cells of {} m, found {side} m",
+                        t.cell_m
+                    ),
+                );
+            }
+        }
+        let f = &self.fire;
+        if f.model != FireModel::StaticEllipse {
+            if f.ignitions.is_empty() || f.ignitions.len() > MAX_IGNITIONS {
+                return bad(
+                    "fire.ignitions",
+                    format!(
+                        "needs 1..={MAX_IGNITIONS} points, found {}",
+                        f.ignitions.len()
+                    ),
+                );
+            }
+            for (i, p) in f.ignitions.iter().enumerate() {
+                if !(0.0..t.width_m).contains(&p[0]) || !(0.0..t.height_m).contains(&p[1]) {
+                    return bad(
+                        &format!("fire.ignitions[{i}]"),
+                        format!(
+                            "[{}, {}] is off the terrain [0, {}) x [0, {}) m",
+                            p[0], p[1], t.width_m, t.height_m
+                        ),
+                    );
+                }
+            }
+        }
+        if !(0.0..=50.0).contains(&f.wind_speed_mps) {
+            return bad(
+                "fire.wind_speed_mps",
+                format!("must be in [0, 50] m/s, found {}", f.wind_speed_mps),
+            );
+        }
+        if !(-360.0..=360.0).contains(&f.wind_dir_deg) {
+            return bad(
+                "fire.wind_dir_deg",
+                format!("must be in [-360, 360] degrees, found {}", f.wind_dir_deg),
+            );
+        }
+        if !(f.head_rate_mps > 0.0 && f.head_rate_mps <= 10.0) {
+            return bad(
+                "fire.head_rate_mps",
+                format!("must be in (0, 10] m/s, found {}", f.head_rate_mps),
+            );
+        }
+        if f.residence_s <= 0.0 {
+            return bad(
+                "fire.residence_s",
+                format!("must be > 0 s, found {}", f.residence_s),
+            );
+        }
+        if !(0.0..=86_400.0).contains(&f.preburn_s) {
+            return bad(
+                "fire.preburn_s",
+                format!("must be in [0, 86400] s, found {}", f.preburn_s),
+            );
+        }
+        if !(f.step_s > 0.0 && f.step_s <= 60.0) {
+            return bad(
+                "fire.step_s",
+                format!("must be in (0, 60] s, found {}", f.step_s),
+            );
+        }
+        if !(1..=8).contains(&f.neighbourhood_cells) {
+            return bad(
+                "fire.neighbourhood_cells",
+                format!("must be 1..=8, found {}", f.neighbourhood_cells),
+            );
+        }
+        if f.initial_radius_m <= 0.0 {
+            return bad(
+                "fire.initial_radius_m",
+                format!("must be > 0 m, found {}", f.initial_radius_m),
+            );
+        }
+        if f.vertex_spacing_m <= 0.0 {
+            return bad(
+                "fire.vertex_spacing_m",
+                format!("must be > 0 m, found {}", f.vertex_spacing_m),
+            );
+        }
+        if f.model == FireModel::StaticEllipse && !(f.ellipse.e_m > 0.0 && f.ellipse.f_m > 0.0) {
+            return bad("fire.ellipse", "semi-axes e_m and f_m must be > 0 m".into());
+        }
+        match (self.task, f.model) {
+            (Task::Suppress, FireModel::Grid)
+            | (Task::Track, FireModel::Envelope | FireModel::StaticEllipse) => {}
+            (task, model) => {
+                return bad(
+                    "fire.model",
+                    format!(
+                        "{model:?} does not fit task {}: suppress needs \"grid\", track needs \"envelope\" or \"static-ellipse\"",
+                        task.as_str()
+                    ),
+                );
+            }
+        }
+        let v = &self.vehicle;
+        for (key, x) in [
+            ("vehicle.max_speed_mps", v.max_speed_mps),
+            ("vehicle.max_accel_mps2", v.max_accel_mps2),
+            ("vehicle.max_turn_rate_radps", v.max_turn_rate_radps),
+        ] {
+            if x < 0.0 {
+                return bad(key, format!("must be >= 0 (0 = no limit), found {x}"));
+            }
+        }
+        for (key, x) in [
+            ("vehicle.mass_kg", v.mass_kg),
+            ("vehicle.inertia_kgm2", v.inertia_kgm2),
+            ("vehicle.offset_m", v.offset_m),
+        ] {
+            if x <= 0.0 {
+                return bad(key, format!("must be > 0, found {x}"));
+            }
+        }
+        if v.suppress_radius_m < 0.0 {
+            return bad(
+                "vehicle.suppress_radius_m",
+                format!("must be >= 0 m, found {}", v.suppress_radius_m),
+            );
+        }
+        let g = &self.control;
+        for (key, x) in [
+            ("control.c_damping", g.c_damping),
+            ("control.track_k_h", g.track_k_h),
+            ("control.track_a", g.track_a),
+            ("control.suppress_b", g.suppress_b),
+            ("control.suppress_d_m", g.suppress_d_m),
+            ("control.suppress_a", g.suppress_a),
+            ("control.suppress_d0_m", g.suppress_d0_m),
+            ("control.dead_repulsion_m", g.dead_repulsion_m),
+        ] {
+            if x < 0.0 {
+                return bad(key, format!("must be >= 0, found {x}"));
+            }
+        }
+        if !(g.track_k > 0.0 && g.track_k <= 4.0) {
+            return bad(
+                "control.track_k",
+                format!("must be in (0, 4], found {}", g.track_k),
+            );
+        }
+        let s = &self.start;
+        let [x0, y0, x1, y1] = s.region_m;
+        if !(x0 < x1 && y0 < y1) {
+            return bad(
+                "start.region_m",
+                format!(
+                    "needs x_min < x_max and y_min < y_max, found {:?}",
+                    s.region_m
+                ),
+            );
+        }
+        if s.min_separation_m < 0.0 {
+            return bad(
+                "start.min_separation_m",
+                format!("must be >= 0 m, found {}", s.min_separation_m),
+            );
+        }
+        // Can the requested number of UAVs be placed that far apart? A disc-packing bound.
+        let area = (x1 - x0) * (y1 - y0);
+        let need =
+            self.agents as f64 * std::f64::consts::PI * (s.min_separation_m / 2.0).powi(2) * 2.0;
+        if need > area {
+            return bad(
+                "start.min_separation_m",
+                format!(
+                    "{} UAVs cannot start {} m apart in a {:.0} m² region; lower it or widen start.region_m",
+                    self.agents, s.min_separation_m, area
+                ),
+            );
+        }
+        Ok(())
+    }
+
+    fn float_fields(&self) -> Vec<(String, f64)> {
+        let (f, v, g, t) = (&self.fire, &self.vehicle, &self.control, &self.terrain);
+        let mut out: Vec<(String, f64)> = vec![
+            ("duration_s".into(), self.duration_s),
+            ("dt_s".into(), self.dt_s),
+            ("terrain.width_m".into(), t.width_m),
+            ("terrain.height_m".into(), t.height_m),
+            ("terrain.cell_m".into(), t.cell_m),
+            ("fire.wind_speed_mps".into(), f.wind_speed_mps),
+            ("fire.wind_dir_deg".into(), f.wind_dir_deg),
+            ("fire.head_rate_mps".into(), f.head_rate_mps),
+            ("fire.residence_s".into(), f.residence_s),
+            ("fire.preburn_s".into(), f.preburn_s),
+            ("fire.step_s".into(), f.step_s),
+            ("fire.initial_radius_m".into(), f.initial_radius_m),
+            ("fire.vertex_spacing_m".into(), f.vertex_spacing_m),
+            ("fire.ellipse.xc_m".into(), f.ellipse.xc_m),
+            ("fire.ellipse.yc_m".into(), f.ellipse.yc_m),
+            ("fire.ellipse.e_m".into(), f.ellipse.e_m),
+            ("fire.ellipse.f_m".into(), f.ellipse.f_m),
+            ("fire.ellipse.alpha_deg".into(), f.ellipse.alpha_deg),
+            ("vehicle.max_speed_mps".into(), v.max_speed_mps),
+            ("vehicle.max_accel_mps2".into(), v.max_accel_mps2),
+            ("vehicle.max_turn_rate_radps".into(), v.max_turn_rate_radps),
+            ("vehicle.mass_kg".into(), v.mass_kg),
+            ("vehicle.inertia_kgm2".into(), v.inertia_kgm2),
+            ("vehicle.offset_m".into(), v.offset_m),
+            ("vehicle.suppress_radius_m".into(), v.suppress_radius_m),
+            ("control.c_damping".into(), g.c_damping),
+            ("control.track_k_h".into(), g.track_k_h),
+            ("control.track_a".into(), g.track_a),
+            ("control.track_k".into(), g.track_k),
+            ("control.suppress_b".into(), g.suppress_b),
+            ("control.suppress_d_m".into(), g.suppress_d_m),
+            ("control.suppress_a".into(), g.suppress_a),
+            ("control.suppress_d0_m".into(), g.suppress_d0_m),
+            ("control.dead_repulsion_m".into(), g.dead_repulsion_m),
+            ("start.min_separation_m".into(), self.start.min_separation_m),
+        ];
+        for (i, p) in f.ignitions.iter().enumerate() {
+            out.push((format!("fire.ignitions[{i}]"), p[0]));
+            out.push((format!("fire.ignitions[{i}]"), p[1]));
+        }
+        for (i, x) in self.start.region_m.iter().enumerate() {
+            out.push((format!("start.region_m[{i}]"), *x));
+        }
+        out
+    }
+}
+
+/// toml's messages span several lines with a source excerpt; keep the first line (which has
+/// line and column) and the message proper, joined, so the CLI prints one clear line.
+fn one_line(msg: &str) -> String {
+    let lines: Vec<&str> = msg
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect();
+    let head = lines.first().copied().unwrap_or("");
+    let tail = lines.last().copied().unwrap_or("");
+    if head == tail {
+        head.to_string()
+    } else {
+        format!("{head}: {tail}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::from_toml(text, Path::new("test.toml"))
+    }
+
+    #[test]
+    fn file_overrides_only_the_keys_it_names() {
+        let sc =
+            parse("preset = \"paper-suppress-double\"\nagents = 7\n[fire]\nwind_speed_mps = 1.0\n")
+                .unwrap();
+        let base = Scenario::preset("paper-suppress-double").unwrap();
+        assert_eq!(sc.agents, 7);
+        assert_eq!(sc.fire.wind_speed_mps, 1.0);
+        assert_eq!(
+            sc.fire.ignitions, base.fire.ignitions,
+            "unnamed key keeps the preset value"
+        );
+        assert_eq!(sc.control, base.control);
+    }
+
+    #[test]
+    fn every_preset_round_trips_through_its_toml() {
+        for name in presets::names() {
+            let sc = Scenario::preset(name).unwrap();
+            sc.validate().unwrap_or_else(|e| panic!("{name}: {e:?}"));
+            let back = parse(&sc.to_toml()).unwrap();
+            assert_eq!(back, sc, "{name}");
+        }
+    }
+
+    #[test]
+    fn typo_names_file_line_and_key() {
+        let err = parse("agents = 10\n[fire]\nwind_sped_mps = 3.0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("test.toml"), "{err}");
+        assert!(err.contains("line 3"), "{err}");
+        assert!(err.contains("wind_sped_mps"), "{err}");
+    }
+
+    #[test]
+    fn wrong_type_names_line() {
+        let err = parse("agents = \"ten\"\n").unwrap_err().to_string();
+        assert!(err.contains("line 1") && err.contains("test.toml"), "{err}");
+    }
+
+    #[test]
+    fn impossible_values_say_the_allowed_range() {
+        for (text, key) in [
+            ("agents = 0", "agents"),
+            ("agents = 100000", "agents"),
+            ("duration_s = -5.0", "duration_s"),
+            ("duration_s = nan", "duration_s"),
+            ("[fire]\nignitions = [[500.0, 5.0]]", "fire.ignitions[0]"),
+            ("[fire]\nwind_speed_mps = inf", "fire.wind_speed_mps"),
+            ("preset = \"nope\"", "preset"),
+        ] {
+            let err = parse(text).unwrap_err();
+            match &err {
+                ScenarioError::Invalid { key: k, .. } => assert_eq!(k, key, "{text}: {err}"),
+                other => panic!("{text}: expected Invalid, got {other}"),
+            }
+        }
+    }
+
+    #[test]
+    fn task_and_fire_model_must_fit() {
+        let err =
+            parse("preset = \"paper-suppress-single\"\n[fire]\nmodel = \"envelope\"").unwrap_err();
+        assert!(err.to_string().contains("fire.model"), "{err}");
+    }
+}

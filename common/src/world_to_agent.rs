@@ -1,0 +1,1 @@
+//! World → agent payloads (filled in with the IPC transport).
