@@ -1,1 +1,87 @@
-//! World → agent payloads (filled in with the IPC transport).
+//! World → agents: the one broadcast of each tick.
+//!
+//! A publish-subscribe service whose payload is the slice of burning cells (the large part:
+//! zero-copy is exactly for it) and whose user header carries everything else: tick, time,
+//! every vehicle's state, the alive mask and the fitted front.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::limits::{ALIVE_MASK_WORDS, MAX_AGENTS};
+use crate::state::{CellIndex, FrontEllipse, VehicleState};
+
+/// Payload element of the broadcast slice.
+pub type BroadcastCell = CellIndex;
+
+/// The broadcast's fixed part.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, ZeroCopySend)]
+pub struct WorldToAgentHeader {
+    /// The tick agents answer: their command must carry this number.
+    pub tick: u64,
+    pub sim_time_s: f64,
+    /// CLOCK_MONOTONIC at publish, for the latency of the world → agent link.
+    pub published_ns: u64,
+    /// Number of vehicles in `vehicles` (the scenario's agents).
+    pub agents: u32,
+    /// 1: the run is over, agents exit cleanly.
+    pub done: u32,
+    /// Bit i set: agent i's vehicle is flown by its agent; clear: by the failsafe.
+    pub alive: [u64; ALIVE_MASK_WORDS],
+    /// Track task: the fitted front (`valid` = 0 when unknown).
+    pub front: FrontEllipse,
+    /// Burning cells that did not fit into the slice (counted, never written past it).
+    pub cells_truncated: u64,
+    pub vehicles: [VehicleState; MAX_AGENTS],
+}
+const _: () = assert!(
+    size_of::<WorldToAgentHeader>() == 8 * 4 + 8 * ALIVE_MASK_WORDS + 48 + 8 + 56 * MAX_AGENTS
+);
+
+impl Default for WorldToAgentHeader {
+    fn default() -> Self {
+        Self {
+            tick: 0,
+            sim_time_s: 0.0,
+            published_ns: 0,
+            agents: 0,
+            done: 0,
+            alive: [0; ALIVE_MASK_WORDS],
+            front: FrontEllipse::default(),
+            cells_truncated: 0,
+            vehicles: [VehicleState::default(); MAX_AGENTS],
+        }
+    }
+}
+
+impl WorldToAgentHeader {
+    pub fn is_alive(&self, id: usize) -> bool {
+        self.alive[id / 64] >> (id % 64) & 1 == 1
+    }
+    pub fn set_alive(&mut self, id: usize, alive: bool) {
+        let bit = 1u64 << (id % 64);
+        if alive {
+            self.alive[id / 64] |= bit;
+        } else {
+            self.alive[id / 64] &= !bit;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn alive_mask_round_trips_every_bit() {
+        let mut h = WorldToAgentHeader::default();
+        for id in (0..MAX_AGENTS).step_by(7) {
+            h.set_alive(id, true);
+        }
+        for id in 0..MAX_AGENTS {
+            assert_eq!(h.is_alive(id), id % 7 == 0, "{id}");
+        }
+        h.set_alive(63, true);
+        h.set_alive(63, false);
+        assert!(!h.is_alive(63));
+    }
+}

@@ -1,1 +1,11 @@
-//! placeholder
+//! The world: fire dynamics, vehicle dynamics, integration and time.
+//!
+//! Everything here except the world process's IPC loop is a pure core (no clock, no IPC),
+//! stepped by the in-process run and by the world process alike.
+
+pub mod fire;
+pub mod fit;
+pub mod geometry;
+pub mod record;
+pub mod sim;
+pub mod vehicle;

@@ -1,0 +1,637 @@
+//! The decentralized control laws (paper eqs. 12–17, 28, 31, signs as DESIGN §3 corrects
+//! them), as pure functions of what one agent observes.
+//!
+//! `u_i = −∇_{q_i}U − ∇_{q_i}V − c·p_i`:
+//! * **Track** (task 1): `U = k_h·Σ_i h(q_i)`, `h = (Q − 1)²` with `Q` the ellipse's
+//!   quadratic form, so UAVs are pulled onto the fitted front; `V_ij = a/r^k` spreads them
+//!   along it. No valid front: brake only.
+//! * **Suppress** (task 2): `U = Σ_cells Σ_i b(ln r + d/r)`, so every burning cell *attracts*
+//!   beyond `d` (eq. 31 as printed pushes away); `V_ij = a(ln r + d0/r)`, attraction beyond
+//!   `d0` and repulsion inside it, which keeps the swarm together yet spread over the fire.
+//!
+//! **Dead vehicles** (alive mask false) no longer take part in coverage or spreading — the
+//! swarm must close the gap they leave — but their airframes are still there, braking under
+//! the world's failsafe, so they still repel within `dead_repulsion_m = R`. The potential is
+//! the task's repulsive form shifted to vanish at its cut-off, so it is continuous (the force
+//! steps at the cut-off, by at most `a·k/R^(k+1)`):
+//! * track: `V_dead(r) = a(r^−k − R^−k)` for `r < R`;
+//! * suppress: `V_dead(r) = a[(ln r + d0/r) − (ln R' + d0/R')]` for `r < R' = min(R, d0)`, the
+//!   part of the task's potential that repels (it is C¹ at `d0`).
+//!
+//! [`psi_parts`] evaluates the same potentials (paper eq. 19) so the world can check that Ψ
+//! falls as the analysis says; control and Ψ share one implementation of each potential and
+//! its derivative, so they cannot drift apart.
+//!
+//! Every `1/r` is guarded: distances below [`R_MIN_M`] count as `R_MIN_M`, and two vehicles at
+//! exactly the same point push apart along a direction fixed by their ids (deterministic,
+//! opposite for the two). Iteration is in index order and nothing is allocated, so a given
+//! observation always gives bit-identical output.
+
+use firefleet_common::scenario::{Gains, Task};
+use firefleet_common::{CellIndex, Control, FrontEllipse, VehicleState};
+
+/// Shortest distance any potential is evaluated at: keeps every `1/r^n` finite.
+pub const R_MIN_M: f64 = 1e-3;
+
+/// What one agent sees in one world broadcast: everything its control law may use.
+#[derive(Clone, Copy, Debug)]
+pub struct Observation<'a> {
+    /// This agent's id: its index in `vehicles` and `alive`.
+    pub id: usize,
+    /// All N vehicles' controlled points; index = agent id.
+    pub vehicles: &'a [VehicleState],
+    /// Alive mask, same length as `vehicles`.
+    pub alive: &'a [bool],
+    /// Task 1: the fitted front (ignored by task 2).
+    pub front: FrontEllipse,
+    /// Task 2: the burning cells (ignored by task 1).
+    pub burning: &'a [CellIndex],
+    /// Side of a grid cell, to place the burning cells.
+    pub cell_m: f64,
+}
+
+/// The parts of the Lyapunov-like function Ψ = U + V + ½·pᵀp (paper eq. 19).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PsiParts {
+    /// Task potential U over the alive UAVs.
+    pub u: f64,
+    /// Interaction potential: each alive pair once, plus each alive–dead pair's repulsion.
+    pub v: f64,
+    /// ½·Σ|p_i|² over the alive UAVs.
+    pub kinetic: f64,
+}
+
+impl PsiParts {
+    pub fn psi(&self) -> f64 {
+        self.u + self.v + self.kinetic
+    }
+}
+
+/// The commanded acceleration of agent `obs.id`'s controlled point.
+pub fn control(task: Task, gains: &Gains, obs: &Observation) -> Control {
+    let i = obs.id;
+    assert!(
+        i < obs.vehicles.len() && obs.alive.len() == obs.vehicles.len(),
+        "observation: id {i}, {} vehicles, alive mask of {}",
+        obs.vehicles.len(),
+        obs.alive.len()
+    );
+    let me = &obs.vehicles[i];
+    let c = gains.c_damping;
+    let (mut ux, mut uy) = (-c * me.vx_mps, -c * me.vy_mps);
+    let q = me.pos();
+    match task {
+        Task::Track => {
+            let Some(ellipse) = Ellipse::new(&obs.front) else {
+                // No front known: hold still rather than chase a stale one (DESIGN §2).
+                return Control {
+                    ux_mps2: ux,
+                    uy_mps2: uy,
+                };
+            };
+            let (_, g) = ellipse.h_and_grad(q);
+            ux -= gains.track_k_h * g[0];
+            uy -= gains.track_k_h * g[1];
+        }
+        Task::Suppress => {
+            let (b, d) = (gains.suppress_b, gains.suppress_d_m);
+            for cell in obs.burning {
+                let qc = cell.centre_m(obs.cell_m);
+                let (dx, dy) = (qc[0] - q[0], qc[1] - q[1]);
+                let r = dx.hypot(dy);
+                if r == 0.0 {
+                    // Exactly over the centre: the potential is symmetric, no direction.
+                    continue;
+                }
+                // −∇_{q_i} f(|q − q_i|) = f'(r)·(q − q_i)/r: toward the cell beyond d.
+                let (_, df) = ln_plus_inverse(b, d, r.max(R_MIN_M));
+                ux += df * dx / r;
+                uy += df * dy / r;
+            }
+        }
+    }
+    for (j, (other, &alive)) in obs.vehicles.iter().zip(obs.alive).enumerate() {
+        if j == i {
+            continue;
+        }
+        let (e, r) = away_from(i, q, j, other.pos());
+        let Some((_, dv)) = pair_potential(task, gains, alive, r) else {
+            continue;
+        };
+        // −∇_{q_i} V(|q_i − q_j|) = −V'(r)·(q_i − q_j)/r.
+        ux -= dv * e[0];
+        uy -= dv * e[1];
+    }
+    Control {
+        ux_mps2: ux,
+        uy_mps2: uy,
+    }
+}
+
+/// Ψ's parts for the whole swarm (the world computes this each tick for the log).
+///
+/// Uses exactly the potentials whose gradients [`control`] descends, so along the continuous
+/// closed loop with every agent alive, dΨ/dt = −c·Σ|p|² ≤ 0 for a static fire.
+pub fn psi_parts(
+    task: Task,
+    gains: &Gains,
+    vehicles: &[VehicleState],
+    alive: &[bool],
+    front: FrontEllipse,
+    burning: &[CellIndex],
+    cell_m: f64,
+) -> PsiParts {
+    assert_eq!(vehicles.len(), alive.len(), "alive mask length");
+    let mut parts = PsiParts::default();
+    let ellipse = Ellipse::new(&front);
+    for (i, (vi, &alive_i)) in vehicles.iter().zip(alive).enumerate() {
+        if !alive_i {
+            continue;
+        }
+        let q = vi.pos();
+        parts.kinetic += 0.5 * (vi.vx_mps * vi.vx_mps + vi.vy_mps * vi.vy_mps);
+        match task {
+            Task::Track => {
+                if let Some(el) = &ellipse {
+                    parts.u += gains.track_k_h * el.h_and_grad(q).0;
+                }
+            }
+            Task::Suppress => {
+                for cell in burning {
+                    let qc = cell.centre_m(cell_m);
+                    let r = (qc[0] - q[0]).hypot(qc[1] - q[1]);
+                    parts.u +=
+                        ln_plus_inverse(gains.suppress_b, gains.suppress_d_m, r.max(R_MIN_M)).0;
+                }
+            }
+        }
+        for (j, (vj, &alive_j)) in vehicles.iter().zip(alive).enumerate() {
+            // Alive pairs once (j > i); alive–dead pairs from the alive side.
+            if j == i || (alive_j && j < i) {
+                continue;
+            }
+            let (_, r) = away_from(i, q, j, vj.pos());
+            if let Some((v, _)) = pair_potential(task, gains, alive_j, r) {
+                parts.v += v;
+            }
+        }
+    }
+    parts
+}
+
+/// `g(r) = s·(ln r + d/r)` and its derivative `s·(1/r − d/r²)`: the suppress task's cell
+/// potential (s = b) and its inter-UAV potential (s = a, d = d0). Minimal at r = d.
+fn ln_plus_inverse(s: f64, d: f64, r: f64) -> (f64, f64) {
+    (s * (r.ln() + d / r), s * (1.0 / r - d / (r * r)))
+}
+
+/// The interaction potential between a UAV and vehicle j at distance `r`, and its derivative
+/// in r; `None` where it is zero (a dead vehicle beyond its repulsion radius).
+fn pair_potential(task: Task, gains: &Gains, alive_j: bool, r: f64) -> Option<(f64, f64)> {
+    let r = r.max(R_MIN_M);
+    match task {
+        Task::Track => {
+            let (a, k) = (gains.track_a, gains.track_k);
+            let rk = r.powf(-k);
+            let dv = -a * k * rk / r;
+            if alive_j {
+                Some((a * rk, dv))
+            } else {
+                let cut_m = gains.dead_repulsion_m;
+                (r < cut_m).then(|| (a * (rk - cut_m.powf(-k)), dv))
+            }
+        }
+        Task::Suppress => {
+            let (a, d0) = (gains.suppress_a, gains.suppress_d0_m);
+            let (v, dv) = ln_plus_inverse(a, d0, r);
+            if alive_j {
+                Some((v, dv))
+            } else {
+                let cut_m = gains.dead_repulsion_m.min(d0);
+                (r < cut_m).then(|| (v - ln_plus_inverse(a, d0, cut_m).0, dv))
+            }
+        }
+    }
+}
+
+/// Unit vector from vehicle j toward vehicle i, and their distance. Vehicles at exactly the
+/// same point get a direction fixed by their ids, opposite for the two, so they separate
+/// deterministically instead of producing NaN.
+fn away_from(i: usize, qi: [f64; 2], j: usize, qj: [f64; 2]) -> ([f64; 2], f64) {
+    let (dx, dy) = (qi[0] - qj[0], qi[1] - qj[1]);
+    let r = dx.hypot(dy);
+    if r > 0.0 {
+        return ([dx / r, dy / r], r);
+    }
+    let (lo, hi) = (i.min(j), i.max(j));
+    // Golden-angle spread so different pairs pick different directions.
+    let phi = 2.399_963_229_728_653 * (lo as f64 * 7.0 + hi as f64);
+    let (s, c) = phi.sin_cos();
+    let sign = if i == lo { 1.0 } else { -1.0 };
+    ([sign * c, sign * s], 0.0)
+}
+
+/// A valid fitted front in the form the shape function needs.
+struct Ellipse {
+    xc_m: f64,
+    yc_m: f64,
+    /// 1/e² and 1/f².
+    inv_e2: f64,
+    inv_f2: f64,
+    cos_a: f64,
+    sin_a: f64,
+}
+
+impl Ellipse {
+    /// `None` if the fit failed or is degenerate (no usable front).
+    fn new(f: &FrontEllipse) -> Option<Self> {
+        let ok = f.valid != 0
+            && [f.xc_m, f.yc_m, f.e_m, f.f_m, f.alpha_rad]
+                .iter()
+                .all(|x| x.is_finite())
+            && f.e_m > 0.0
+            && f.f_m > 0.0;
+        let (sin_a, cos_a) = f.alpha_rad.sin_cos();
+        ok.then(|| Ellipse {
+            xc_m: f.xc_m,
+            yc_m: f.yc_m,
+            inv_e2: 1.0 / (f.e_m * f.e_m),
+            inv_f2: 1.0 / (f.f_m * f.f_m),
+            cos_a,
+            sin_a,
+        })
+    }
+
+    /// `h = (Q − 1)²` at q and its gradient
+    /// `2(Q−1)·[(2u/e²)(cosα, sinα) + (2v/f²)(−sinα, cosα)]` (DESIGN §3).
+    fn h_and_grad(&self, q: [f64; 2]) -> (f64, [f64; 2]) {
+        let (dx, dy) = (q[0] - self.xc_m, q[1] - self.yc_m);
+        let (ca, sa) = (self.cos_a, self.sin_a);
+        let u = ca * dx + sa * dy;
+        let v = -sa * dx + ca * dy;
+        let qm1 = u * u * self.inv_e2 + v * v * self.inv_f2 - 1.0;
+        let (gu, gv) = (2.0 * u * self.inv_e2, 2.0 * v * self.inv_f2);
+        let s = 2.0 * qm1;
+        (
+            qm1 * qm1,
+            [s * (gu * ca - gv * sa), s * (gu * sa + gv * ca)],
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Knuth's MMIX LCG: a tiny deterministic generator for test configurations.
+    struct Lcg(u64);
+    impl Lcg {
+        fn next_f64(&mut self) -> f64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64
+        }
+        fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+            lo + (hi - lo) * self.next_f64()
+        }
+    }
+
+    fn gains() -> Gains {
+        Gains {
+            c_damping: 1.5,
+            track_k_h: 200.0,
+            track_a: 1.0,
+            track_k: 1.0,
+            suppress_b: 2.0,
+            suppress_d_m: 0.5,
+            suppress_a: 0.5,
+            suppress_d0_m: 15.0,
+            dead_repulsion_m: 3.0,
+        }
+    }
+
+    /// The paper-track-static preset's ellipse.
+    fn ellipse() -> FrontEllipse {
+        FrontEllipse {
+            xc_m: 50.0,
+            yc_m: 50.0,
+            e_m: 30.0,
+            f_m: 18.0,
+            alpha_rad: 30f64.to_radians(),
+            valid: 1,
+            _pad: 0,
+        }
+    }
+
+    fn at(x_m: f64, y_m: f64) -> VehicleState {
+        VehicleState {
+            x_m,
+            y_m,
+            ..Default::default()
+        }
+    }
+
+    /// N vehicles at rest, uniformly in [lo, hi]², at least `sep_m` apart.
+    fn scatter(rng: &mut Lcg, n: usize, lo: f64, hi: f64, sep_m: f64) -> Vec<VehicleState> {
+        let mut out: Vec<VehicleState> = Vec::new();
+        while out.len() < n {
+            let v = at(rng.uniform(lo, hi), rng.uniform(lo, hi));
+            if out
+                .iter()
+                .all(|o| (o.x_m - v.x_m).hypot(o.y_m - v.y_m) >= sep_m)
+            {
+                out.push(v);
+            }
+        }
+        out
+    }
+
+    fn cells_around(cx: u32, cy: u32) -> Vec<CellIndex> {
+        // A dozen burning cells: a ragged 4×3 patch.
+        let mut out = Vec::new();
+        for dx in 0..4 {
+            for dy in 0..3 {
+                out.push(CellIndex {
+                    ix: cx + dx * 2,
+                    iy: cy + dy * 3 + dx % 2,
+                });
+            }
+        }
+        out
+    }
+
+    fn u_all(
+        task: Task,
+        g: &Gains,
+        vs: &[VehicleState],
+        alive: &[bool],
+        front: FrontEllipse,
+        burning: &[CellIndex],
+    ) -> Vec<Control> {
+        (0..vs.len())
+            .map(|id| {
+                control(
+                    task,
+                    g,
+                    &Observation {
+                        id,
+                        vehicles: vs,
+                        alive,
+                        front,
+                        burning,
+                        cell_m: 1.0,
+                    },
+                )
+            })
+            .collect()
+    }
+
+    #[test]
+    fn gradients_match_finite_differences_of_u_plus_v() {
+        // At rest (p = 0) the control is exactly −∇_{q_i}(U + V); compare with central
+        // differences of psi_parts. One vehicle in four is dead and placed within the dead
+        // repulsion radius of a live one, so that branch is checked too.
+        let g = gains();
+        let mut rng = Lcg(12345);
+        let burning = cells_around(40, 45);
+        let mut worst_rel: f64 = 0.0;
+        for task in [Task::Track, Task::Suppress] {
+            for _trial in 0..20 {
+                let mut vs = scatter(&mut rng, 8, 10.0, 90.0, 4.0);
+                let alive: Vec<bool> = (0..vs.len()).map(|i| i % 4 != 3).collect();
+                for j in (3..vs.len()).step_by(4) {
+                    let near = vs[j - 1];
+                    let phi = rng.uniform(0.0, std::f64::consts::TAU);
+                    let r = rng.uniform(1.0, 2.5);
+                    vs[j] = at(near.x_m + r * phi.cos(), near.y_m + r * phi.sin());
+                }
+                let us = u_all(task, &g, &vs, &alive, ellipse(), &burning);
+                let potential = |vs: &[VehicleState]| {
+                    let p = psi_parts(task, &g, vs, &alive, ellipse(), &burning, 1.0);
+                    p.u + p.v
+                };
+                for i in (0..vs.len()).filter(|&i| alive[i]) {
+                    let h = 1e-5;
+                    let mut grad = [0.0; 2];
+                    for (axis, gk) in grad.iter_mut().enumerate() {
+                        let mut plus = vs.clone();
+                        let mut minus = vs.clone();
+                        if axis == 0 {
+                            plus[i].x_m += h;
+                            minus[i].x_m -= h;
+                        } else {
+                            plus[i].y_m += h;
+                            minus[i].y_m -= h;
+                        }
+                        *gk = (potential(&plus) - potential(&minus)) / (2.0 * h);
+                    }
+                    let (ax, ay) = (us[i].ux_mps2, us[i].uy_mps2);
+                    let err = (ax + grad[0]).hypot(ay + grad[1]);
+                    let scale = grad[0].hypot(grad[1]).max(1e-3);
+                    worst_rel = worst_rel.max(err / scale);
+                    assert!(
+                        err <= 1e-5 * scale,
+                        "{task:?} agent {i}: u = ({ax}, {ay}), −∇ = ({}, {})",
+                        -grad[0],
+                        -grad[1]
+                    );
+                }
+            }
+        }
+        eprintln!("worst relative gradient error {worst_rel:.2e}");
+    }
+
+    /// Semi-implicit Euler double integrator with an optional speed limit (projection of the
+    /// new velocity onto the disc, as the world's vehicle model does).
+    fn step_all(vs: &mut [VehicleState], us: &[Control], dt_s: f64, v_max_mps: f64) {
+        for (v, u) in vs.iter_mut().zip(us) {
+            let (mut px, mut py) = (v.vx_mps + u.ux_mps2 * dt_s, v.vy_mps + u.uy_mps2 * dt_s);
+            let s = px.hypot(py);
+            if v_max_mps > 0.0 && s > v_max_mps {
+                px *= v_max_mps / s;
+                py *= v_max_mps / s;
+            }
+            v.vx_mps = px;
+            v.vy_mps = py;
+            v.x_m += px * dt_s;
+            v.y_m += py * dt_s;
+        }
+    }
+
+    fn min_separation_m(vs: &[VehicleState]) -> f64 {
+        let mut m = f64::INFINITY;
+        for (i, a) in vs.iter().enumerate() {
+            for b in &vs[i + 1..] {
+                m = m.min((a.x_m - b.x_m).hypot(a.y_m - b.y_m));
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn psi_does_not_increase_on_a_static_ellipse() {
+        // 10 UAVs, dt = 0.01 s, 60 s, no limits (the analysis assumes none). Semi-implicit
+        // Euler is not exactly Ψ-monotone: allow a per-step rise of 1e-6·Ψ(0).
+        let g = gains();
+        let mut rng = Lcg(7);
+        let mut vs = scatter(&mut rng, 10, 20.0, 80.0, 3.0);
+        let alive = vec![true; vs.len()];
+        let psi =
+            |vs: &[VehicleState]| psi_parts(Task::Track, &g, vs, &alive, ellipse(), &[], 1.0).psi();
+        let psi0 = psi(&vs);
+        let mut prev = psi0;
+        let mut worst_rise: f64 = 0.0;
+        for _ in 0..6000 {
+            let us = u_all(Task::Track, &g, &vs, &alive, ellipse(), &[]);
+            step_all(&mut vs, &us, 0.01, 0.0);
+            let now = psi(&vs);
+            worst_rise = worst_rise.max(now - prev);
+            prev = now;
+        }
+        eprintln!(
+            "Ψ: {psi0:.4} -> {prev:.4}; worst per-step rise {worst_rise:.3e} ({:.3e} of Ψ0)",
+            worst_rise / psi0
+        );
+        assert!(worst_rise <= 1e-6 * psi0, "rise {worst_rise} vs Ψ0 {psi0}");
+        assert!(prev < 0.5 * psi0, "Ψ must actually fall: {psi0} -> {prev}");
+    }
+
+    #[test]
+    fn no_collisions_on_the_static_ellipse_or_over_a_fire() {
+        // The paper's Proposition 2, with the preset gains, double integrator, 5 m/s limit,
+        // dt = 0.1 s, 300 s, seeds 1–5. Measured closest approach: track 0.83 m (seed 3, in
+        // the first 7 s, while UAVs converge on the ellipse at full speed; 0.81 m at dt =
+        // 0.01 s, so it is the gains, not the step), suppress 1.73 m. Proposition 2 only
+        // promises r > 0; the bounds below leave margin under what was measured.
+        let g = gains();
+        let mut closest_track: f64 = f64::INFINITY;
+        let mut closest_suppress: f64 = f64::INFINITY;
+        let burning = cells_around(40, 40);
+        for seed in 1..=5 {
+            for task in [Task::Track, Task::Suppress] {
+                let mut rng = Lcg(seed);
+                let mut vs = scatter(&mut rng, 10, 0.0, 100.0, 3.0);
+                let alive = vec![true; vs.len()];
+                let mut closest = f64::INFINITY;
+                for _ in 0..3000 {
+                    let us = u_all(task, &g, &vs, &alive, ellipse(), &burning);
+                    step_all(&mut vs, &us, 0.1, 5.0);
+                    closest = closest.min(min_separation_m(&vs));
+                }
+                match task {
+                    Task::Track => closest_track = closest_track.min(closest),
+                    Task::Suppress => closest_suppress = closest_suppress.min(closest),
+                }
+            }
+        }
+        eprintln!("closest approach: track {closest_track:.3} m, suppress {closest_suppress:.3} m");
+        assert!(closest_track > 0.5, "track: {closest_track}");
+        assert!(closest_suppress > 1.0, "suppress: {closest_suppress}");
+    }
+
+    #[test]
+    fn a_burning_cell_attracts() {
+        let g = gains();
+        let vs = [at(10.0, 20.0)];
+        let cell = [CellIndex { ix: 30, iy: 50 }]; // centre (30.5, 50.5)
+        let u = control(
+            Task::Suppress,
+            &g,
+            &Observation {
+                id: 0,
+                vehicles: &vs,
+                alive: &[true],
+                front: FrontEllipse::default(),
+                burning: &cell,
+                cell_m: 1.0,
+            },
+        );
+        let to_fire = [30.5 - 10.0, 50.5 - 20.0];
+        let cos = (u.ux_mps2 * to_fire[0] + u.uy_mps2 * to_fire[1])
+            / (u.ux_mps2.hypot(u.uy_mps2) * to_fire[0].hypot(to_fire[1]));
+        assert!(cos > 1.0 - 1e-12, "u = {u:?} does not point at the fire");
+    }
+
+    #[test]
+    fn track_pulls_onto_the_front_and_brakes_without_one() {
+        let g = gains();
+        let mut front = ellipse();
+        let centre = [at(50.0, 50.0)];
+        let obs = |front| Observation {
+            id: 0,
+            vehicles: &centre,
+            alive: &[true],
+            front,
+            burning: &[],
+            cell_m: 1.0,
+        };
+        // Off the centre a little: pushed outward, toward the front.
+        let inside = [at(52.0, 50.0)];
+        let u = control(
+            Task::Track,
+            &g,
+            &Observation {
+                vehicles: &inside,
+                ..obs(front)
+            },
+        );
+        assert!(u.ux_mps2 > 0.0, "{u:?}");
+        front.valid = 0;
+        let moving = [VehicleState {
+            vx_mps: 2.0,
+            vy_mps: -1.0,
+            ..inside[0]
+        }];
+        let u = control(
+            Task::Track,
+            &g,
+            &Observation {
+                vehicles: &moving,
+                ..obs(front)
+            },
+        );
+        assert_eq!((u.ux_mps2, u.uy_mps2), (-3.0, 1.5));
+    }
+
+    #[test]
+    fn coincident_vehicles_push_apart_finitely() {
+        let g = gains();
+        let vs = [at(5.0, 5.0), at(5.0, 5.0), at(5.0, 5.0 + 1e-9)];
+        let alive = [true, true, false];
+        for task in [Task::Track, Task::Suppress] {
+            let us = u_all(task, &g, &vs, &alive, ellipse(), &[]);
+            assert!(us.iter().all(Control::is_finite), "{us:?}");
+            let p = psi_parts(task, &g, &vs, &alive, ellipse(), &[], 1.0);
+            assert!(p.psi().is_finite(), "{p:?}");
+        }
+        // The pair (0, 1) alone, with no fire: equal and opposite.
+        let us = u_all(Task::Suppress, &g, &vs[..2], &alive[..2], ellipse(), &[]);
+        assert!((us[0].ux_mps2 + us[1].ux_mps2).abs() < 1e-9 * us[0].ux_mps2.abs().max(1.0));
+        assert!(us[0].ux_mps2.hypot(us[0].uy_mps2) > 1.0);
+    }
+
+    #[test]
+    fn output_does_not_depend_on_the_order_of_the_others() {
+        let g = gains();
+        let mut rng = Lcg(99);
+        let vs = scatter(&mut rng, 9, 0.0, 100.0, 3.0);
+        let alive: Vec<bool> = (0..9).map(|i| i != 5).collect();
+        let burning = cells_around(30, 60);
+        for task in [Task::Track, Task::Suppress] {
+            let u = u_all(task, &g, &vs, &alive, ellipse(), &burning)[0];
+            // Reverse everyone but agent 0 (which stays at index 0).
+            let mut vs2 = vs.clone();
+            let mut alive2 = alive.clone();
+            vs2[1..].reverse();
+            alive2[1..].reverse();
+            let u2 = u_all(task, &g, &vs2, &alive2, ellipse(), &burning)[0];
+            let err = (u.ux_mps2 - u2.ux_mps2).hypot(u.uy_mps2 - u2.uy_mps2);
+            assert!(
+                err <= 1e-12 * u.ux_mps2.hypot(u.uy_mps2).max(1.0),
+                "{task:?}: {u:?} vs {u2:?}"
+            );
+        }
+    }
+}

@@ -1,0 +1,221 @@
+//! Argument parsing and dispatch. Each subcommand is a few lines that call a library.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::Ordering;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+use firefleet_common::presets;
+use firefleet_common::scenario::Scenario;
+use firefleet_supervisor::summary::Summary;
+use firefleet_supervisor::{inproc, rundir, signals};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "firefleet",
+    version,
+    about = "UAV swarms fighting wildfires: one OS process per UAV over iceoryx2"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub cmd: Cmd,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Cmd {
+    /// Run a scenario (default: the paper-suppress-single preset, 10 agents).
+    Run(RunArgs),
+    /// List the built-in presets, or print one as a scenario file.
+    Presets {
+        /// Print this preset as a TOML scenario file that `--scenario` accepts.
+        #[arg(long, value_name = "NAME")]
+        show: Option<String>,
+    },
+    /// Validate a scenario file without running it.
+    Check { file: PathBuf },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Transport {
+    /// One OS process per UAV plus a world process, over iceoryx2 shared memory.
+    Ipc,
+    /// Everything in this process (the bit-exact reference).
+    Inproc,
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct RunArgs {
+    /// Built-in preset to run (see `firefleet presets`).
+    #[arg(long, value_name = "NAME", conflicts_with = "scenario")]
+    pub preset: Option<String>,
+    /// Scenario file (TOML); may start from a preset with `preset = "NAME"`.
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Number of UAVs (overrides the scenario).
+    #[arg(long, value_name = "N")]
+    pub agents: Option<usize>,
+    /// Seed of the run (overrides the scenario); the same seed gives the same run.
+    #[arg(long, value_name = "S")]
+    pub seed: Option<u64>,
+    /// Sim seconds to fly (overrides the scenario's duration_s).
+    #[arg(long, value_name = "SECONDS")]
+    pub duration: Option<f64>,
+    /// Run directory (default: a fresh runs/<time>-<preset>-s<seed>).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+    #[arg(long, value_enum, default_value_t = Transport::Ipc)]
+    pub transport: Transport,
+}
+
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_tracing();
+    match dispatch(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("firefleet: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.cmd {
+        Cmd::Run(args) => run(&args),
+        Cmd::Presets { show: None } => {
+            for (name, what) in presets::PRESETS {
+                println!("{name:24} {what}");
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Presets { show: Some(name) } => {
+            let sc = Scenario::preset(&name)?;
+            println!("# firefleet scenario: preset {name}");
+            println!("# Run it with: firefleet run --scenario FILE");
+            print!("{}", sc.to_toml());
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Check { file } => {
+            let sc = Scenario::from_file(&file)?;
+            println!(
+                "{}: ok ({} task, {} agents, {} s, seed {})",
+                file.display(),
+                sc.task.as_str(),
+                sc.agents,
+                sc.duration_s,
+                sc.seed
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+/// The scenario a run uses: file or preset, then the command-line overrides, validated.
+pub fn resolve_scenario(args: &RunArgs) -> anyhow::Result<Scenario> {
+    let mut sc = match (&args.scenario, &args.preset) {
+        (Some(file), _) => Scenario::from_file(file)?,
+        (None, Some(name)) => Scenario::preset(name)?,
+        (None, None) => Scenario::preset(presets::DEFAULT_PRESET)?,
+    };
+    if let Some(n) = args.agents {
+        sc.agents = n;
+    }
+    if let Some(s) = args.seed {
+        sc.seed = s;
+    }
+    if let Some(d) = args.duration {
+        sc.duration_s = d;
+    }
+    if let Err((key, msg)) = sc.validate() {
+        let flag = match key.as_str() {
+            "agents" => "--agents",
+            "duration_s" => "--duration",
+            _ => "",
+        };
+        if flag.is_empty() {
+            bail!("`{key}`: {msg}");
+        }
+        bail!("{flag}: {msg}");
+    }
+    Ok(sc)
+}
+
+fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
+    let sc = resolve_scenario(args)?;
+    let label = format!(
+        "{}-s{}",
+        sc.preset.as_deref().unwrap_or("scenario"),
+        sc.seed
+    );
+    let dir = rundir::create(args.out.as_deref(), &label).context("creating the run directory")?;
+    std::fs::write(dir.join("scenario.toml"), sc.to_toml()).context("writing scenario.toml")?;
+    let transport = match args.transport {
+        Transport::Ipc => "ipc",
+        Transport::Inproc => "inproc",
+    };
+    println!(
+        "firefleet: {} ({}), {} agents, seed {}, transport {} -> {}",
+        sc.preset.as_deref().unwrap_or("scenario"),
+        sc.task.as_str(),
+        sc.agents,
+        sc.seed,
+        transport,
+        dir.display()
+    );
+    let stop = signals::install_stop_flag();
+    let t0 = Instant::now();
+    let summary = match args.transport {
+        Transport::Inproc => {
+            let outcome = inproc::run(&sc, &dir, |_, _| {}, || stop.load(Ordering::Relaxed))?;
+            Summary::new(&sc, transport, &outcome, t0.elapsed().as_secs_f64())
+        }
+        Transport::Ipc => bail!("the ipc transport is not built yet; use --transport inproc"),
+    };
+    summary.write(&dir).context("writing summary.json")?;
+    report(&summary, &dir);
+    Ok(if summary.completed {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+fn report(s: &Summary, dir: &Path) {
+    let out = match s.fire_out_time_s {
+        Some(t) => format!("fire out at {t:.1} s"),
+        None if s.task == "suppress" => {
+            format!("fire not out ({} cells burning)", s.burning_cells_final)
+        }
+        None => match (s.front_distance_mean_m, s.front_gap_ratio_max) {
+            (Some(d), Some(g)) => format!("front distance {d:.2} m, gap ratio {g:.2}"),
+            _ => "no front".into(),
+        },
+    };
+    println!(
+        "firefleet: {} after {:.1} sim-s ({} ticks) in {:.2} s wall; {}; min separation {}; summary {}",
+        s.end_reason,
+        s.sim_time_s,
+        s.ticks,
+        s.wall_time_s,
+        out,
+        s.separation_min_m
+            .map(|d| format!("{d:.2} m"))
+            .unwrap_or_else(|| "-".into()),
+        dir.join("summary.json").display()
+    );
+}

@@ -1,0 +1,3 @@
+//! firefleet's command line: parses arguments and hands over to the libraries.
+
+pub mod cli;

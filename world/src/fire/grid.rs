@@ -1,0 +1,646 @@
+//! The fire as a grid of cells, each burning cell a Huygens point source (DESIGN §3).
+//!
+//! A cell that ignites at `t0` ignites each neighbour at distance ρ in direction ψ (from θ)
+//! at `t0 + ρ/r(ψ)` if it still burns then, so the burnt shape of a point ignition follows
+//! the closed-form ellipse (the paper's Fig. 1b). The simulation is event driven: igniting a
+//! cell schedules its neighbours' ignitions on a priority queue, burnouts wait in a FIFO, so
+//! the cost of a step scales with the burning cells, never with the (up to 2000×2000) grid.
+
+use std::cmp::Ordering;
+use std::collections::{BinaryHeap, VecDeque};
+
+use firefleet_common::CellIndex;
+
+use super::spread::SpreadRates;
+
+/// What a cell is doing.
+#[repr(u8)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum CellState {
+    /// Fuel not yet reached by the fire.
+    Unburnt = 0,
+    /// On fire: a Huygens source for its neighbours, a target for the suppress task.
+    Burning = 1,
+    /// Burnt out after its residence time; never burns again.
+    Burnt = 2,
+    /// Put out by a UAV; never burns again and ignites nothing from then on.
+    Suppressed = 3,
+}
+
+/// Marks "this ignition came from outside the grid" (an ignition point, not a cell).
+const NO_SOURCE: u32 = u32::MAX;
+/// Position-index value of a cell that is not in the burning list.
+const NOT_BURNING: u32 = u32::MAX;
+
+/// A pending ignition of `target` by `source` at `time_s`.
+///
+/// Ordered so that `BinaryHeap` (a max-heap) pops the earliest time first, ties broken by the
+/// target then the source index: the run is deterministic whatever the push order. Times are
+/// finite by construction, and `total_cmp` orders floats without NaN surprises anyway.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Ignition {
+    time_s: f64,
+    target: u32,
+    source: u32,
+}
+
+impl Eq for Ignition {}
+
+impl Ord for Ignition {
+    fn cmp(&self, other: &Self) -> Ordering {
+        other
+            .time_s
+            .total_cmp(&self.time_s)
+            .then_with(|| other.target.cmp(&self.target))
+            .then_with(|| other.source.cmp(&self.source))
+    }
+}
+
+impl PartialOrd for Ignition {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+/// A Huygens neighbour: cell offset and how long the fire takes to get there.
+#[derive(Clone, Copy, Debug)]
+struct Neighbour {
+    dx: i32,
+    dy: i32,
+    delay_s: f64,
+}
+
+/// The grid fire model. Cell `(ix, iy)` spans `[ix·cell_m, (ix+1)·cell_m) × [iy·cell_m, …)`.
+///
+/// Memory per cell: 1 byte of state, 4 bytes of ignition time (f32: ~10 ms resolution over a
+/// day, only reported, never used to decide anything) and 4 bytes of burning-list position,
+/// i.e. 36 MB for 2000×2000 cells.
+#[derive(Clone, Debug)]
+pub struct FireGrid {
+    cols: usize,
+    rows: usize,
+    cell_m: f64,
+    rates: SpreadRates,
+    residence_s: f64,
+    /// Neighbour offsets with their ignition delays, computed once: they depend only on the
+    /// (uniform) rates.
+    neighbours: Vec<Neighbour>,
+    state: Vec<CellState>,
+    /// When each cell ignited, s (NaN while unburnt).
+    ignition_s: Vec<f32>,
+    /// Index of each burning cell in `burning`, for O(1) removal.
+    burning_pos: Vec<u32>,
+    burning: Vec<CellIndex>,
+    pending: BinaryHeap<Ignition>,
+    /// Burnout times in ignition order; sorted because ignitions are processed in time order
+    /// and the residence time is one constant.
+    burnouts: VecDeque<(f64, u32)>,
+    time_s: f64,
+    affected: usize,
+    burnt: usize,
+    suppressed: usize,
+}
+
+impl FireGrid {
+    /// An unburnt grid of `cols × rows` square cells of side `cell_m` metres. A cell burns for
+    /// `residence_s` seconds; its Huygens neighbours are the cells within
+    /// `neighbourhood_cells` cells (Euclidean; radius 3 gives 28 neighbours). A radius of 0 is
+    /// raised to 1, or the fire could never spread.
+    pub fn new(
+        cols: usize,
+        rows: usize,
+        cell_m: f64,
+        rates: SpreadRates,
+        residence_s: f64,
+        neighbourhood_cells: u32,
+    ) -> Self {
+        assert!(cols > 0 && rows > 0, "empty fire grid");
+        assert!(
+            cols * rows < NO_SOURCE as usize,
+            "fire grid too large for u32 cell indices"
+        );
+        assert!(cell_m > 0.0 && cell_m.is_finite(), "cell side must be > 0");
+        let n = neighbourhood_cells.max(1) as i32;
+        let (sin_t, cos_t) = rates.theta_rad.sin_cos();
+        let mut neighbours = Vec::new();
+        for dy in -n..=n {
+            for dx in -n..=n {
+                if (dx, dy) == (0, 0) || dx * dx + dy * dy > n * n {
+                    continue;
+                }
+                let (x, y) = (dx as f64 * cell_m, dy as f64 * cell_m);
+                let along = x * sin_t + y * cos_t;
+                let across = x * cos_t - y * sin_t;
+                let rate = rates.rate_in_direction(across.atan2(along));
+                let delay_s = x.hypot(y) / rate;
+                // A fire that does not spread (R = 0) has no finite delays: no neighbours.
+                if delay_s.is_finite() {
+                    neighbours.push(Neighbour { dx, dy, delay_s });
+                }
+            }
+        }
+        let cells = cols * rows;
+        FireGrid {
+            cols,
+            rows,
+            cell_m,
+            rates,
+            residence_s,
+            neighbours,
+            state: vec![CellState::Unburnt; cells],
+            ignition_s: vec![f32::NAN; cells],
+            burning_pos: vec![NOT_BURNING; cells],
+            burning: Vec::new(),
+            pending: BinaryHeap::new(),
+            burnouts: VecDeque::new(),
+            time_s: 0.0,
+            affected: 0,
+            burnt: 0,
+            suppressed: 0,
+        }
+    }
+
+    /// Ignites the cell containing `(x_m, y_m)` at `t_s`. Points off the grid are ignored.
+    /// A time in the past (before [`time_s`](Self::time_s)) means "now": the history up to
+    /// now has already been simulated. A future time is scheduled and happens during
+    /// [`advance_to`](Self::advance_to).
+    pub fn ignite_at(&mut self, x_m: f64, y_m: f64, t_s: f64) {
+        let Some(idx) = self.cell_at(x_m, y_m) else {
+            return;
+        };
+        let t = if t_s.is_finite() {
+            t_s.max(self.time_s)
+        } else {
+            self.time_s
+        };
+        if t <= self.time_s {
+            if self.state[idx as usize] == CellState::Unburnt {
+                self.ignite(idx, t);
+            }
+        } else {
+            self.pending.push(Ignition {
+                time_s: t,
+                target: idx,
+                source: NO_SOURCE,
+            });
+        }
+    }
+
+    /// Runs the fire forward to `t_s` (a time not later than now does nothing): processes
+    /// every burnout and ignition due by then in time order; at equal times burnouts first,
+    /// since a source that burns out at `t` no longer ignites anything at `t`.
+    pub fn advance_to(&mut self, t_s: f64) {
+        if t_s.is_nan() || t_s <= self.time_s {
+            return;
+        }
+        loop {
+            let next_burnout = self.burnouts.front().map(|&(t, _)| t);
+            let next_ignition = self.pending.peek().map(|e| e.time_s);
+            match (next_burnout, next_ignition) {
+                (Some(tb), ti) if tb <= t_s && ti.is_none_or(|ti| tb <= ti) => {
+                    let (_, idx) = self.burnouts.pop_front().expect("peeked");
+                    // A suppressed cell stays suppressed.
+                    if self.state[idx as usize] == CellState::Burning {
+                        self.state[idx as usize] = CellState::Burnt;
+                        self.burnt += 1;
+                        self.remove_burning(idx);
+                    }
+                }
+                (_, Some(ti)) if ti <= t_s => {
+                    let ev = self.pending.pop().expect("peeked");
+                    let source_burns = ev.source == NO_SOURCE
+                        || self.state[ev.source as usize] == CellState::Burning;
+                    if source_burns && self.state[ev.target as usize] == CellState::Unburnt {
+                        self.ignite(ev.target, ev.time_s);
+                    }
+                }
+                _ => break,
+            }
+        }
+        self.time_s = t_s;
+    }
+
+    /// Puts out every burning cell whose centre lies within `radius_m` of `centre_m`; returns
+    /// how many. Only the cells under the disc's bounding box are visited.
+    pub fn suppress_disc(&mut self, centre_m: [f64; 2], radius_m: f64) -> usize {
+        if radius_m.is_nan() || radius_m < 0.0 || !centre_m.iter().all(|v| v.is_finite()) {
+            return 0;
+        }
+        let cell = self.cell_m;
+        // Cell ix's centre is (ix + 0.5)·cell: ix ranges where the centre can be within reach.
+        let range = |c: f64, n: usize| -> Option<(usize, usize)> {
+            let lo = ((c - radius_m) / cell - 0.5).ceil().max(0.0);
+            let hi = ((c + radius_m) / cell - 0.5).floor().min(n as f64 - 1.0);
+            (lo <= hi).then_some((lo as usize, hi as usize))
+        };
+        let (Some((x0, x1)), Some((y0, y1))) =
+            (range(centre_m[0], self.cols), range(centre_m[1], self.rows))
+        else {
+            return 0;
+        };
+        let r2 = radius_m * radius_m;
+        let mut count = 0;
+        for iy in y0..=y1 {
+            let dy = (iy as f64 + 0.5) * cell - centre_m[1];
+            for ix in x0..=x1 {
+                let dx = (ix as f64 + 0.5) * cell - centre_m[0];
+                let idx = (iy * self.cols + ix) as u32;
+                if dx * dx + dy * dy <= r2 && self.state[idx as usize] == CellState::Burning {
+                    self.state[idx as usize] = CellState::Suppressed;
+                    self.remove_burning(idx);
+                    count += 1;
+                }
+            }
+        }
+        self.suppressed += count;
+        count
+    }
+
+    /// The cells burning now. Order is deterministic (ignition order, perturbed by
+    /// swap-removals) but carries no meaning.
+    pub fn burning(&self) -> &[CellIndex] {
+        &self.burning
+    }
+
+    pub fn burning_count(&self) -> usize {
+        self.burning.len()
+    }
+
+    /// Cells that ever caught fire (burning, burnt or suppressed).
+    pub fn affected_count(&self) -> usize {
+        self.affected
+    }
+
+    pub fn burnt_count(&self) -> usize {
+        self.burnt
+    }
+
+    pub fn suppressed_count(&self) -> usize {
+        self.suppressed
+    }
+
+    /// State of cell `(ix, iy)`; off the grid counts as unburnt.
+    pub fn state(&self, ix: u32, iy: u32) -> CellState {
+        if (ix as usize) < self.cols && (iy as usize) < self.rows {
+            self.state[iy as usize * self.cols + ix as usize]
+        } else {
+            CellState::Unburnt
+        }
+    }
+
+    /// When cell `(ix, iy)` caught fire, s; `None` if it never did (or is off the grid).
+    pub fn ignition_time_s(&self, ix: u32, iy: u32) -> Option<f64> {
+        if (ix as usize) < self.cols && (iy as usize) < self.rows {
+            let t = self.ignition_s[iy as usize * self.cols + ix as usize];
+            (!t.is_nan()).then_some(t as f64)
+        } else {
+            None
+        }
+    }
+
+    pub fn cols(&self) -> usize {
+        self.cols
+    }
+
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Side of one square cell, m.
+    pub fn cell_m(&self) -> f64 {
+        self.cell_m
+    }
+
+    pub fn rates(&self) -> &SpreadRates {
+        &self.rates
+    }
+
+    pub fn residence_s(&self) -> f64 {
+        self.residence_s
+    }
+
+    /// No cell burns now. (A scheduled future ignition point may still light one.)
+    pub fn is_out(&self) -> bool {
+        self.burning.is_empty()
+    }
+
+    /// The time the grid has been advanced to, s.
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    /// Ignition events waiting in the queue (a measure of the stepping work).
+    pub fn pending_count(&self) -> usize {
+        self.pending.len()
+    }
+
+    fn cell_at(&self, x_m: f64, y_m: f64) -> Option<u32> {
+        let (fx, fy) = (x_m / self.cell_m, y_m / self.cell_m);
+        if !(fx >= 0.0 && fy >= 0.0 && fx < self.cols as f64 && fy < self.rows as f64) {
+            return None;
+        }
+        Some((fy as usize * self.cols + fx as usize) as u32)
+    }
+
+    /// Sets `idx` burning at `t_s` and schedules its neighbours' ignitions: only those due
+    /// before it burns out and aimed at fuel still unburnt now, which keeps the queue
+    /// proportional to the burning cells.
+    fn ignite(&mut self, idx: u32, t_s: f64) {
+        let i = idx as usize;
+        self.state[i] = CellState::Burning;
+        self.ignition_s[i] = t_s as f32;
+        self.burning_pos[i] = self.burning.len() as u32;
+        let (ix, iy) = ((i % self.cols) as i32, (i / self.cols) as i32);
+        self.burning.push(CellIndex {
+            ix: ix as u32,
+            iy: iy as u32,
+        });
+        self.affected += 1;
+        let burnout_s = t_s + self.residence_s;
+        self.burnouts.push_back((burnout_s, idx));
+        for nb in &self.neighbours {
+            let (nx, ny) = (ix + nb.dx, iy + nb.dy);
+            if nx < 0 || ny < 0 || nx as usize >= self.cols || ny as usize >= self.rows {
+                continue;
+            }
+            let target = ny as usize * self.cols + nx as usize;
+            let time_s = t_s + nb.delay_s;
+            if time_s < burnout_s && self.state[target] == CellState::Unburnt {
+                self.pending.push(Ignition {
+                    time_s,
+                    target: target as u32,
+                    source: idx,
+                });
+            }
+        }
+    }
+
+    fn remove_burning(&mut self, idx: u32) {
+        let pos = self.burning_pos[idx as usize];
+        debug_assert_ne!(pos, NOT_BURNING);
+        self.burning.swap_remove(pos as usize);
+        if let Some(moved) = self.burning.get(pos as usize) {
+            let m = moved.iy as usize * self.cols + moved.ix as usize;
+            self.burning_pos[m] = pos;
+        }
+        self.burning_pos[idx as usize] = NOT_BURNING;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// R = 1 m/s, 3 m/s wind (LB ≈ 1.91), 1 m cells, radius-3 neighbourhood, no burnout.
+    fn grid_with_fire(theta_deg: f64, cols: usize, rows: usize, ign: [f64; 2]) -> FireGrid {
+        let rates = SpreadRates::new(1.0, 3.0, theta_deg.to_radians());
+        let mut g = FireGrid::new(cols, rows, 1.0, rates, 1.0e6, 3);
+        g.ignite_at(ign[0], ign[1], 0.0);
+        g
+    }
+
+    /// Along-θ and across-θ extents of the affected cells' centres relative to `origin`:
+    /// (max along, min along, max |across|).
+    fn extents(g: &FireGrid, origin: [f64; 2]) -> (f64, f64, f64) {
+        let (s, c) = g.rates().theta_rad.sin_cos();
+        let (mut hi, mut lo, mut side) = (f64::MIN, f64::MAX, 0.0f64);
+        for iy in 0..g.rows() as u32 {
+            for ix in 0..g.cols() as u32 {
+                if g.state(ix, iy) != CellState::Unburnt {
+                    let p = CellIndex { ix, iy }.centre_m(g.cell_m());
+                    let (dx, dy) = (p[0] - origin[0], p[1] - origin[1]);
+                    let along = dx * s + dy * c;
+                    hi = hi.max(along);
+                    lo = lo.min(along);
+                    side = side.max((dx * c - dy * s).abs());
+                }
+            }
+        }
+        (hi, lo, side)
+    }
+
+    /// Area of the convex hull of the neighbour velocities `offset/delay`, m²/s²: the exact
+    /// shape (times T²) a point ignition grows on the discrete neighbourhood.
+    fn hull_area(g: &FireGrid) -> f64 {
+        let mut pts: Vec<[f64; 2]> = g
+            .neighbours
+            .iter()
+            .map(|nb| {
+                [
+                    nb.dx as f64 * g.cell_m / nb.delay_s,
+                    nb.dy as f64 * g.cell_m / nb.delay_s,
+                ]
+            })
+            .collect();
+        // Andrew's monotone chain.
+        pts.sort_by(|p, q| p[0].total_cmp(&q[0]).then(p[1].total_cmp(&q[1])));
+        let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+            (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+        };
+        let mut hull: Vec<[f64; 2]> = Vec::new();
+        for pass in 0..2 {
+            let start = hull.len();
+            let iter: Box<dyn Iterator<Item = &[f64; 2]>> = if pass == 0 {
+                Box::new(pts.iter())
+            } else {
+                Box::new(pts.iter().rev())
+            };
+            for &p in iter {
+                while hull.len() >= start + 2
+                    && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
+                {
+                    hull.pop();
+                }
+                hull.push(p);
+            }
+            hull.pop();
+        }
+        let n = hull.len();
+        0.5 * (0..n)
+            .map(|i| {
+                let (p, q) = (hull[i], hull[(i + 1) % n]);
+                p[0] * q[1] - q[0] * p[1]
+            })
+            .sum::<f64>()
+    }
+
+    /// From one ignition the affected area after 100 s (1 m cells, R = 1 m/s, 3 m/s wind,
+    /// LB ≈ 1.91) matches the discrete model's own exact oracle, the hull of the neighbour
+    /// velocities × T², within 1 %, and the analytic Huygens ellipse π·a·T·b·T within 15 %
+    /// (radius 3; measured −14.5 % at θ = 0°, −11.2 % at 30°) or 3 % (radius 6; measured
+    /// −2.1 %, −1.0 %): the burnt shape is a polygon inscribed in the ellipse with one vertex
+    /// per neighbour direction, so the area deficit is the neighbourhood's, not a bug. The
+    /// shape reaches R·T downwind, R_b·T upwind and a·T across within 3 % of b·T plus one cell diagonal (cell
+    /// centres quantise the extent) — for
+    /// θ = 0° (grid-aligned) and θ = 30° (oblique).
+    #[test]
+    fn point_ignition_grows_the_analytic_ellipse() {
+        let t = 100.0;
+        for (radius, ellipse_tol) in [(3u32, 0.15), (6, 0.03)] {
+            for theta_deg in [0.0, 30.0] {
+                let ign = [200.5, 150.5];
+                let rates = SpreadRates::new(1.0, 3.0, f64::to_radians(theta_deg));
+                let mut g = FireGrid::new(400, 300, 1.0, rates, 1.0e6, radius);
+                g.ignite_at(ign[0], ign[1], 0.0);
+                g.advance_to(t);
+                let r = *g.rates();
+                let analytic = std::f64::consts::PI * r.a() * t * r.b() * t;
+                let hull = hull_area(&g) * t * t;
+                let area = g.affected_count() as f64;
+                let (rel_e, rel_h) = (area / analytic - 1.0, area / hull - 1.0);
+                println!(
+                    "radius {radius}, θ {theta_deg}°: area {area} m², ellipse {analytic:.0} \
+                     ({rel_e:+.4}), hull {hull:.0} ({rel_h:+.4})"
+                );
+                assert!(rel_h.abs() < 0.01, "area off the hull by {rel_h}");
+                assert!(rel_e.abs() < ellipse_tol, "area off the ellipse by {rel_e}");
+                let (hi, lo, side) = extents(&g, ign);
+                let tol = 0.03 * r.b() * t + g.cell_m() * std::f64::consts::SQRT_2;
+                println!(
+                    "  head {hi:.1}/{:.1}, back {lo:.1}/{:.1}, flank {side:.1}/{:.1}",
+                    r.head_mps * t,
+                    -r.back_mps * t,
+                    r.a() * t
+                );
+                assert!((hi - r.head_mps * t).abs() < tol);
+                assert!((lo + r.back_mps * t).abs() < tol);
+                assert!((side - r.a() * t).abs() < tol);
+                assert_eq!(g.burning_count(), g.affected_count());
+            }
+        }
+    }
+
+    /// Cells burn out exactly residence_s after igniting: at T every cell that ignited
+    /// before T − residence is burnt, every later one still burns, and the counts add up.
+    #[test]
+    fn cells_burn_out_after_residence() {
+        let rates = SpreadRates::new(1.0, 3.0, 0.0);
+        let mut g = FireGrid::new(200, 200, 1.0, rates, 8.0, 3);
+        g.ignite_at(100.5, 60.5, 0.0);
+        g.advance_to(40.0);
+        assert!(g.burnt_count() > 0);
+        assert_eq!(g.burnt_count() + g.burning_count(), g.affected_count());
+        for iy in 0..200 {
+            for ix in 0..200 {
+                match g.state(ix, iy) {
+                    CellState::Burnt => assert!(g.ignition_time_s(ix, iy).unwrap() <= 32.0),
+                    CellState::Burning => assert!(g.ignition_time_s(ix, iy).unwrap() > 31.999),
+                    CellState::Unburnt => assert!(g.ignition_time_s(ix, iy).is_none()),
+                    CellState::Suppressed => unreachable!(),
+                }
+            }
+        }
+        for c in g.burning() {
+            assert_eq!(g.state(c.ix, c.iy), CellState::Burning);
+        }
+    }
+
+    /// A fire whose cells all burn out stops by itself once nothing burns (and nothing is
+    /// pending): a tiny residence that is shorter than every neighbour delay.
+    #[test]
+    fn fire_with_short_residence_dies() {
+        let rates = SpreadRates::new(1.0, 0.0, 0.0);
+        let mut g = FireGrid::new(50, 50, 1.0, rates, 0.5, 3);
+        g.ignite_at(25.0, 25.0, 0.0);
+        g.advance_to(10.0);
+        assert!(g.is_out());
+        assert_eq!(g.affected_count(), 1);
+        assert_eq!(g.burnt_count(), 1);
+        assert_eq!(g.pending_count(), 0);
+    }
+
+    /// Suppressed cells never reignite and never ignite others: suppress a disc in a fire,
+    /// keep burning, the disc's cells stay suppressed; suppress everything and the fire is
+    /// out for good.
+    #[test]
+    fn suppression_is_permanent() {
+        let ign = [100.5, 100.5];
+        let mut g = grid_with_fire(0.0, 200, 200, ign);
+        g.advance_to(20.0);
+        let before = g.burning_count();
+        let n = g.suppress_disc([100.5, 105.5], 4.0);
+        assert!(n > 0);
+        assert_eq!(g.suppressed_count(), n);
+        assert_eq!(g.burning_count(), before - n);
+        let disc: Vec<(u32, u32)> = (0..200u32)
+            .flat_map(|iy| (0..200u32).map(move |ix| (ix, iy)))
+            .filter(|&(ix, iy)| g.state(ix, iy) == CellState::Suppressed)
+            .collect();
+        assert_eq!(disc.len(), n);
+        g.advance_to(40.0);
+        for &(ix, iy) in &disc {
+            assert_eq!(g.state(ix, iy), CellState::Suppressed);
+        }
+        // Put out everything that is left: the fire is out and stays out.
+        let total = g.suppress_disc([100.5, 120.0], 1000.0);
+        assert_eq!(g.suppressed_count(), n + total);
+        assert!(g.is_out());
+        let affected = g.affected_count();
+        g.advance_to(200.0);
+        assert!(g.is_out());
+        assert_eq!(g.affected_count(), affected, "a suppressed fire spread");
+        assert_eq!(g.burnt_count(), 0);
+    }
+
+    /// Two identical runs with the same interleaving of steps and suppressions give identical
+    /// burning lists (order included) and ignition times: no hidden nondeterminism.
+    #[test]
+    fn runs_are_deterministic() {
+        let run = || {
+            let mut g = grid_with_fire(45.0, 150, 150, [75.0, 75.0]);
+            for k in 1..=30 {
+                g.advance_to(k as f64 * 2.0);
+                if k % 7 == 0 {
+                    g.suppress_disc([75.0 + k as f64, 80.0], 3.0);
+                }
+            }
+            let times: Vec<u32> = (0..150u32)
+                .flat_map(|iy| (0..150u32).map(move |ix| (ix, iy)))
+                .map(|(ix, iy)| g.ignition_time_s(ix, iy).map_or(0, |t| t.to_bits() as u32))
+                .collect();
+            (g.burning().to_vec(), times)
+        };
+        assert_eq!(run(), run());
+    }
+
+    /// Stepping cost scales with the fire, not the grid: on a 2000×2000 grid a small fire's
+    /// pending queue stays bounded by (burning cells × 28 neighbours), and a fine-grained
+    /// advance (1000 steps of 0.1 s) finishes with the same result as one big step.
+    #[test]
+    fn work_scales_with_the_fire() {
+        let mut fine = grid_with_fire(0.0, 2000, 2000, [1000.0, 1000.0]);
+        let mut coarse = fine.clone();
+        for k in 1..=1000 {
+            fine.advance_to(k as f64 * 0.1);
+            assert!(fine.pending_count() <= 28 * fine.burning_count().max(1));
+        }
+        coarse.advance_to(100.0);
+        assert_eq!(fine.affected_count(), coarse.affected_count());
+        assert_eq!(fine.burning(), coarse.burning());
+    }
+
+    /// Points off the grid and a radius-0 neighbourhood are handled, and a future ignition
+    /// happens at its time.
+    #[test]
+    fn edge_cases() {
+        let rates = SpreadRates::new(1.0, 0.0, 0.0);
+        let mut g = FireGrid::new(10, 10, 2.0, rates, 100.0, 0);
+        g.ignite_at(-1.0, 5.0, 0.0);
+        g.ignite_at(5.0, 25.0, 0.0);
+        assert!(g.is_out());
+        g.ignite_at(5.0, 5.0, 3.0);
+        assert!(g.is_out());
+        g.advance_to(2.9);
+        assert!(g.is_out());
+        g.advance_to(3.0);
+        assert_eq!(g.burning(), &[CellIndex { ix: 2, iy: 2 }]);
+        assert_eq!(g.ignition_time_s(2, 2), Some(3.0));
+        g.advance_to(100.0);
+        assert_eq!(
+            g.affected_count(),
+            100,
+            "radius 0 is raised to 1 and spreads"
+        );
+        assert_eq!(g.state(99, 0), CellState::Unburnt);
+    }
+}
