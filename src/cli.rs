@@ -8,10 +8,13 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
+use firefleet_agent::process::{AgentArgs, Fixture};
 use firefleet_common::presets;
 use firefleet_common::scenario::Scenario;
-use firefleet_supervisor::summary::Summary;
+use firefleet_supervisor::ipc_run::{self, IpcOptions};
+use firefleet_supervisor::summary::{Summary, TickLatency};
 use firefleet_supervisor::{inproc, rundir, signals};
+use firefleet_world::process::WorldArgs;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -36,6 +39,44 @@ pub enum Cmd {
     },
     /// Validate a scenario file without running it.
     Check { file: PathBuf },
+    /// (internal) The world process of an ipc run, started by `run`.
+    #[command(hide = true)]
+    World(WorldRole),
+    /// (internal) One agent process of an ipc run, started by `run`.
+    #[command(hide = true)]
+    Agent(AgentRole),
+}
+
+#[derive(Args, Debug)]
+pub struct WorldRole {
+    #[arg(long)]
+    run_id: String,
+    #[arg(long)]
+    scenario: PathBuf,
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long)]
+    tick_deadline_ms: u64,
+    #[arg(long)]
+    realtime_factor: Option<f64>,
+    #[arg(long, default_value_t = 60.0)]
+    startup_timeout_s: f64,
+}
+
+#[derive(Args, Debug)]
+pub struct AgentRole {
+    #[arg(long)]
+    run_id: String,
+    #[arg(long)]
+    id: usize,
+    #[arg(long, default_value_t = 0)]
+    incarnation: u32,
+    #[arg(long)]
+    scenario: PathBuf,
+    #[arg(long)]
+    parent_pid: u32,
+    #[arg(long, value_enum)]
+    fixture: Option<Fixture>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -71,6 +112,25 @@ pub struct RunArgs {
     pub quiet: bool,
     #[arg(long, value_enum, default_value_t = Transport::Ipc)]
     pub transport: Transport,
+    /// Pace the world at F sim-seconds per wall-second (default: as fast as lockstep allows).
+    #[arg(long, value_name = "F")]
+    pub realtime_factor: Option<f64>,
+    /// Per-tick deadline for the agents' commands (ipc). A late agent that is still running is
+    /// waited for longer (up to 20 deadlines), so a busy machine does not change a fault-free
+    /// run; a stopped or hung one misses the tick and is flown by the failsafe.
+    #[arg(long, value_name = "MS", default_value_t = 200)]
+    pub tick_deadline_ms: u64,
+    /// (testing) Make agent ID misbehave: ID=KIND, KIND one of nan, wrong-tick, silent,
+    /// crash-at-start, hang-after-init, ignore-term, flood. Repeatable.
+    #[arg(long, value_name = "ID=KIND", hide = true, value_parser = parse_fixture)]
+    pub agent_fixture: Vec<(usize, Fixture)>,
+}
+
+fn parse_fixture(s: &str) -> Result<(usize, Fixture), String> {
+    let (id, kind) = s.split_once('=').ok_or("expected ID=KIND")?;
+    let id = id.parse().map_err(|e| format!("agent id: {e}"))?;
+    let kind = <Fixture as ValueEnum>::from_str(kind, true)?;
+    Ok((id, kind))
 }
 
 pub fn main() -> ExitCode {
@@ -108,6 +168,34 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             println!("# firefleet scenario: preset {name}");
             println!("# Run it with: firefleet run --scenario FILE");
             print!("{}", sc.to_toml());
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::World(w) => {
+            let args = WorldArgs {
+                run_id: w.run_id,
+                scenario: w.scenario,
+                out_dir: w.out,
+                tick_deadline_ms: w.tick_deadline_ms,
+                realtime_factor: w.realtime_factor,
+                startup_timeout_s: w.startup_timeout_s,
+            };
+            let outcome = firefleet_world::process::run(&args)?;
+            Ok(if outcome.completed {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(3)
+            })
+        }
+        Cmd::Agent(a) => {
+            let args = AgentArgs {
+                run_id: a.run_id,
+                id: a.id,
+                incarnation: a.incarnation,
+                scenario: a.scenario,
+                parent_pid: a.parent_pid,
+                fixture: a.fixture,
+            };
+            firefleet_agent::process::run(&args)?;
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Check { file } => {
@@ -177,14 +265,50 @@ fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         transport,
         dir.display()
     );
-    let stop = signals::install_stop_flag();
     let t0 = Instant::now();
     let summary = match args.transport {
         Transport::Inproc => {
+            let stop = signals::install_stop_flag();
             let outcome = inproc::run(&sc, &dir, |_, _| {}, || stop.load(Ordering::Relaxed))?;
             Summary::new(&sc, transport, &outcome, t0.elapsed().as_secs_f64())
         }
-        Transport::Ipc => bail!("the ipc transport is not built yet; use --transport inproc"),
+        Transport::Ipc => {
+            if let Some(f) = args.realtime_factor
+                && !(f.is_finite() && f > 0.0)
+            {
+                bail!("--realtime-factor: must be a positive number, found {f}");
+            }
+            let opts = IpcOptions {
+                exe: std::env::current_exe().context("locating the firefleet executable")?,
+                tick_deadline_ms: args.tick_deadline_ms,
+                realtime_factor: args.realtime_factor,
+                fixtures: args.agent_fixture.clone(),
+            };
+            let r = ipc_run::run(&sc, &dir, &opts)?;
+            let outcome = r.outcome.clone().unwrap_or_default();
+            let mut s = Summary::new(&sc, transport, &outcome, t0.elapsed().as_secs_f64());
+            s.processes = r.processes.clone();
+            s.latency_us = outcome.latency_us.map(|l| TickLatency {
+                tick_p50: l.tick.p50,
+                tick_p99: l.tick.p99,
+                tick_max: l.tick.max,
+            });
+            if let Some(l) = outcome.latency_us {
+                std::fs::write(dir.join("latency.txt"), l.table())
+                    .context("writing latency.txt")?;
+            }
+            if r.outcome.is_none() {
+                s.completed = false;
+                s.end_reason = r.end_reason.clone();
+            }
+            if !r.shm_left.is_empty() {
+                eprintln!(
+                    "firefleet: warning: shared memory left behind: {:?}",
+                    r.shm_left
+                );
+            }
+            s
+        }
     };
     summary.write(&dir).context("writing summary.json")?;
     report(&summary, &dir);

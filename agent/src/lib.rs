@@ -5,5 +5,6 @@
 
 pub mod command;
 pub mod control;
+pub mod process;
 
 pub use command::command;

@@ -12,6 +12,9 @@ pub struct AgentToWorld {
     pub agent_id: u32,
     /// How often this agent id was (re)started; lets the world tell a restarted agent apart.
     pub incarnation: u32,
+    /// The agent's process id: the world looks at its scheduler state when it is late.
+    pub pid: u32,
+    pub _pad: u32,
     /// The tick this command answers.
     pub tick: u64,
     pub control: Control,
@@ -19,7 +22,7 @@ pub struct AgentToWorld {
     pub received_ns: u64,
     pub sent_ns: u64,
 }
-const _: () = assert!(size_of::<AgentToWorld>() == 48);
+const _: () = assert!(size_of::<AgentToWorld>() == 56);
 
 /// What the supervisor tells the world (rare, never per tick).
 #[repr(C)]

@@ -7,6 +7,7 @@
 //! the multi-process run produce bit-identical trajectories.
 
 pub mod agent_to_world;
+pub mod ipc;
 pub mod limits;
 pub mod presets;
 pub mod rng;

@@ -2,6 +2,8 @@
 //! world and agent processes.
 
 pub mod inproc;
+pub mod ipc_run;
 pub mod rundir;
 pub mod signals;
+pub mod spawn;
 pub mod summary;

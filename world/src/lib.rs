@@ -6,6 +6,8 @@
 pub mod fire;
 pub mod fit;
 pub mod geometry;
+pub mod latency;
+pub mod process;
 pub mod record;
 pub mod sim;
 pub mod vehicle;

@@ -30,6 +30,12 @@ pub struct WorldOutcome {
     pub rejected_commands: u64,
     /// True when the run reached its end (duration or fire out) rather than being stopped.
     pub completed: bool,
+    /// Commands that came too late for their tick (after the world moved on).
+    #[serde(default)]
+    pub late_commands: u64,
+    /// Per-link latencies (ipc runs only).
+    #[serde(default)]
+    pub latency_us: Option<crate::latency::LinkLatencies>,
 }
 
 impl WorldOutcome {
@@ -53,6 +59,8 @@ impl WorldOutcome {
             deadline_misses,
             rejected_commands,
             completed: w.is_done(),
+            late_commands: 0,
+            latency_us: None,
         }
     }
 

@@ -1,0 +1,107 @@
+//! Latency histograms of the control loop, per link, in microseconds (HdrHistogram).
+
+use hdrhistogram::Histogram;
+use serde::{Deserialize, Serialize};
+
+/// Percentiles of one link.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Percentiles {
+    pub count: u64,
+    pub p50: f64,
+    pub p90: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub max: f64,
+}
+
+/// One histogram per link of the loop.
+pub struct LinkHistograms {
+    /// World publish → last command of that tick received (the whole lockstep tick).
+    pub tick: Histogram<u64>,
+    /// World publish → agent took the broadcast.
+    pub world_to_agent: Histogram<u64>,
+    /// Agent took the broadcast → agent sent its command (its control computation).
+    pub agent_compute: Histogram<u64>,
+    /// Agent sent → world received.
+    pub agent_to_world: Histogram<u64>,
+}
+
+impl Default for LinkHistograms {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+fn hist() -> Histogram<u64> {
+    // 1 µs .. 100 s at 3 significant digits.
+    Histogram::new_with_bounds(1, 100_000_000, 3).expect("static bounds are valid")
+}
+
+impl LinkHistograms {
+    pub fn new() -> Self {
+        Self {
+            tick: hist(),
+            world_to_agent: hist(),
+            agent_compute: hist(),
+            agent_to_world: hist(),
+        }
+    }
+
+    /// Records `ns` nanoseconds into `h` (clamped into the histogram's range).
+    pub fn record_ns(h: &mut Histogram<u64>, ns: u64) {
+        let us = (ns / 1000).clamp(1, 100_000_000);
+        let _ = h.record(us);
+    }
+
+    pub fn summary(&self) -> LinkLatencies {
+        LinkLatencies {
+            tick: percentiles(&self.tick),
+            world_to_agent: percentiles(&self.world_to_agent),
+            agent_compute: percentiles(&self.agent_compute),
+            agent_to_world: percentiles(&self.agent_to_world),
+        }
+    }
+}
+
+pub fn percentiles(h: &Histogram<u64>) -> Percentiles {
+    if h.is_empty() {
+        return Percentiles::default();
+    }
+    Percentiles {
+        count: h.len(),
+        p50: h.value_at_quantile(0.50) as f64,
+        p90: h.value_at_quantile(0.90) as f64,
+        p99: h.value_at_quantile(0.99) as f64,
+        p999: h.value_at_quantile(0.999) as f64,
+        max: h.max() as f64,
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LinkLatencies {
+    pub tick: Percentiles,
+    pub world_to_agent: Percentiles,
+    pub agent_compute: Percentiles,
+    pub agent_to_world: Percentiles,
+}
+
+impl LinkLatencies {
+    /// The per-link percentile table written beside `summary.json`.
+    pub fn table(&self) -> String {
+        let mut s = String::from(
+            "link             count       p50_us     p90_us     p99_us   p99.9_us     max_us\n",
+        );
+        for (name, p) in [
+            ("tick", &self.tick),
+            ("world_to_agent", &self.world_to_agent),
+            ("agent_compute", &self.agent_compute),
+            ("agent_to_world", &self.agent_to_world),
+        ] {
+            s += &format!(
+                "{name:<14} {:>8} {:>10.0} {:>10.0} {:>10.0} {:>10.0} {:>10.0}\n",
+                p.count, p.p50, p.p90, p.p99, p.p999, p.max
+            );
+        }
+        s
+    }
+}
