@@ -497,7 +497,7 @@ fn handle_world_line(line: &str) {
     }
 }
 
-fn agent_down(sup: &mut Supervisor, link: &WorldLink, id: usize, kind: ExitKind) {
+fn agent_down(_sup: &mut Supervisor, link: &WorldLink, id: usize, kind: ExitKind) {
     // Remove its stale iceoryx2 resources at once (so a restart can reconnect) and tell the
     // world to stop waiting for it.
     let dead = ffipc::remove_dead_nodes(&link.cfg);

@@ -247,15 +247,16 @@ pub fn run(args: &WorldArgs) -> Result<WorldOutcome, WorldProcessError> {
             status(format_args!("t {k} {:.3}", world.sim_time_s()));
             next_status_s = world.sim_time_s().floor() + 1.0;
         }
-        fill_header(&mut header, &world, false);
-        let published_ns = publish(&bc_pub, &mut header, world.burning())?;
-        ipc!("notify", bc_notifier.notify());
         for s in &mut slots {
             s.cmd = None;
             s.answered = false;
         }
-        // Collect until every waited-for agent answered, or the deadline (see module doc).
+        // The tick's latency runs from here (before the loan) to the last command in.
         let t_pub = Instant::now();
+        fill_header(&mut header, &world, false);
+        let published_ns = publish(&bc_pub, &mut header, world.burning())?;
+        ipc!("notify", bc_notifier.notify());
+        // Collect until every waited-for agent answered, or the deadline (see module doc).
         let mut wait_until = t_pub + deadline;
         let cap = t_pub + deadline * SLOW_AGENT_CAP_FACTOR;
         loop {

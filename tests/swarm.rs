@@ -1,0 +1,251 @@
+//! The swarm as real processes over iceoryx2.
+
+use std::time::{Duration, Instant};
+
+use crate::util::{
+    Guarded, TempDir, alive, children_of, ff, run_id_from_cmdline, run_with_watchdog,
+    shm_files_of_run, summary, text,
+};
+
+const T: Duration = Duration::from_secs(120);
+
+fn out_arg(dir: &TempDir, name: &str) -> String {
+    dir.join(name).to_str().unwrap().to_string()
+}
+
+#[test]
+fn an_ipc_run_is_one_process_per_agent_plus_the_world() {
+    let dir = TempDir::new("procs");
+    let mut cmd = ff();
+    // Paced so there is time to look at the process tree.
+    cmd.args([
+        "run",
+        "--agents",
+        "6",
+        "--duration",
+        "4",
+        "--realtime-factor",
+        "4",
+        "--quiet",
+        "--out",
+        &out_arg(&dir, "r"),
+    ]);
+    let run = Guarded::spawn(cmd);
+    let sup = run.pid();
+    let t0 = Instant::now();
+    let mut seen = std::collections::BTreeMap::new();
+    while t0.elapsed() < Duration::from_secs(30) && alive(sup) {
+        for (pid, cmdline) in children_of(sup) {
+            seen.insert(pid, cmdline);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let out = run.wait(T);
+    assert!(out.status.success(), "{}", text(&out));
+    let worlds = seen.values().filter(|c| c.contains(" world ")).count();
+    let agents = seen.values().filter(|c| c.contains(" agent ")).count();
+    assert_eq!((worlds, agents), (1, 6), "{seen:#?}");
+    let s = summary(&dir.join("r"));
+    assert_eq!(s["transport"], "ipc");
+    assert_eq!(s["processes"]["spawned"], 7);
+    assert_eq!(s["processes"]["exited_clean"], 7);
+    for pid in seen.keys() {
+        assert!(!alive(*pid), "child {pid} outlived the run");
+    }
+}
+
+#[test]
+fn ipc_and_inproc_give_bit_identical_trajectories() {
+    let dir = TempDir::new("same");
+    let a = run_with_watchdog(
+        &[
+            "run",
+            "--agents",
+            "10",
+            "--seed",
+            "3",
+            "--duration",
+            "30",
+            "--quiet",
+            "--out",
+            &out_arg(&dir, "ipc"),
+        ],
+        T,
+    );
+    assert!(a.status.success(), "{}", text(&a));
+    let b = run_with_watchdog(
+        &[
+            "run",
+            "--agents",
+            "10",
+            "--seed",
+            "3",
+            "--duration",
+            "30",
+            "--quiet",
+            "--transport",
+            "inproc",
+            "--out",
+            &out_arg(&dir, "inproc"),
+        ],
+        T,
+    );
+    assert!(b.status.success(), "{}", text(&b));
+    let (sa, sb) = (summary(&dir.join("ipc")), summary(&dir.join("inproc")));
+    assert_eq!(
+        sa["deadline_misses"], 0,
+        "a fault-free run missed no deadline"
+    );
+    assert_eq!(
+        sa["trajectory_sha256"], sb["trajectory_sha256"],
+        "reproduce with --seed 3"
+    );
+    assert_eq!(sa["ticks"], sb["ticks"]);
+}
+
+#[test]
+fn two_concurrent_runs_with_one_seed_are_isolated_and_identical() {
+    let dir = TempDir::new("conc");
+    let mk = |name: &str| {
+        let mut c = ff();
+        c.args([
+            "run",
+            "--agents",
+            "8",
+            "--seed",
+            "5",
+            "--duration",
+            "20",
+            "--quiet",
+            "--out",
+            &out_arg(&dir, name),
+        ]);
+        Guarded::spawn(c)
+    };
+    let (a, b) = (mk("a"), mk("b"));
+    let (oa, ob) = (a.wait(T), b.wait(T));
+    assert!(oa.status.success(), "{}", text(&oa));
+    assert!(ob.status.success(), "{}", text(&ob));
+    assert_eq!(
+        summary(&dir.join("a"))["trajectory_sha256"],
+        summary(&dir.join("b"))["trajectory_sha256"]
+    );
+}
+
+#[test]
+fn a_sigkilled_supervisor_takes_every_process_with_it_and_the_next_run_starts_clean() {
+    let dir = TempDir::new("kill");
+    let mut cmd = ff();
+    cmd.args([
+        "run",
+        "--agents",
+        "6",
+        "--realtime-factor",
+        "2",
+        "--quiet",
+        "--out",
+        &out_arg(&dir, "a"),
+    ]);
+    let run = Guarded::spawn(cmd);
+    let sup = run.pid();
+    let t0 = Instant::now();
+    let mut kids = Vec::new();
+    while t0.elapsed() < Duration::from_secs(30) {
+        kids = children_of(sup);
+        if kids.len() >= 7 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(kids.len() >= 7, "only {} children", kids.len());
+    let run_id = kids
+        .iter()
+        .find_map(|(_, c)| {
+            c.contains(" world ")
+                .then(|| run_id_from_cmdline(c))
+                .flatten()
+        })
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    // SAFETY: kill by the pid of our own child.
+    unsafe { libc::kill(sup, libc::SIGKILL) };
+    drop(run); // reaps the supervisor
+    let t0 = Instant::now();
+    while kids.iter().any(|(p, _)| alive(*p)) && t0.elapsed() < Duration::from_secs(3) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let left: Vec<_> = kids.iter().filter(|(p, _)| alive(*p)).collect();
+    for (p, _) in &left {
+        // SAFETY: kill by pid, our own grandchildren.
+        unsafe { libc::kill(*p, libc::SIGKILL) };
+    }
+    assert!(left.is_empty(), "outlived the supervisor by 3 s: {left:?}");
+    // The next run sweeps the dead run's shared memory.
+    let out = run_with_watchdog(
+        &[
+            "run",
+            "--agents",
+            "4",
+            "--duration",
+            "5",
+            "--quiet",
+            "--out",
+            &out_arg(&dir, "b"),
+        ],
+        T,
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(
+        shm_files_of_run(&run_id),
+        Vec::<String>::new(),
+        "the killed run's shared memory was swept"
+    );
+    assert!(
+        !std::path::Path::new("/tmp/firefleet")
+            .join(&run_id)
+            .exists()
+    );
+}
+
+#[test]
+fn misbehaving_agents_cannot_stall_or_corrupt_the_world() {
+    let dir = TempDir::new("bad");
+    let out = run_with_watchdog(
+        &[
+            "run",
+            "--agents",
+            "6",
+            "--duration",
+            "5",
+            "--quiet",
+            "--agent-fixture",
+            "0=nan",
+            "--agent-fixture",
+            "1=wrong-tick",
+            "--agent-fixture",
+            "2=silent",
+            "--agent-fixture",
+            "3=flood",
+            "--out",
+            &out_arg(&dir, "r"),
+        ],
+        T,
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let s = summary(&dir.join("r"));
+    let ticks = s["ticks"].as_u64().unwrap();
+    assert_eq!(ticks, 50, "the run went to its end");
+    let rejected = s["rejected_commands"].as_u64().unwrap();
+    // NaN every tick, a future tick every tick, 49 duplicates per tick from the flooder
+    // (some dropped by the bounded queue): far more than 2 per tick.
+    assert!(rejected >= 2 * ticks, "rejected {rejected}");
+    // The silent agent costs one deadline, then is no longer waited for.
+    let misses = s["deadline_misses"].as_u64().unwrap();
+    assert!((1..=3).contains(&misses), "deadline misses {misses}");
+    // Nothing non-finite reached the dynamics.
+    let traj = std::fs::read_to_string(dir.join("r").join("trajectories.csv")).unwrap();
+    assert!(
+        !traj.to_lowercase().contains("nan") && !traj.contains("inf"),
+        "non-finite state integrated"
+    );
+}
