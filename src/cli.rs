@@ -11,6 +11,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use firefleet_agent::process::{AgentArgs, Fixture};
 use firefleet_common::presets;
 use firefleet_common::scenario::Scenario;
+use firefleet_supervisor::faults::FaultPlan;
 use firefleet_supervisor::ipc_run::{self, IpcOptions};
 use firefleet_supervisor::summary::{Summary, TickLatency};
 use firefleet_supervisor::{inproc, rundir, signals};
@@ -61,6 +62,8 @@ pub struct WorldRole {
     realtime_factor: Option<f64>,
     #[arg(long, default_value_t = 60.0)]
     startup_timeout_s: f64,
+    #[arg(long, value_delimiter = ',')]
+    pause_at_s: Vec<f64>,
 }
 
 #[derive(Args, Debug)]
@@ -120,6 +123,10 @@ pub struct RunArgs {
     /// run; a stopped or hung one misses the tick and is flown by the failsafe.
     #[arg(long, value_name = "MS", default_value_t = 200)]
     pub tick_deadline_ms: u64,
+    /// Fault plan (TOML): kill, term or hang agents or the world at sim times, with a
+    /// restart policy. See `supervisor/src/faults.rs` or the README for the format.
+    #[arg(long, value_name = "PLAN")]
+    pub faults: Option<PathBuf>,
     /// (testing) Make agent ID misbehave: ID=KIND, KIND one of nan, wrong-tick, silent,
     /// crash-at-start, hang-after-init, ignore-term, flood. Repeatable.
     #[arg(long, value_name = "ID=KIND", hide = true, value_parser = parse_fixture)]
@@ -178,6 +185,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 tick_deadline_ms: w.tick_deadline_ms,
                 realtime_factor: w.realtime_factor,
                 startup_timeout_s: w.startup_timeout_s,
+                pause_at_s: w.pause_at_s,
             };
             let outcome = firefleet_world::process::run(&args)?;
             Ok(if outcome.completed {
@@ -245,6 +253,20 @@ pub fn resolve_scenario(args: &RunArgs) -> anyhow::Result<Scenario> {
 
 fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let sc = resolve_scenario(args)?;
+    let faults = match &args.faults {
+        Some(p) => {
+            if args.transport == Transport::Inproc {
+                bail!(
+                    "--faults needs the ipc transport (there are no processes to kill in-process)"
+                );
+            }
+            let plan = FaultPlan::from_file(p)?;
+            plan.schedule(sc.agents, sc.seed)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+            Some(plan)
+        }
+        None => None,
+    };
     let label = format!(
         "{}-s{}",
         sc.preset.as_deref().unwrap_or("scenario"),
@@ -283,6 +305,7 @@ fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
                 tick_deadline_ms: args.tick_deadline_ms,
                 realtime_factor: args.realtime_factor,
                 fixtures: args.agent_fixture.clone(),
+                faults: faults.clone().unwrap_or_default(),
             };
             let r = ipc_run::run(&sc, &dir, &opts)?;
             let outcome = r.outcome.clone().unwrap_or_default();
@@ -297,9 +320,16 @@ fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
                 std::fs::write(dir.join("latency.txt"), l.table())
                     .context("writing latency.txt")?;
             }
-            if r.outcome.is_none() {
+            s.faults = r.faults.clone();
+            if r.end_reason != "completed" || r.outcome.is_none() {
                 s.completed = false;
                 s.end_reason = r.end_reason.clone();
+            }
+            if r.end_reason == "world-died" {
+                eprintln!(
+                    "firefleet: error: the world process died at sim time {:.1} s; summary.json holds what was measured up to tick {}",
+                    s.sim_time_s, s.ticks
+                );
             }
             if !r.shm_left.is_empty() {
                 eprintln!(

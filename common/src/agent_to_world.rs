@@ -42,6 +42,8 @@ pub const SUP_AGENT_DOWN: u32 = 1;
 pub const SUP_AGENT_UP: u32 = 2;
 /// Stop the run now (Ctrl-C or a fatal supervisor condition); write what was measured.
 pub const SUP_STOP: u32 = 3;
+/// The world paused at a fault time (`at` status line); the supervisor acted: go on.
+pub const SUP_RESUME: u32 = 4;
 
 /// What the world reports to the supervisor: its progress, and per agent how it answers.
 /// Published each tick (latest value only); the supervisor reads it when it wakes.

@@ -20,11 +20,12 @@ use anyhow::{Context, bail};
 use iceoryx2::prelude::*;
 
 use firefleet_agent::process::Fixture;
-use firefleet_common::agent_to_world::{SUP_AGENT_DOWN, SUP_STOP, SupervisorToWorld};
+use firefleet_common::agent_to_world::{SUP_AGENT_DOWN, SUP_RESUME, SUP_STOP, SupervisorToWorld};
 use firefleet_common::ipc::{self as ffipc, RunLock};
 use firefleet_common::{MAX_AGENTS, Scenario};
 use firefleet_world::record::{WORLD_JSON, WorldOutcome};
 
+use crate::faults::{Action, Fault, FaultPlan, RestartPolicy, Target, pause_times};
 use crate::spawn::{ExitKind, signal, spawn_child};
 use crate::summary::Processes;
 
@@ -37,6 +38,10 @@ pub struct IpcOptions {
     pub realtime_factor: Option<f64>,
     /// Test fixtures: agent id → misbehaviour.
     pub fixtures: Vec<(usize, Fixture)>,
+    /// Faults to inject and the restart policy.
+    pub faults: FaultPlan,
+    /// (bench) The world broadcasts this many synthetic burning cells instead of its fire.
+    pub synthetic_cells: Option<usize>,
 }
 
 /// What the supervisor measured.
@@ -47,6 +52,32 @@ pub struct IpcResult {
     pub end_reason: String,
     pub run_id: String,
     pub shm_left: Vec<String>,
+    pub faults: Vec<FaultRecord>,
+}
+
+/// One injected fault and what the supervisor saw of it (`summary.json` `faults`).
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct FaultRecord {
+    pub action: &'static str,
+    pub target: String,
+    pub pid: Option<i32>,
+    pub at_s: f64,
+    /// Sim time the fault actually landed (the world paused before this tick's broadcast).
+    pub injected_sim_s: f64,
+    pub detected: bool,
+    /// Injection → the supervisor knew (reaped for kill/term, a missed deadline for hang).
+    pub detect_ms: Option<f64>,
+    /// How it was detected: "reaped" or "missed-deadline".
+    pub detected_by: Option<&'static str>,
+    pub restarted: bool,
+    /// Restart (hang: SIGCONT) → the agent's first accepted command.
+    pub rejoin_ms: Option<f64>,
+    #[serde(skip)]
+    injected_at: Option<Instant>,
+    #[serde(skip)]
+    restart_at: Option<Instant>,
+    #[serde(skip)]
+    agent: Option<usize>,
 }
 
 /// How long the world may take to create its services, and the agents to say hello.
@@ -183,6 +214,22 @@ struct Supervisor {
     agent_pids: Vec<Option<i32>>,
     world_pid: Option<i32>,
     processes: Processes,
+    /// Restarts so far per agent id (its next incarnation) and their wall times.
+    incarnation: Vec<u32>,
+    restart_times: Vec<Vec<Instant>>,
+    /// Pending restarts: (due, agent id).
+    restarts_due: Vec<(Instant, usize)>,
+    schedule: Vec<Fault>,
+    next_fault: usize,
+    /// Hangs waiting for their SIGCONT: (resume sim time, fault index).
+    hangs: Vec<(f64, usize)>,
+    records: Vec<FaultRecord>,
+    /// While the world is paused for a fault: the pids whose exit we wait for, and how long.
+    awaiting_exit: Vec<i32>,
+    resume_by: Option<Instant>,
+    sim_s: f64,
+    finishing: bool,
+    events: crate::events::EventLog,
 }
 
 impl Supervisor {
@@ -205,6 +252,14 @@ impl Supervisor {
                 if let Some(f) = self.opts.realtime_factor {
                     cmd.arg("--realtime-factor").arg(f.to_string());
                 }
+                if let Some(c) = self.opts.synthetic_cells {
+                    cmd.arg("--synthetic-cells").arg(c.to_string());
+                }
+                let pauses = pause_times(&self.schedule);
+                if !pauses.is_empty() {
+                    let list: Vec<String> = pauses.iter().map(|t| t.to_string()).collect();
+                    cmd.arg("--pause-at-s").arg(list.join(","));
+                }
             }
             Role::Agent(id) => {
                 cmd.arg("agent")
@@ -213,7 +268,7 @@ impl Supervisor {
                     .arg("--id")
                     .arg(id.to_string())
                     .arg("--incarnation")
-                    .arg("0")
+                    .arg(self.incarnation[id].to_string())
                     .arg("--scenario")
                     .arg(&self.scenario)
                     .arg("--parent-pid")
@@ -260,6 +315,17 @@ impl Supervisor {
             Role::Agent(id) => self.agent_pids[id] = Some(pid),
         }
         tracing::info!(?role, pid, "spawned");
+        let (r, id) = role_fields(role);
+        let inc = if let Role::Agent(i) = role {
+            self.incarnation[i]
+        } else {
+            0
+        };
+        self.events.log(
+            self.sim_s,
+            "spawn",
+            serde_json::json!({"role": r, "id": id, "pid": pid, "incarnation": inc}),
+        );
         Ok(pid)
     }
 
@@ -280,6 +346,27 @@ impl Supervisor {
             }
         }
         tracing::info!(?role, pid, %kind, "reaped");
+        let (r, id) = role_fields(role);
+        self.events.log(
+            self.sim_s,
+            "exit",
+            serde_json::json!({"role": r, "id": id, "pid": pid, "how": kind.to_string()}),
+        );
+        // A kill/term fault on this pid is detected now.
+        let now = Instant::now();
+        for (i, f) in self.records.iter_mut().enumerate() {
+            if f.pid == Some(pid) && !f.detected && f.action != "hang" {
+                f.detected = true;
+                f.detected_by = Some("reaped");
+                f.detect_ms = f.injected_at.map(|t| ms(now - t));
+                self.events.log(
+                    self.sim_s,
+                    "detected",
+                    serde_json::json!({"fault": i, "by": "reaped", "detect_ms": f.detect_ms}),
+                );
+            }
+        }
+        self.awaiting_exit.retain(|p| *p != pid);
         Some(role)
     }
 
@@ -382,6 +469,10 @@ pub fn run(sc: &Scenario, dir: &Path, opts: &IpcOptions) -> anyhow::Result<IpcRe
         );
     }
     ensure_fd_limit(sc.agents)?;
+    let schedule = opts
+        .faults
+        .schedule(sc.agents, sc.seed)
+        .map_err(|e| anyhow::anyhow!("fault plan: {e}"))?;
     let swept = ffipc::sweep_dead_runs();
     if !swept.is_empty() {
         tracing::info!(?swept, "removed leftovers of dead runs");
@@ -404,9 +495,22 @@ pub fn run(sc: &Scenario, dir: &Path, opts: &IpcOptions) -> anyhow::Result<IpcRe
         agent_pids: vec![None; sc.agents],
         world_pid: None,
         processes: Processes::default(),
+        incarnation: vec![0; sc.agents],
+        restart_times: vec![Vec::new(); sc.agents],
+        restarts_due: Vec::new(),
+        schedule,
+        next_fault: 0,
+        hangs: Vec::new(),
+        records: Vec::new(),
+        awaiting_exit: Vec::new(),
+        resume_by: None,
+        sim_s: 0.0,
+        finishing: false,
+        events: crate::events::EventLog::create(&dir.join("events.jsonl"))?,
     };
     let result = supervise(&mut sup, &rx, sc);
     // Whatever happened: no child outlives the run, nothing of it stays on disk.
+    sup.finishing = true;
     sup.end_all(&rx);
     drop(lock);
     ffipc::remove_run(&run_id);
@@ -415,15 +519,60 @@ pub fn run(sc: &Scenario, dir: &Path, opts: &IpcOptions) -> anyhow::Result<IpcRe
     let outcome = if completed_world {
         WorldOutcome::read(&dir.join(WORLD_JSON)).ok()
     } else {
-        None
+        // The world died: what it measured up to its last flushed tick is in ticks.csv.
+        partial_outcome(&dir)
     };
+    sup.events.log(
+        sup.sim_s,
+        "run-end",
+        serde_json::json!({"reason": end_reason, "shm_left": shm_left.len()}),
+    );
     Ok(IpcResult {
         outcome,
         processes: sup.processes,
         end_reason,
         run_id,
         shm_left,
+        faults: sup.records,
     })
+}
+
+/// Rebuilds what a dead world measured from its `ticks.csv` (flushed every sim second and
+/// before every fault): ticks, time, fire state, separation, deadline misses. The trajectory
+/// hash cannot be rebuilt and stays empty; `completed` is false.
+pub fn partial_outcome(dir: &Path) -> Option<WorldOutcome> {
+    let text = std::fs::read_to_string(dir.join(firefleet_world::record::TICKS_CSV)).ok()?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next()?.split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name);
+    let (ct, cs, cb, ca, csep, cm) = (
+        col("tick")?,
+        col("sim_time_s")?,
+        col("burning_cells")?,
+        col("affected_cells")?,
+        col("separation_min_m")?,
+        col("deadline_misses")?,
+    );
+    let mut o = WorldOutcome::default();
+    let mut sep = f64::INFINITY;
+    let mut any = false;
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != header.len() {
+            break; // a row cut short by the kill
+        }
+        any = true;
+        o.ticks = f[ct].parse().unwrap_or(o.ticks);
+        o.sim_time_s = f[cs].parse().unwrap_or(o.sim_time_s);
+        o.burning_cells_final = f[cb].parse().unwrap_or(o.burning_cells_final);
+        o.affected_cells = f[ca].parse().unwrap_or(o.affected_cells);
+        o.deadline_misses += f[cm].parse::<u64>().unwrap_or(0);
+        if let Ok(d) = f[csep].parse::<f64>() {
+            sep = sep.min(d);
+        }
+    }
+    o.separation_min_m = Some(sep).filter(|s| s.is_finite());
+    any.then_some(o)
 }
 
 /// The main loop. Returns (end reason, whether the world wrote its outcome).
@@ -447,32 +596,50 @@ fn supervise(
         STARTUP_TIMEOUT + Duration::from_secs(5),
         Some(&link),
     )?;
-    // 3. The run.
+    sup.events
+        .log(0.0, "started", serde_json::json!({"agents": sc.agents}));
+    // 3. The run: block on the next event, or the next timer (restart due, pause overdue).
     let mut stopping = false;
     loop {
-        let ev = match rx.recv() {
-            Ok(ev) => ev,
-            Err(_) => bail!("supervisor event channel closed"),
+        let next_timer = sup
+            .restarts_due
+            .iter()
+            .map(|(t, _)| *t)
+            .chain(sup.resume_by)
+            .min();
+        let ev = match next_timer {
+            Some(t) => match rx.recv_timeout(t.saturating_duration_since(Instant::now())) {
+                Ok(ev) => Some(ev),
+                Err(RecvTimeoutError::Timeout) => None,
+                Err(RecvTimeoutError::Disconnected) => bail!("supervisor event channel closed"),
+            },
+            None => Some(rx.recv().context("supervisor event channel closed")?),
         };
         match ev {
-            Event::World(line) => {
+            None => {}
+            Some(Event::World(line)) => {
                 if line.starts_with("done") {
+                    sup.finishing = true;
                     return finish_world(sup, rx, line.contains("completed"));
                 }
-                handle_world_line(&line);
+                handle_world_line(sup, &link, &line);
             }
-            Event::WorldEof => {}
-            Event::Exit { pid, kind } => match sup.reaped(pid, kind) {
+            Some(Event::WorldEof) => {}
+            Some(Event::Exit { pid, kind }) => match sup.reaped(pid, kind) {
                 Some(Role::World) => {
                     eprintln!("firefleet: the world process died ({kind}); stopping the agents");
+                    sup.finishing = true;
+                    sup.events.log(
+                        sup.sim_s,
+                        "world-died",
+                        serde_json::json!({"how": kind.to_string()}),
+                    );
                     return Ok(("world-died".into(), false));
                 }
-                Some(Role::Agent(id)) => {
-                    agent_down(sup, &link, id, kind);
-                }
+                Some(Role::Agent(id)) => agent_down(sup, &link, id, kind),
                 None => {}
             },
-            Event::Signal(sig) => {
+            Some(Event::Signal(sig)) => {
                 if stopping {
                     // Second Ctrl-C: stop at once.
                     return Ok(("interrupted".into(), false));
@@ -481,28 +648,229 @@ fn supervise(
                     "firefleet: {} received, stopping the run",
                     crate::spawn::signal_name(sig)
                 );
+                sup.events.log(
+                    sup.sim_s,
+                    "stop-requested",
+                    serde_json::json!({"signal": crate::spawn::signal_name(sig)}),
+                );
                 stopping = true;
                 link.send(SUP_STOP, 0, 0);
             }
         }
+        // Timers and the end of a pause.
+        let now = Instant::now();
+        let due: Vec<usize> = sup
+            .restarts_due
+            .iter()
+            .filter(|(t, _)| *t <= now)
+            .map(|(_, id)| *id)
+            .collect();
+        sup.restarts_due.retain(|(t, _)| *t > now);
+        for id in due {
+            restart(sup, id)?;
+        }
+        if let Some(by) = sup.resume_by
+            && (sup.awaiting_exit.is_empty() || now >= by)
+        {
+            sup.resume_by = None;
+            sup.awaiting_exit.clear();
+            link.send(SUP_RESUME, 0, 0);
+        }
     }
 }
 
-fn handle_world_line(line: &str) {
-    let mut it = line.split_whitespace();
-    match it.next() {
-        Some("miss") => tracing::info!(line, "agent missed its deadline"),
-        Some("rejoin") => tracing::info!(line, "agent rejoined"),
+fn role_fields(role: Role) -> (&'static str, Option<usize>) {
+    match role {
+        Role::World => ("world", None),
+        Role::Agent(id) => ("agent", Some(id)),
+    }
+}
+
+fn ms(d: Duration) -> f64 {
+    (d.as_secs_f64() * 1e6).round() / 1e3
+}
+
+fn handle_world_line(sup: &mut Supervisor, link: &WorldLink, line: &str) {
+    let f: Vec<&str> = line.split_whitespace().collect();
+    match f.as_slice() {
+        ["t", _tick, sim] => sup.sim_s = sim.parse().unwrap_or(sup.sim_s),
+        ["at", _tick, sim] => {
+            sup.sim_s = sim.parse().unwrap_or(sup.sim_s);
+            inject_due(sup);
+            // Resume once every killed/terminated target was reaped (bounded wait).
+            sup.resume_by = Some(Instant::now() + Duration::from_secs(1));
+            if sup.awaiting_exit.is_empty() {
+                sup.resume_by = None;
+                link.send(SUP_RESUME, 0, 0);
+            }
+        }
+        ["miss", id, tick, sim] => {
+            sup.sim_s = sim.parse().unwrap_or(sup.sim_s);
+            let id: usize = id.parse().unwrap_or(usize::MAX);
+            sup.events.log(
+                sup.sim_s,
+                "deadline-miss",
+                serde_json::json!({"id": id, "tick": tick.parse::<u64>().ok()}),
+            );
+            let now = Instant::now();
+            for (i, r) in sup.records.iter_mut().enumerate() {
+                if r.agent == Some(id) && r.action == "hang" && !r.detected {
+                    r.detected = true;
+                    r.detected_by = Some("missed-deadline");
+                    r.detect_ms = r.injected_at.map(|t| ms(now - t));
+                    sup.events.log(sup.sim_s, "detected", serde_json::json!({"fault": i, "by": "missed-deadline", "detect_ms": r.detect_ms}));
+                }
+            }
+        }
+        ["rejoin", id, tick, inc] => {
+            let id: usize = id.parse().unwrap_or(usize::MAX);
+            let now = Instant::now();
+            let mut rejoin_ms = None;
+            for r in sup.records.iter_mut() {
+                if r.agent == Some(id) && r.rejoin_ms.is_none() {
+                    if let Some(t) = r.restart_at {
+                        r.rejoin_ms = Some(ms(now - t));
+                        rejoin_ms = r.rejoin_ms;
+                    }
+                }
+            }
+            sup.events.log(
+                sup.sim_s,
+                "rejoin",
+                serde_json::json!({"id": id, "tick": tick.parse::<u64>().ok(), "incarnation": inc.parse::<u32>().ok(), "rejoin_ms": rejoin_ms}),
+            );
+        }
         _ => {}
     }
 }
 
-fn agent_down(_sup: &mut Supervisor, link: &WorldLink, id: usize, kind: ExitKind) {
+/// Injects every scheduled fault whose time has come, and ends hangs that are over.
+fn inject_due(sup: &mut Supervisor) {
+    let sim = sup.sim_s + 1e-9;
+    // Hangs that are over: SIGCONT (the rejoin is timed from here).
+    let over: Vec<usize> = sup
+        .hangs
+        .iter()
+        .filter(|(t, _)| *t <= sim)
+        .map(|(_, i)| *i)
+        .collect();
+    sup.hangs.retain(|(t, _)| *t > sim);
+    for i in over {
+        if let Some(pid) = sup.records[i].pid {
+            signal(pid, libc::SIGCONT);
+            sup.records[i].restart_at = Some(Instant::now());
+            sup.events.log(
+                sup.sim_s,
+                "fault-end",
+                serde_json::json!({"fault": i, "action": "hang", "pid": pid, "signal": "SIGCONT"}),
+            );
+        }
+    }
+    while sup.next_fault < sup.schedule.len() && sup.schedule[sup.next_fault].at_s <= sim {
+        let f = sup.schedule[sup.next_fault].clone();
+        sup.next_fault += 1;
+        let pid = match f.target {
+            Target::World => sup.world_pid,
+            Target::Agent(id) => sup.agent_pids[id],
+        };
+        let idx = sup.records.len();
+        sup.records.push(FaultRecord {
+            action: f.action.as_str(),
+            target: f.target.to_string(),
+            pid,
+            at_s: f.at_s,
+            injected_sim_s: sup.sim_s,
+            injected_at: Some(Instant::now()),
+            agent: if let Target::Agent(id) = f.target {
+                Some(id)
+            } else {
+                None
+            },
+            ..FaultRecord::default()
+        });
+        let Some(pid) = pid else {
+            sup.events.log(sup.sim_s, "fault-skipped", serde_json::json!({"fault": idx, "target": f.target.to_string(), "why": "no live process"}));
+            continue;
+        };
+        let sig = match f.action {
+            Action::Kill => libc::SIGKILL,
+            Action::Term => libc::SIGTERM,
+            Action::Hang => libc::SIGSTOP,
+        };
+        signal(pid, sig);
+        sup.events.log(
+            sup.sim_s,
+            "fault",
+            serde_json::json!({"fault": idx, "action": f.action.as_str(), "target": f.target.to_string(), "pid": pid, "signal": crate::spawn::signal_name(sig)}),
+        );
+        match f.action {
+            Action::Kill | Action::Term => sup.awaiting_exit.push(pid),
+            Action::Hang => sup.hangs.push((f.resume_at_s.unwrap_or(f.at_s), idx)),
+        }
+    }
+}
+
+fn agent_down(sup: &mut Supervisor, link: &WorldLink, id: usize, kind: ExitKind) {
     // Remove its stale iceoryx2 resources at once (so a restart can reconnect) and tell the
     // world to stop waiting for it.
     let dead = ffipc::remove_dead_nodes(&link.cfg);
     tracing::info!(id, %kind, ?dead, "agent down");
-    link.send(SUP_AGENT_DOWN, id, 0);
+    link.send(SUP_AGENT_DOWN, id, sup.incarnation[id]);
+    if sup.finishing {
+        return;
+    }
+    let plan = &sup.opts.faults;
+    let wanted = match plan.restart {
+        RestartPolicy::Never => false,
+        RestartPolicy::OnFailure => !kind.is_clean(),
+        RestartPolicy::Always => true,
+    };
+    if !wanted {
+        return;
+    }
+    // Intensity: at most max_restarts within restart_window_s per agent (OTP), then it stays down.
+    let now = Instant::now();
+    let window = Duration::from_secs_f64(plan.restart_window_s);
+    sup.restart_times[id].retain(|t| now.duration_since(*t) < window);
+    if sup.restart_times[id].len() as u32 >= plan.max_restarts {
+        eprintln!(
+            "firefleet: agent {id} restarted {} times within {:?}; leaving it down",
+            plan.max_restarts, window
+        );
+        sup.events.log(sup.sim_s, "restart-limit", serde_json::json!({"id": id, "max_restarts": plan.max_restarts, "window_s": plan.restart_window_s}));
+        return;
+    }
+    sup.restart_times[id].push(now);
+    sup.restarts_due
+        .push((now + Duration::from_millis(plan.restart_delay_ms), id));
+}
+
+fn restart(sup: &mut Supervisor, id: usize) -> anyhow::Result<()> {
+    if sup.finishing || sup.agent_pids[id].is_some() {
+        return Ok(());
+    }
+    sup.incarnation[id] += 1;
+    let pid = sup.spawn(Role::Agent(id))?;
+    sup.processes.restarted += 1;
+    let now = Instant::now();
+    // The most recent kill/term fault on this agent is the one this restart answers.
+    if let Some(r) = sup
+        .records
+        .iter_mut()
+        .rev()
+        .find(|r| r.agent == Some(id) && r.action != "hang")
+    {
+        if !r.restarted {
+            r.restarted = true;
+            r.restart_at = Some(now);
+        }
+    }
+    sup.events.log(
+        sup.sim_s,
+        "restart",
+        serde_json::json!({"id": id, "pid": pid, "incarnation": sup.incarnation[id]}),
+    );
+    Ok(())
 }
 
 /// The world said "done": wait for it and the agents to exit on their own.

@@ -51,6 +51,8 @@ pub struct Summary {
     pub completed: bool,
     /// Why the run ended: "fire-out", "duration", "interrupted", "world-died", …
     pub end_reason: String,
+    /// Injected faults and what was seen of them (ipc runs with `--faults`).
+    pub faults: Vec<crate::ipc_run::FaultRecord>,
 }
 
 impl Summary {
@@ -85,6 +87,7 @@ impl Summary {
             latency_us: None,
             completed: w.completed,
             end_reason: end_reason.into(),
+            faults: Vec::new(),
         }
     }
 

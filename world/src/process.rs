@@ -27,7 +27,9 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 
-use firefleet_common::agent_to_world::{AgentToWorld, SUP_AGENT_DOWN, SUP_STOP, SupervisorToWorld};
+use firefleet_common::agent_to_world::{
+    AgentToWorld, SUP_AGENT_DOWN, SUP_RESUME, SUP_STOP, SupervisorToWorld,
+};
 use firefleet_common::ipc::{self as ffipc, HELLO_TICK};
 use firefleet_common::limits::MAX_BROADCAST_CELLS;
 use firefleet_common::world_to_agent::WorldToAgentHeader;
@@ -54,7 +56,13 @@ pub struct WorldArgs {
     pub realtime_factor: Option<f64>,
     /// How long to wait for every agent's hello.
     pub startup_timeout_s: f64,
+    /// Sim times (sorted) at which the world pauses before the next broadcast, prints
+    /// `at TICK SIM_S` and waits for the supervisor's resume: faults land before a fixed tick.
+    pub pause_at_s: Vec<f64>,
 }
+
+/// Longest a pause for the supervisor may last before the world goes on by itself.
+pub const PAUSE_TIMEOUT: Duration = Duration::from_secs(10);
 
 #[derive(Debug, thiserror::Error)]
 pub enum WorldProcessError {
@@ -235,6 +243,7 @@ pub fn run(args: &WorldArgs) -> Result<WorldOutcome, WorldProcessError> {
     let wall0 = Instant::now();
     let mut header = Box::<WorldToAgentHeader>::default();
     let mut next_status_s = 0.0;
+    let mut pauses = args.pause_at_s.iter().copied().peekable();
     while !world.is_done() && !stop {
         let k = world.tick();
         if let Some(f) = args.realtime_factor {
@@ -244,8 +253,31 @@ pub fn run(args: &WorldArgs) -> Result<WorldOutcome, WorldProcessError> {
             }
         }
         if world.sim_time_s() >= next_status_s {
+            rec.flush()?;
             status(format_args!("t {k} {:.3}", world.sim_time_s()));
             next_status_s = world.sim_time_s().floor() + 1.0;
+        }
+        if pauses.peek().is_some_and(|t| world.sim_time_s() >= *t) {
+            while pauses.peek().is_some_and(|t| world.sim_time_s() >= *t) {
+                pauses.next();
+            }
+            rec.flush()?;
+            counters.resumed = false;
+            status(format_args!("at {k} {:.3}", world.sim_time_s()));
+            let until = Instant::now() + PAUSE_TIMEOUT;
+            while !counters.resumed && !stop {
+                let Some(left) = until.checked_duration_since(Instant::now()) else {
+                    eprintln!(
+                        "firefleet world: no resume from the supervisor within {PAUSE_TIMEOUT:?}; going on"
+                    );
+                    break;
+                };
+                stop |= io.wait(left)?;
+                stop |= io.drain(&mut slots, &mut world, k, None, &mut counters)?;
+            }
+            if stop {
+                break;
+            }
         }
         for s in &mut slots {
             s.cmd = None;
@@ -330,6 +362,7 @@ struct Counters {
     misses_this_tick: u64,
     rejected: u64,
     late: u64,
+    resumed: bool,
 }
 
 struct Io<'a> {
@@ -368,6 +401,7 @@ impl Io<'_> {
             let id = m.agent_id as usize;
             match m.kind {
                 SUP_STOP => stop = true,
+                SUP_RESUME => c.resumed = true,
                 SUP_AGENT_DOWN if id < slots.len() && m.incarnation >= slots[id].incarnation => {
                     slots[id].connected = false;
                     slots[id].gone = true;
