@@ -727,11 +727,12 @@ fn handle_world_line(sup: &mut Supervisor, link: &WorldLink, line: &str) {
             let now = Instant::now();
             let mut rejoin_ms = None;
             for r in sup.records.iter_mut() {
-                if r.agent == Some(id) && r.rejoin_ms.is_none() {
-                    if let Some(t) = r.restart_at {
-                        r.rejoin_ms = Some(ms(now - t));
-                        rejoin_ms = r.rejoin_ms;
-                    }
+                if r.agent == Some(id)
+                    && r.rejoin_ms.is_none()
+                    && let Some(t) = r.restart_at
+                {
+                    r.rejoin_ms = Some(ms(now - t));
+                    rejoin_ms = r.rejoin_ms;
                 }
             }
             sup.events.log(
@@ -859,11 +860,10 @@ fn restart(sup: &mut Supervisor, id: usize) -> anyhow::Result<()> {
         .iter_mut()
         .rev()
         .find(|r| r.agent == Some(id) && r.action != "hang")
+        && !r.restarted
     {
-        if !r.restarted {
-            r.restarted = true;
-            r.restart_at = Some(now);
-        }
+        r.restarted = true;
+        r.restart_at = Some(now);
     }
     sup.events.log(
         sup.sim_s,

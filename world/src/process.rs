@@ -59,6 +59,9 @@ pub struct WorldArgs {
     /// Sim times (sorted) at which the world pauses before the next broadcast, prints
     /// `at TICK SIM_S` and waits for the supervisor's resume: faults land before a fixed tick.
     pub pause_at_s: Vec<f64>,
+    /// (bench) Broadcast this many synthetic burning cells each tick instead of the fire's
+    /// own: a fixed load of known size for `firefleet bench`.
+    pub synthetic_cells: Option<usize>,
 }
 
 /// Longest a pause for the supervisor may last before the world goes on by itself.
@@ -146,7 +149,11 @@ pub fn run(args: &WorldArgs) -> Result<WorldOutcome, WorldProcessError> {
             .enable_safe_overflow(true)
             .create()
     );
-    let max_cells = (sc.grid_cols() * sc.grid_rows()).clamp(1, MAX_BROADCAST_CELLS);
+    let synthetic = args.synthetic_cells.map(synthetic_cells);
+    let max_cells = match &synthetic {
+        Some(c) => c.len().clamp(1, MAX_BROADCAST_CELLS),
+        None => (sc.grid_cols() * sc.grid_rows()).clamp(1, MAX_BROADCAST_CELLS),
+    };
     let bc_pub = ipc!(
         "broadcast publisher",
         bc_svc
@@ -286,7 +293,8 @@ pub fn run(args: &WorldArgs) -> Result<WorldOutcome, WorldProcessError> {
         // The tick's latency runs from here (before the loan) to the last command in.
         let t_pub = Instant::now();
         fill_header(&mut header, &world, false);
-        let published_ns = publish(&bc_pub, &mut header, world.burning())?;
+        let cells = synthetic.as_deref().unwrap_or(world.burning());
+        let published_ns = publish(&bc_pub, &mut header, cells)?;
         ipc!("notify", bc_notifier.notify());
         // Collect until every waited-for agent answered, or the deadline (see module doc).
         let mut wait_until = t_pub + deadline;
@@ -501,9 +509,12 @@ fn publish(
     let n = cells.len().min(MAX_BROADCAST_CELLS);
     h.cells_truncated = (cells.len() - n) as u64;
     let mut sample = ipc!("loan", p.loan_slice_uninit(n));
-    h.published_ns = ffipc::monotonic_ns();
     *sample.user_header_mut() = *h;
-    let sample = sample.write_from_slice(&cells[..n]);
+    let mut sample = sample.write_from_slice(&cells[..n]);
+    // Stamped once the cells are written: the world → agent link is transport only, however
+    // large the fire map.
+    h.published_ns = ffipc::monotonic_ns();
+    sample.user_header_mut().published_ns = h.published_ns;
     ipc!("send", sample.send());
     Ok(h.published_ns)
 }
@@ -520,4 +531,17 @@ fn is_runnable(pid: u32) -> bool {
     stat.rfind(')')
         .and_then(|i| stat[i + 1..].split_whitespace().next())
         .is_some_and(|st| st == "R" || st == "D")
+}
+
+/// `n` synthetic burning cells: a square block from the origin, row by row (the world's own
+/// fire is not involved; only the agents' load and the broadcast's size matter).
+fn synthetic_cells(n: usize) -> Vec<CellIndex> {
+    let n = n.min(MAX_BROADCAST_CELLS);
+    let side = (n as f64).sqrt().ceil().max(1.0) as usize;
+    (0..n)
+        .map(|i| CellIndex {
+            ix: (i % side) as u32,
+            iy: (i / side) as u32,
+        })
+        .collect()
 }

@@ -1,0 +1,441 @@
+//! `firefleet bench`: the control loop's latency, measured against the floor in one run.
+//!
+//! For every payload size C and swarm size N it runs, back to back, the floor (see
+//! [`crate::floor`]) for half the ticks, the real swarm for all the ticks, and the floor for
+//! the other half (A-B-A: a machine whose state drifts during the bench biases neither side),
+//! and reports both tick latencies, their ratio, and firefleet's per-link percentiles.
+//!
+//! The real swarm is the `paper-suppress-single` preset with N agents, run as processes by
+//! [`ipc_run::run`] for exactly K ticks: its fire neither spreads nor goes out (no
+//! suppression, a creeping spread rate, no pre-burn), and the world broadcasts a synthetic
+//! slice of C burning cells instead of its own fire, so every agent runs the suppress law over
+//! C cells each tick. The tick is the world's `tick` link (publish → last command in); the
+//! agents' work over the cells shows separately as `agent_compute`, the transport as
+//! `world_to_agent` (publish stamped after the world wrote the cells) and `agent_to_world`.
+//! Zero-copy means the transport links stay flat while C grows by orders of magnitude.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use hdrhistogram::Histogram;
+use serde::Serialize;
+
+use firefleet_common::{MAX_AGENTS, Scenario};
+use firefleet_world::latency::{LinkLatencies, Percentiles};
+
+use crate::floor::{self, LivePids};
+use crate::ipc_run::{self, IpcOptions};
+use crate::spawn::signal;
+use crate::summary::LinkPercentilesUs;
+
+/// `firefleet bench`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct BenchArgs {
+    /// Swarm sizes to measure, comma-separated.
+    #[arg(long, value_name = "LIST", value_delimiter = ',', default_value = "1,10,32")]
+    pub agents: Vec<usize>,
+    /// Lockstep ticks per measurement (the floor runs as many, in two halves around the swarm).
+    #[arg(long, value_name = "K", default_value_t = 1000)]
+    pub ticks: u64,
+    /// Synthetic burning cells the world broadcasts each tick, comma-separated (0: none).
+    /// Large sizes are slow only through the agents' compute over the cells: use few agents
+    /// and ticks for them (e.g. --agents 2 --ticks 50 --payload-cells 0,10000,1000000,4000000).
+    #[arg(long, value_name = "LIST", value_delimiter = ',', default_value = "0")]
+    pub payload_cells: Vec<usize>,
+    /// Where the results go (JSON).
+    #[arg(long, value_name = "FILE.json")]
+    pub out: PathBuf,
+    /// Per-tick deadline of the real swarm (a runnable late agent is waited for longer).
+    #[arg(long, value_name = "MS", default_value_t = 1000)]
+    pub tick_deadline_ms: u64,
+    /// Keep the swarm's run directories (summary, logs) under this directory.
+    #[arg(long, value_name = "DIR")]
+    pub keep_runs: Option<PathBuf>,
+}
+
+/// p50, p99 and max of a tick latency, in µs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct TickUs {
+    pub p50: f64,
+    pub p90: f64,
+    pub p99: f64,
+    #[serde(rename = "p99.9")]
+    pub p99_9: f64,
+    pub max: f64,
+    pub count: u64,
+}
+
+impl From<&Percentiles> for TickUs {
+    fn from(p: &Percentiles) -> Self {
+        TickUs {
+            p50: p.p50,
+            p90: p.p90,
+            p99: p.p99,
+            p99_9: p.p999,
+            max: p.max,
+            count: p.count,
+        }
+    }
+}
+
+/// firefleet's links, each p50/p90/p99/p99.9/max in µs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LinksUs {
+    pub tick: LinkPercentilesUs,
+    pub world_to_agent: LinkPercentilesUs,
+    pub agent_compute: LinkPercentilesUs,
+    pub agent_to_world: LinkPercentilesUs,
+}
+
+impl From<&LinkLatencies> for LinksUs {
+    fn from(l: &LinkLatencies) -> Self {
+        LinksUs {
+            tick: (&l.tick).into(),
+            world_to_agent: (&l.world_to_agent).into(),
+            agent_compute: (&l.agent_compute).into(),
+            agent_to_world: (&l.agent_to_world).into(),
+        }
+    }
+}
+
+/// One (N, C) measurement.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchResult {
+    pub agents: usize,
+    pub payload_cells: usize,
+    pub ticks: u64,
+    /// firefleet's lockstep tick (world publish → last command in).
+    pub tick_us: TickUs,
+    /// The floor's tick, same N and K, measured around firefleet's run.
+    pub baseline_us: TickUs,
+    /// tick_us.p50 / baseline_us.p50.
+    pub ratio_p50: f64,
+    pub ratio_p99: f64,
+    pub links_us: LinksUs,
+    /// Ticks of the swarm that hit their deadline, and of the floor that timed out.
+    pub deadline_misses: u64,
+    pub baseline_misses: u64,
+    /// Wall time of the swarm run and of both floor halves, start-up included.
+    pub wall_s: f64,
+    pub baseline_wall_s: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Machine {
+    pub hostname: String,
+    pub kernel: String,
+    pub os: String,
+    pub cpus: usize,
+    pub cpu_model: String,
+    pub mem_total_mib: u64,
+    pub firefleet: &'static str,
+    pub iceoryx2: &'static str,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchReport {
+    pub machine: Machine,
+    pub ticks: u64,
+    pub results: Vec<BenchResult>,
+}
+
+fn read_trim(path: &str) -> String {
+    std::fs::read_to_string(path)
+        .map(|s| s.trim().to_string())
+        .unwrap_or_default()
+}
+
+pub fn machine() -> Machine {
+    let cpuinfo = read_trim("/proc/cpuinfo");
+    let cpu_model = cpuinfo
+        .lines()
+        .find(|l| l.starts_with("model name"))
+        .and_then(|l| l.split_once(':'))
+        .map(|(_, v)| v.trim().to_string())
+        .unwrap_or_default();
+    let mem_total_mib = read_trim("/proc/meminfo")
+        .lines()
+        .find(|l| l.starts_with("MemTotal:"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|kb| kb.parse::<u64>().ok())
+        .map(|kb| kb / 1024)
+        .unwrap_or(0);
+    let os = read_trim("/etc/os-release")
+        .lines()
+        .find_map(|l| l.strip_prefix("PRETTY_NAME="))
+        .map(|v| v.trim_matches('"').to_string())
+        .unwrap_or_default();
+    Machine {
+        hostname: read_trim("/proc/sys/kernel/hostname"),
+        kernel: read_trim("/proc/sys/kernel/osrelease"),
+        os,
+        cpus: std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1),
+        cpu_model,
+        mem_total_mib,
+        firefleet: env!("CARGO_PKG_VERSION"),
+        iceoryx2: "0.10.0",
+    }
+}
+
+/// The swarm the bench runs: `paper-suppress-single` with `agents` UAVs for exactly `ticks`
+/// ticks, whose own fire never changes (so the run never ends early and the world's work is
+/// the same every tick); the broadcast cells come from the synthetic payload.
+pub fn scenario(agents: usize, ticks: u64) -> anyhow::Result<Scenario> {
+    let mut sc = Scenario::preset("paper-suppress-single")?;
+    sc.agents = agents;
+    sc.duration_s = ticks as f64 * sc.dt_s;
+    sc.vehicle.suppress_radius_m = 0.0;
+    sc.fire.preburn_s = 0.0;
+    sc.fire.head_rate_mps = 1e-6;
+    sc.fire.residence_s = 1e12;
+    if let Err((key, msg)) = sc.validate() {
+        bail!("bench scenario: `{key}`: {msg}");
+    }
+    if sc.ticks() != ticks {
+        bail!("bench scenario: {} ticks instead of {ticks}", sc.ticks());
+    }
+    Ok(sc)
+}
+
+/// Shows progress on a terminal only.
+struct Progress {
+    tty: bool,
+    total: usize,
+}
+
+impl Progress {
+    fn show(&self, i: usize, what: &str) {
+        if self.tty {
+            eprint!("\r\x1b[2K[{}/{}] {what}", i + 1, self.total);
+        }
+    }
+    fn done(&self) {
+        if self.tty {
+            eprint!("\r\x1b[2K");
+        }
+    }
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// SIGINT/SIGTERM: stop after the measurement in progress (a floor run is ended at once).
+fn start_signal_thread(pids: LivePids) {
+    // SAFETY: plain signal-mask calls on a zeroed sigset.
+    let set = unsafe {
+        let mut set: libc::sigset_t = std::mem::zeroed();
+        libc::sigemptyset(&mut set);
+        libc::sigaddset(&mut set, libc::SIGINT);
+        libc::sigaddset(&mut set, libc::SIGTERM);
+        libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut());
+        set
+    };
+    std::thread::spawn(move || {
+        loop {
+            let mut sig: libc::c_int = 0;
+            // SAFETY: `set` is a valid, initialised sigset.
+            if unsafe { libc::sigwait(&set, &mut sig) } == 0 {
+                STOP.store(true, Ordering::SeqCst);
+                for pid in pids.lock().unwrap().iter() {
+                    signal(*pid, libc::SIGTERM);
+                }
+            }
+        }
+    });
+}
+
+fn hist_us(h: &Histogram<u64>) -> TickUs {
+    (&firefleet_world::latency::percentiles(h)).into()
+}
+
+/// Runs the bench; writes the JSON and prints the table.
+pub fn run(args: &BenchArgs, exe: &Path) -> anyhow::Result<BenchReport> {
+    if args.ticks == 0 {
+        bail!("--ticks: must be at least 1");
+    }
+    if args.agents.is_empty() || args.agents.iter().any(|n| *n == 0 || *n > MAX_AGENTS) {
+        bail!("--agents: every size must be 1..={MAX_AGENTS}");
+    }
+    let max_cells = firefleet_common::limits::MAX_BROADCAST_CELLS;
+    if let Some(c) = args.payload_cells.iter().find(|c| **c > max_cells) {
+        bail!("--payload-cells: {c} is more than the broadcast limit {max_cells}");
+    }
+    ipc_run::ensure_fd_limit(*args.agents.iter().max().unwrap_or(&1))?;
+    let pids: LivePids = Arc::new(Mutex::new(Vec::new()));
+    start_signal_thread(pids.clone());
+    let scratch = std::env::temp_dir().join(format!("firefleet-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&scratch).context("creating the bench's scratch directory")?;
+    let r = measure_all(args, exe, &scratch, &pids);
+    let _ = std::fs::remove_dir_all(&scratch);
+    let report = BenchReport {
+        machine: machine(),
+        ticks: args.ticks,
+        results: r?,
+    };
+    let text = serde_json::to_string_pretty(&report)? + "\n";
+    std::fs::write(&args.out, text).with_context(|| format!("writing {}", args.out.display()))?;
+    print!("{}", table(&report));
+    Ok(report)
+}
+
+fn measure_all(
+    args: &BenchArgs,
+    exe: &Path,
+    scratch: &Path,
+    pids: &LivePids,
+) -> anyhow::Result<Vec<BenchResult>> {
+    let progress = Progress {
+        tty: std::io::stderr().is_terminal(),
+        total: args.agents.len() * args.payload_cells.len(),
+    };
+    let mut results = Vec::new();
+    let k = args.ticks;
+    for &cells in &args.payload_cells {
+        for &n in &args.agents {
+            let i = results.len();
+            let label = format!("{n} agents, {cells} cells, {k} ticks");
+            let mut base = Histogram::<u64>::new_with_bounds(1, 100_000_000, 3)?;
+            let mut base_misses = 0;
+            let mut base_wall = 0.0;
+            let mut floor_half = |ticks: u64, what: &str| -> anyhow::Result<()> {
+                progress.show(i, &format!("{label}: {what}"));
+                let t0 = Instant::now();
+                if ticks > 0 {
+                    let f = floor::run(exe, n, ticks, scratch, pids)?;
+                    base.add(&f.hist)?;
+                    base_misses += f.misses;
+                }
+                base_wall += t0.elapsed().as_secs_f64();
+                Ok(())
+            };
+            floor_half(k.div_ceil(2), "floor (1st half)")?;
+            stop_check()?;
+            progress.show(i, &format!("{label}: firefleet"));
+            let t0 = Instant::now();
+            let (lat, misses) = swarm(args, exe, scratch, n, cells)?;
+            let wall_s = t0.elapsed().as_secs_f64();
+            stop_check()?;
+            floor_half(k / 2, "floor (2nd half)")?;
+            stop_check()?;
+            let tick_us: TickUs = (&lat.tick).into();
+            let baseline_us = hist_us(&base);
+            let ratio = |a: f64, b: f64| if b > 0.0 { round2(a / b) } else { 0.0 };
+            results.push(BenchResult {
+                agents: n,
+                payload_cells: cells,
+                ticks: k,
+                tick_us,
+                baseline_us,
+                ratio_p50: ratio(tick_us.p50, baseline_us.p50),
+                ratio_p99: ratio(tick_us.p99, baseline_us.p99),
+                links_us: (&lat).into(),
+                deadline_misses: misses,
+                baseline_misses: base_misses,
+                wall_s: round2(wall_s),
+                baseline_wall_s: round2(base_wall),
+            });
+        }
+    }
+    progress.done();
+    Ok(results)
+}
+
+fn round2(x: f64) -> f64 {
+    (x * 100.0).round() / 100.0
+}
+
+fn stop_check() -> anyhow::Result<()> {
+    if STOP.load(Ordering::SeqCst) {
+        bail!("interrupted");
+    }
+    Ok(())
+}
+
+/// One run of the real swarm; returns its per-link latencies and deadline misses.
+fn swarm(
+    args: &BenchArgs,
+    exe: &Path,
+    scratch: &Path,
+    agents: usize,
+    cells: usize,
+) -> anyhow::Result<(LinkLatencies, u64)> {
+    let sc = scenario(agents, args.ticks)?;
+    let name = format!("n{agents}-c{cells}");
+    let dir = match &args.keep_runs {
+        Some(d) => d.join(name),
+        None => scratch.join(name),
+    };
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    std::fs::write(dir.join("scenario.toml"), sc.to_toml())?;
+    let opts = IpcOptions {
+        exe: exe.to_path_buf(),
+        tick_deadline_ms: args.tick_deadline_ms,
+        realtime_factor: None,
+        fixtures: Vec::new(),
+        synthetic_cells: Some(cells),
+    };
+    let r = ipc_run::run(&sc, &dir, &opts)?;
+    if args.keep_runs.is_none() {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    if !r.shm_left.is_empty() {
+        eprintln!(
+            "firefleet: warning: shared memory left behind: {:?}",
+            r.shm_left
+        );
+    }
+    let Some(outcome) = r.outcome else {
+        bail!("the swarm run ({agents} agents) ended early: {}", r.end_reason);
+    };
+    if outcome.ticks != args.ticks {
+        bail!(
+            "the swarm run ({agents} agents) ran {} ticks, not {}",
+            outcome.ticks,
+            args.ticks
+        );
+    }
+    let lat = outcome
+        .latency_us
+        .context("the world reported no latencies")?;
+    Ok((lat, outcome.deadline_misses))
+}
+
+/// The readable table.
+pub fn table(r: &BenchReport) -> String {
+    let m = &r.machine;
+    let mut s = format!(
+        "firefleet bench: {} ticks per measurement; {} cpus ({}), kernel {}\n",
+        r.ticks, m.cpus, m.cpu_model, m.kernel
+    );
+    s += "                  |   firefleet tick (us)   |     floor tick (us)     | ratio |  firefleet links p50 (us)\n";
+    s += "agents      cells |    p50     p99     max  |    p50     p99     max  |  p50  | w->a  compute  a->w\n";
+    for x in &r.results {
+        s += &format!(
+            "{:>6} {:>10} | {:>6.0} {:>7.0} {:>7.0}  | {:>6.0} {:>7.0} {:>7.0}  | {:>5.2} | {:>5.0} {:>8.0} {:>5.0}\n",
+            x.agents,
+            x.payload_cells,
+            x.tick_us.p50,
+            x.tick_us.p99,
+            x.tick_us.max,
+            x.baseline_us.p50,
+            x.baseline_us.p99,
+            x.baseline_us.max,
+            x.ratio_p50,
+            x.links_us.world_to_agent.p50,
+            x.links_us.agent_compute.p50,
+            x.links_us.agent_to_world.p50,
+        );
+        if x.deadline_misses > 0 || x.baseline_misses > 0 {
+            s += &format!(
+                "       (deadline misses: firefleet {}, floor {})\n",
+                x.deadline_misses, x.baseline_misses
+            );
+        }
+    }
+    s
+}
