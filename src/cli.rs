@@ -14,7 +14,7 @@ use firefleet_common::scenario::Scenario;
 use firefleet_supervisor::faults::FaultPlan;
 use firefleet_supervisor::ipc_run::{self, IpcOptions};
 use firefleet_supervisor::summary::{Summary, TickLatency};
-use firefleet_supervisor::{inproc, rundir, signals};
+use firefleet_supervisor::{bench, floor, inproc, rundir, signals};
 use firefleet_world::process::WorldArgs;
 
 #[derive(Parser, Debug)]
@@ -40,12 +40,26 @@ pub enum Cmd {
     },
     /// Validate a scenario file without running it.
     Check { file: PathBuf },
+    /// Re-render a run directory's pictures (PNG) from its files alone.
+    Plot {
+        /// The run directory (as `run --out DIR` left it).
+        dir: PathBuf,
+    },
     /// (internal) The world process of an ipc run, started by `run`.
     #[command(hide = true)]
     World(WorldRole),
     /// (internal) One agent process of an ipc run, started by `run`.
     #[command(hide = true)]
     Agent(AgentRole),
+    /// Measure the control loop's tick latency against the iceoryx2 floor, per swarm size
+    /// and broadcast size.
+    Bench(bench::BenchArgs),
+    /// (internal) The floor's world process, started by `bench`.
+    #[command(hide = true)]
+    FloorWorld(floor::FloorWorldArgs),
+    /// (internal) One floor agent process, started by `bench`.
+    #[command(hide = true)]
+    FloorAgent(floor::FloorAgentArgs),
 }
 
 #[derive(Args, Debug)]
@@ -64,6 +78,8 @@ pub struct WorldRole {
     startup_timeout_s: f64,
     #[arg(long, value_delimiter = ',')]
     pause_at_s: Vec<f64>,
+    #[arg(long)]
+    synthetic_cells: Option<usize>,
 }
 
 #[derive(Args, Debug)]
@@ -113,6 +129,9 @@ pub struct RunArgs {
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+    /// Do not render the pictures at the end (`firefleet plot DIR` renders them later).
+    #[arg(long)]
+    pub no_plots: bool,
     #[arg(long, value_enum, default_value_t = Transport::Ipc)]
     pub transport: Transport,
     /// Pace the world at F sim-seconds per wall-second (default: as fast as lockstep allows).
@@ -186,6 +205,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 realtime_factor: w.realtime_factor,
                 startup_timeout_s: w.startup_timeout_s,
                 pause_at_s: w.pause_at_s,
+                synthetic_cells: w.synthetic_cells,
             };
             let outcome = firefleet_world::process::run(&args)?;
             Ok(if outcome.completed {
@@ -204,6 +224,31 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 fixture: a.fixture,
             };
             firefleet_agent::process::run(&args)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Bench(b) => {
+            let exe = std::env::current_exe().context("locating the firefleet executable")?;
+            bench::run(&b, &exe)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::FloorWorld(a) => {
+            floor::world_main(&a)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::FloorAgent(a) => {
+            floor::agent_main(&a)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Plot { dir } => {
+            let t0 = Instant::now();
+            let pngs = firefleet_plot::render(&dir)
+                .with_context(|| format!("rendering the pictures of {}", dir.display()))?;
+            println!(
+                "firefleet: {} pictures in {:.2} s: {}",
+                pngs.len(),
+                t0.elapsed().as_secs_f64(),
+                list_paths(&pngs)
+            );
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Check { file } => {
@@ -291,7 +336,20 @@ fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let summary = match args.transport {
         Transport::Inproc => {
             let stop = signals::install_stop_flag();
-            let outcome = inproc::run(&sc, &dir, |_, _| {}, || stop.load(Ordering::Relaxed))?;
+            let bar = progress_bar(args.quiet, sc.ticks());
+            let outcome = inproc::run(
+                &sc,
+                &dir,
+                |k, _| {
+                    if let Some(b) = &bar {
+                        b.set_position(k);
+                    }
+                },
+                || stop.load(Ordering::Relaxed),
+            )?;
+            if let Some(b) = bar {
+                b.finish_and_clear();
+            }
             Summary::new(&sc, transport, &outcome, t0.elapsed().as_secs_f64())
         }
         Transport::Ipc => {
@@ -306,21 +364,19 @@ fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
                 realtime_factor: args.realtime_factor,
                 fixtures: args.agent_fixture.clone(),
                 faults: faults.clone().unwrap_or_default(),
+                synthetic_cells: None,
             };
             let r = ipc_run::run(&sc, &dir, &opts)?;
             let outcome = r.outcome.clone().unwrap_or_default();
             let mut s = Summary::new(&sc, transport, &outcome, t0.elapsed().as_secs_f64());
             s.processes = r.processes.clone();
-            s.latency_us = outcome.latency_us.map(|l| TickLatency {
-                tick_p50: l.tick.p50,
-                tick_p99: l.tick.p99,
-                tick_max: l.tick.max,
-            });
+            s.latency_us = outcome.latency_us.as_ref().map(TickLatency::from);
             if let Some(l) = outcome.latency_us {
                 std::fs::write(dir.join("latency.txt"), l.table())
                     .context("writing latency.txt")?;
             }
             s.faults = r.faults.clone();
+            s.run_id = Some(r.run_id.clone());
             if r.end_reason != "completed" || r.outcome.is_none() {
                 s.completed = false;
                 s.end_reason = r.end_reason.clone();
@@ -342,11 +398,47 @@ fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     };
     summary.write(&dir).context("writing summary.json")?;
     report(&summary, &dir);
+    if !args.no_plots {
+        let t1 = Instant::now();
+        match firefleet_plot::render(&dir) {
+            Ok(pngs) if !args.quiet => println!(
+                "firefleet: {} pictures in {:.2} s: {}",
+                pngs.len(),
+                t1.elapsed().as_secs_f64(),
+                list_paths(&pngs)
+            ),
+            Ok(_) => {}
+            Err(e) => eprintln!("firefleet: warning: rendering the pictures: {e:#}"),
+        }
+    }
     Ok(if summary.completed {
         ExitCode::SUCCESS
     } else {
         ExitCode::FAILURE
     })
+}
+
+fn list_paths(paths: &[PathBuf]) -> String {
+    let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+    names.join(", ")
+}
+
+/// A progress bar over the run's ticks, on a terminal only and not with `--quiet`.
+fn progress_bar(quiet: bool, ticks: u64) -> Option<indicatif::ProgressBar> {
+    use std::io::IsTerminal;
+    if quiet || !std::io::stdout().is_terminal() {
+        return None;
+    }
+    let bar = indicatif::ProgressBar::with_draw_target(
+        Some(ticks),
+        indicatif::ProgressDrawTarget::stdout(),
+    );
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{elapsed_precise} [{bar:40}] tick {pos}/{len} ({percent}%), {eta} left",
+    ) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    Some(bar)
 }
 
 fn report(s: &Summary, dir: &Path) {

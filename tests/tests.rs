@@ -5,5 +5,6 @@
 //! (PR_SET_PDEATHSIG), so no test can hang CI or leave processes behind.
 
 mod cli;
+mod faults;
 mod swarm;
 mod util;

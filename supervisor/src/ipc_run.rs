@@ -164,7 +164,7 @@ fn start_reaper(tx: Sender<Event>, count: Arc<ChildCount>) {
                     return;
                 }
             } else if std::io::Error::last_os_error().raw_os_error() == Some(libc::ECHILD) {
-                // A spawn was counted but has not happened (or failed): wait for the next.
+                // Cannot happen while the count is right; resynchronise and wait for a spawn.
                 let mut n = count.n.lock().unwrap();
                 *n = 0;
             }
@@ -283,14 +283,11 @@ impl Supervisor {
                 }
             }
         }
+        let child =
+            spawn_child(cmd, role == Role::World).with_context(|| format!("spawning {role:?}"))?;
+        // Counted only once the child exists, so the reaper's waitpid never sees "no children"
+        // while one is about to be born (it would lose count and leave a zombie unreaped).
         self.count.add();
-        let child = match spawn_child(cmd, role == Role::World) {
-            Ok(c) => c,
-            Err(e) => {
-                self.count.sub();
-                return Err(e).with_context(|| format!("spawning {role:?}"));
-            }
-        };
         let pid = child.id() as i32;
         if let Some(out) = child.stdout {
             let tx = self.tx.clone();
@@ -355,7 +352,7 @@ impl Supervisor {
         // A kill/term fault on this pid is detected now.
         let now = Instant::now();
         for (i, f) in self.records.iter_mut().enumerate() {
-            if f.pid == Some(pid) && !f.detected && f.action != "hang" {
+            if f.pid == Some(pid) && !f.detected && f.action != "hang" && !self.finishing {
                 f.detected = true;
                 f.detected_by = Some("reaped");
                 f.detect_ms = f.injected_at.map(|t| ms(now - t));

@@ -17,12 +17,60 @@ pub struct Processes {
     pub restarted: u64,
 }
 
-/// Tick latency percentiles in microseconds (world publish → last command of that tick in).
+/// Tick latency percentiles in microseconds (world publish → last command of that tick in),
+/// and every link of the loop in full (`tick_*` stay for the scripts that read them).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct TickLatency {
     pub tick_p50: f64,
     pub tick_p99: f64,
     pub tick_max: f64,
+    /// World publish → last command of the tick in.
+    pub tick: LinkPercentilesUs,
+    /// World publish (cells written) → agent took the broadcast.
+    pub world_to_agent: LinkPercentilesUs,
+    /// Agent took the broadcast → agent sent its command.
+    pub agent_compute: LinkPercentilesUs,
+    /// Agent sent → world received.
+    pub agent_to_world: LinkPercentilesUs,
+}
+
+/// One link's latency percentiles in microseconds (HdrHistogram, 3 significant digits).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LinkPercentilesUs {
+    pub count: u64,
+    pub p50: f64,
+    pub p90: f64,
+    pub p99: f64,
+    #[serde(rename = "p99.9")]
+    pub p99_9: f64,
+    pub max: f64,
+}
+
+impl From<&firefleet_world::latency::Percentiles> for LinkPercentilesUs {
+    fn from(p: &firefleet_world::latency::Percentiles) -> Self {
+        LinkPercentilesUs {
+            count: p.count,
+            p50: p.p50,
+            p90: p.p90,
+            p99: p.p99,
+            p99_9: p.p999,
+            max: p.max,
+        }
+    }
+}
+
+impl From<&firefleet_world::latency::LinkLatencies> for TickLatency {
+    fn from(l: &firefleet_world::latency::LinkLatencies) -> Self {
+        TickLatency {
+            tick_p50: l.tick.p50,
+            tick_p99: l.tick.p99,
+            tick_max: l.tick.max,
+            tick: (&l.tick).into(),
+            world_to_agent: (&l.world_to_agent).into(),
+            agent_compute: (&l.agent_compute).into(),
+            agent_to_world: (&l.agent_to_world).into(),
+        }
+    }
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -51,6 +99,8 @@ pub struct Summary {
     pub completed: bool,
     /// Why the run ended: "fire-out", "duration", "interrupted", "world-died", …
     pub end_reason: String,
+    /// The iceoryx2 run id (ipc): its shared memory is `/dev/shm/ff_<run_id>_*` while it runs.
+    pub run_id: Option<String>,
     /// Injected faults and what was seen of them (ipc runs with `--faults`).
     pub faults: Vec<crate::ipc_run::FaultRecord>,
 }
@@ -87,6 +137,7 @@ impl Summary {
             latency_us: None,
             completed: w.completed,
             end_reason: end_reason.into(),
+            run_id: None,
             faults: Vec::new(),
         }
     }

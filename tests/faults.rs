@@ -1,0 +1,225 @@
+//! Fault injection and supervision: kills, hangs, SIGTERM, restart limits, world death.
+//! Each run is under the watchdog; each checks that nothing of the run is left behind.
+
+use std::time::Duration;
+
+use crate::util::{TempDir, run_with_watchdog, shm_files_of_run, summary, text};
+
+const T: Duration = Duration::from_secs(120);
+
+fn plan(dir: &TempDir, body: &str) -> String {
+    let p = dir.join("plan.toml");
+    std::fs::write(&p, body).unwrap();
+    p.to_str().unwrap().to_string()
+}
+
+fn run(dir: &TempDir, extra: &[&str]) -> (std::process::Output, serde_json::Value, String) {
+    let out_dir = dir.join("r");
+    let mut args = vec!["run", "--quiet", "--out", out_dir.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let out = run_with_watchdog(&args, T);
+    let s = summary(&out_dir);
+    let events = std::fs::read_to_string(out_dir.join("events.jsonl")).unwrap_or_default();
+    if let Some(id) = s["run_id"].as_str() {
+        assert_eq!(
+            shm_files_of_run(id),
+            Vec::<String>::new(),
+            "shared memory left behind"
+        );
+        assert!(
+            !std::path::Path::new("/tmp/firefleet").join(id).exists(),
+            "run directory left behind"
+        );
+    }
+    (out, s, events)
+}
+
+#[test]
+fn a_killed_agent_is_detected_restarted_and_rejoins() {
+    let dir = TempDir::new("kill");
+    let p = plan(
+        &dir,
+        "restart = \"on-failure\"\n[[fault]]\nat_s = 2.0\naction = \"kill\"\ntarget = \"agent:1\"\n",
+    );
+    let (out, s, events) = run(
+        &dir,
+        &[
+            "--agents",
+            "4",
+            "--duration",
+            "6",
+            "--realtime-factor",
+            "5",
+            "--faults",
+            &p,
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let f = &s["faults"][0];
+    assert_eq!(f["action"], "kill");
+    assert_eq!(f["target"], "agent:1");
+    assert_eq!(f["detected"], true);
+    assert_eq!(f["detected_by"], "reaped");
+    assert_eq!(f["restarted"], true);
+    assert!(f["rejoin_ms"].as_f64().is_some(), "{f}");
+    assert_eq!(s["processes"]["restarted"], 1);
+    assert_eq!(s["processes"]["killed"], 1);
+    assert_eq!(s["processes"]["spawned"], 6);
+    for e in ["\"fault\"", "\"detected\"", "\"restart\"", "\"rejoin\""] {
+        assert!(
+            events.contains(&format!("\"event\":{e}")),
+            "no {e} in events.jsonl:\n{events}"
+        );
+    }
+}
+
+#[test]
+fn a_hung_agent_is_found_by_missed_ticks_and_rejoins_after_sigcont() {
+    let dir = TempDir::new("hang");
+    let p = plan(
+        &dir,
+        "[[fault]]\nat_s = 1.0\naction = \"hang\"\ntarget = \"agent:2\"\nduration_s = 2.0\n",
+    );
+    let (out, s, _) = run(&dir, &["--agents", "4", "--duration", "6", "--faults", &p]);
+    assert!(out.status.success(), "{}", text(&out));
+    let f = &s["faults"][0];
+    assert_eq!(f["detected"], true, "{f}");
+    assert_eq!(f["detected_by"], "missed-deadline");
+    assert!(
+        f["rejoin_ms"].as_f64().is_some(),
+        "it answered again after SIGCONT: {f}"
+    );
+    // One miss: after it the hung agent is not waited for until it answers again.
+    assert_eq!(s["deadline_misses"], 1);
+    assert_eq!(s["ticks"], 60, "the hang did not stall the run");
+}
+
+#[test]
+fn sigterm_ends_an_agent_cleanly_and_on_failure_leaves_it_down() {
+    let dir = TempDir::new("term");
+    let p = plan(
+        &dir,
+        "restart = \"on-failure\"\n[[fault]]\nat_s = 1.0\naction = \"term\"\ntarget = \"agent:0\"\n",
+    );
+    let (out, s, _) = run(&dir, &["--agents", "3", "--duration", "3", "--faults", &p]);
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s["faults"][0]["detected"], true);
+    assert_eq!(
+        s["faults"][0]["restarted"], false,
+        "a clean exit is not a failure"
+    );
+    assert_eq!(s["processes"]["restarted"], 0);
+    assert_eq!(s["processes"]["exited_clean"], 4);
+}
+
+#[test]
+fn an_agent_that_ignores_sigterm_is_not_counted_as_detected_and_the_run_goes_on() {
+    let dir = TempDir::new("ignterm");
+    let p = plan(
+        &dir,
+        "[[fault]]\nat_s = 1.0\naction = \"term\"\ntarget = \"agent:1\"\n",
+    );
+    let (out, s, _) = run(
+        &dir,
+        &[
+            "--agents",
+            "3",
+            "--duration",
+            "3",
+            "--faults",
+            &p,
+            "--agent-fixture",
+            "1=ignore-term",
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s["faults"][0]["detected"], false, "it never exited");
+    assert_eq!(s["ticks"], 30);
+}
+
+#[test]
+fn the_restart_intensity_limit_leaves_a_crashing_agent_down() {
+    let dir = TempDir::new("limit");
+    let p = plan(
+        &dir,
+        "restart = \"always\"\nrestart_delay_ms = 10\nmax_restarts = 3\nrestart_window_s = 60.0\n",
+    );
+    let (out, s, events) = run(
+        &dir,
+        &[
+            "--agents",
+            "3",
+            "--duration",
+            "5",
+            "--faults",
+            &p,
+            "--agent-fixture",
+            "2=crash-at-start",
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s["processes"]["restarted"], 3);
+    assert!(events.contains("\"event\":\"restart-limit\""), "{events}");
+}
+
+#[test]
+fn a_dead_world_stops_the_run_with_a_clear_error_and_a_partial_summary() {
+    let dir = TempDir::new("world");
+    let p = plan(
+        &dir,
+        "[[fault]]\nat_s = 2.0\naction = \"kill\"\ntarget = \"world\"\n",
+    );
+    let (out, s, events) = run(&dir, &["--agents", "3", "--duration", "10", "--faults", &p]);
+    assert!(!out.status.success(), "a run whose world died must fail");
+    assert!(text(&out).contains("world process died"), "{}", text(&out));
+    assert_eq!(s["completed"], false);
+    assert_eq!(s["end_reason"], "world-died");
+    assert_eq!(s["ticks"], 20, "everything up to the last completed tick");
+    assert_eq!(s["faults"][0]["detected"], true);
+    assert!(events.contains("\"event\":\"world-died\""));
+}
+
+/// A soak: hundreds of random kills with restarts; nothing may leak. Run with
+/// `cargo test --workspace -- --ignored soak` (about a minute).
+#[test]
+#[ignore]
+fn soak_hundreds_of_random_kills_leak_nothing() {
+    let dir = TempDir::new("soak");
+    let p = plan(
+        &dir,
+        "restart = \"always\"\nrestart_delay_ms = 5\nmax_restarts = 1000\n\
+         [[fault]]\nat_s = 1.0\naction = \"kill\"\ntarget = \"agent:random\"\ncount = 300\nevery_s = 1.0\n",
+    );
+    let fds_before = std::fs::read_dir("/proc/self/fd").unwrap().count();
+    let (out, s, _) = run(
+        &dir,
+        &[
+            "--agents",
+            "10",
+            "--duration",
+            "310",
+            "--preset",
+            "paper-suppress-double",
+            "--faults",
+            &p,
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let faults = s["faults"].as_array().unwrap();
+    let detected = faults.iter().filter(|f| f["detected"] == true).count();
+    assert_eq!(faults.len(), 300);
+    assert_eq!(detected, 300);
+    assert_eq!(s["processes"]["restarted"], 300);
+    assert_eq!(s["processes"]["spawned"], 311);
+    assert_eq!(
+        std::fs::read_dir("/proc/self/fd").unwrap().count(),
+        fds_before
+    );
+    eprintln!(
+        "soak: {} kills, spawned {}, killed {}, deadline misses {}",
+        faults.len(),
+        s["processes"]["spawned"],
+        s["processes"]["killed"],
+        s["deadline_misses"]
+    );
+}
