@@ -1,15 +1,29 @@
 //! The paper's four experiments, built in (DESIGN §4).
 //!
 //! The paper states neither gains nor spread rates. The values here were chosen by measuring
-//! (see the README's "Presets" section for what each gives over seeds 1–5):
+//! over seeds 1–5 (docs/presets.md has the sweeps, the results and the law's weak points):
 //!
-//! * Fire: head rate 0.4 m/s, length-to-breadth from a 2.9 m/s wind (Anderson: LB ≈ 1.88, so
-//!   the flank rate is ≈ 0.12 m/s and the back rate ≈ 0.03 m/s), residence 240 s, 180 s of free
-//!   burning before the UAVs start, the fire stepped once a second.
-//! * Suppress: b = 2, d = 0.5 m, a = 0.5, d0 = 15 m, c = 1.5, speed limit 5 m/s. A weak
-//!   mutual attraction (a) matters: with a = 2 the swarm clumps and stalls between two fires.
-//! * Track: k_h = 200, a = 1 (k = 1), c = 1.5: k_h must be large because h = (Q − 1)² is
-//!   dimensionless, so its pull falls with the ellipse size as 1/e².
+//! * Fire: head rate 0.4 m/s, length-to-breadth from a 2.9 m/s wind (Anderson: LB ≈ 1.87, so
+//!   the flank rate is ≈ 0.116 m/s and the back rate ≈ 0.034 m/s), residence 240 s, 180 s of
+//!   free burning before the UAVs start, the fire stepped once a second. The grid fire uses a
+//!   neighbourhood of radius 5 cells. After 180 s of free burning, radius 3 (16 spread
+//!   directions) burns 2305 cells, 10 % short of the analytic ellipse's 2564 m²; radius 5
+//!   burns 2527 cells (−1.4 %).
+//! * Suppress: b = 3, d = 0.5 m, a = 2, d0 = 40 m, c = 1.5, speed limit 5 m/s. The cell
+//!   potential b·ln r is 2-D gravity. Inside a ring of burning cells its pull cancels, and
+//!   the part of the fire under the swarm is put out within seconds, so what burns on is a ring
+//!   that does not pull the UAVs out to it. With d0 = 15 m the swarm bunched up and the ring
+//!   escaped: 3 (a = 0.5) or 4 (a = 2) seeds of 5 burnt 92–99 % of the terrain in the double
+//!   fire. A repulsion range d0 = 40 m with a = 2 spreads the swarm onto the ring. b/a = 1.5
+//!   keeps the pull of the last few cells ahead of the swarm's cohesion: at a = 16, 1–10 cells
+//!   stayed alight for minutes, the local minimum the paper warns of.
+//! * Track: k_h = 1000, a = 200 (k = 1, the paper's), c = 1.5. h = (Q − 1)² is dimensionless,
+//!   so its pull falls with the ellipse size as 1/e², and k_h must be large. The repulsion a/r
+//!   must be strong enough to even the UAVs out along the front within the 5 min: a = 1 left
+//!   gaps 1.8–6 times the even one, and UAVs came within 0.06 m of each other while
+//!   converging. It must also leave them on the front: the outward offset grows with a/k_h
+//!   (≈ 0.1 m here). k_h = 5000 is too stiff for 0.1 s steps: front distance 0.3–0.5 m,
+//!   closest approach 0.77 m.
 //! * Vehicles: the paper's unicycle with point-P feedback linearisation, P 0.5 m ahead of
 //!   the centre, M = 1 kg, J = 1 kg·m², 5 m/s speed limit on P.
 
@@ -74,13 +88,13 @@ fn paper_vehicle() -> Vehicle {
 fn paper_gains() -> Gains {
     Gains {
         c_damping: 1.5,
-        track_k_h: 200.0,
-        track_a: 1.0,
+        track_k_h: 1000.0,
+        track_a: 200.0,
         track_k: 1.0,
-        suppress_b: 2.0,
+        suppress_b: 3.0,
         suppress_d_m: 0.5,
-        suppress_a: 0.5,
-        suppress_d0_m: 15.0,
+        suppress_a: 2.0,
+        suppress_d0_m: 40.0,
         dead_repulsion_m: 3.0,
     }
 }
@@ -95,7 +109,7 @@ fn paper_fire(model: FireModel, ignitions: Vec<[f64; 2]>) -> Fire {
         residence_s: 240.0,
         preburn_s: 180.0,
         step_s: 1.0,
-        neighbourhood_cells: 3,
+        neighbourhood_cells: 5,
         initial_radius_m: 1.0,
         vertex_spacing_m: 1.0,
         ellipse: EllipseSpec {
