@@ -4,8 +4,10 @@
 //! over seeds 1–5 (docs/presets.md has the sweeps, the results and the law's weak points):
 //!
 //! * Fire: head rate 0.4 m/s, length-to-breadth from a 2.9 m/s wind (Anderson: LB ≈ 1.87, so
-//!   the flank rate is ≈ 0.116 m/s and the back rate ≈ 0.034 m/s), residence 240 s, 180 s of
-//!   free burning before the UAVs start, the fire stepped once a second. The grid fire uses a
+//!   the flank rate is ≈ 0.116 m/s and the back rate ≈ 0.034 m/s), residence 240 s, 300 s of
+//!   free burning before the UAVs start in the suppress presets (see [`SUPPRESS_PREBURN_S`]),
+//!   the fire stepped once a second. UAVs put out every burning cell within 10 m at once, as
+//!   the paper assumes (`suppress_rate_cells_per_s = 0`). The grid fire uses a
 //!   neighbourhood of radius 5 cells. After 180 s of free burning, radius 3 (16 spread
 //!   directions) burns 2305 cells, 10 % short of the analytic ellipse's 2564 m²; radius 5
 //!   burns 2527 cells (−1.4 %).
@@ -51,6 +53,11 @@ pub const PRESETS: [(&str, &str); 4] = [
     ),
 ];
 
+/// Free burning before the UAVs start, suppress presets. 300 s (not DESIGN's 180 s): with
+/// 180 s the swarm puts either fire out in under a minute, far from the paper's "just before
+/// 5 min" and "about 10 min"; 300 s gives 77–225 s and 109–332 s over seeds 1–5.
+pub const SUPPRESS_PREBURN_S: f64 = 300.0;
+
 /// The default run (`firefleet run` with no flags).
 pub const DEFAULT_PRESET: &str = "paper-suppress-single";
 
@@ -82,6 +89,7 @@ fn paper_vehicle() -> Vehicle {
         inertia_kgm2: 1.0,
         offset_m: 0.5,
         suppress_radius_m: 10.0,
+        suppress_rate_cells_per_s: 0.0,
     }
 }
 
@@ -131,6 +139,8 @@ fn square(side_m: f64) -> Terrain {
 }
 
 fn suppress_single() -> Scenario {
+    let mut fire = paper_fire(FireModel::Grid, vec![[40.0, 40.0]]);
+    fire.preburn_s = SUPPRESS_PREBURN_S;
     Scenario {
         preset: Some("paper-suppress-single".into()),
         task: Task::Suppress,
@@ -139,7 +149,7 @@ fn suppress_single() -> Scenario {
         duration_s: 600.0,
         dt_s: 0.1,
         terrain: square(100.0),
-        fire: paper_fire(FireModel::Grid, vec![[40.0, 40.0]]),
+        fire,
         vehicle: paper_vehicle(),
         control: paper_gains(),
         start: Start {
@@ -153,7 +163,10 @@ fn suppress_double() -> Scenario {
     Scenario {
         preset: Some("paper-suppress-double".into()),
         duration_s: 1200.0,
-        fire: paper_fire(FireModel::Grid, vec![[25.0, 25.0], [75.0, 75.0]]),
+        fire: Fire {
+            preburn_s: SUPPRESS_PREBURN_S,
+            ..paper_fire(FireModel::Grid, vec![[25.0, 25.0], [75.0, 75.0]])
+        },
         ..suppress_single()
     }
 }

@@ -142,6 +142,9 @@ pub struct Vehicle {
     pub offset_m: f64,
     /// Suppress task: a UAV puts out burning cells within this radius beneath it.
     pub suppress_radius_m: f64,
+    /// Suppress task: at most this many cells per second per UAV (its suppressant flow),
+    /// nearest first; 0 = every burning cell within the radius at once (the paper).
+    pub suppress_rate_cells_per_s: f64,
 }
 
 /// Gains of the control laws (paper eqs. 13–15, 28–31).
@@ -492,6 +495,15 @@ impl Scenario {
                 return bad(key, format!("must be > 0, found {x}"));
             }
         }
+        if !(0.0..=1.0e6).contains(&v.suppress_rate_cells_per_s) {
+            return bad(
+                "vehicle.suppress_rate_cells_per_s",
+                format!(
+                    "must be in [0, 1e6] cells/s (0 = no limit), found {}",
+                    v.suppress_rate_cells_per_s
+                ),
+            );
+        }
         if v.suppress_radius_m < 0.0 {
             return bad(
                 "vehicle.suppress_radius_m",
@@ -580,6 +592,10 @@ impl Scenario {
             ("vehicle.inertia_kgm2".into(), v.inertia_kgm2),
             ("vehicle.offset_m".into(), v.offset_m),
             ("vehicle.suppress_radius_m".into(), v.suppress_radius_m),
+            (
+                "vehicle.suppress_rate_cells_per_s".into(),
+                v.suppress_rate_cells_per_s,
+            ),
             ("control.c_damping".into(), g.c_damping),
             ("control.track_k_h".into(), g.track_k_h),
             ("control.track_a".into(), g.track_a),

@@ -84,6 +84,9 @@ pub struct World {
     separation_min_m: f64,
     hasher: Sha256,
     last: TickRecord,
+    /// Per UAV: cells it may still put out this tick under `suppress_rate_cells_per_s`
+    /// (fractional credit carries over, capped at one tick's worth plus one cell).
+    suppress_credit: Vec<f64>,
 }
 
 impl World {
@@ -142,6 +145,7 @@ impl World {
             separation_min_m: f64::INFINITY,
             hasher: Sha256::new(),
             last: TickRecord::default(),
+            suppress_credit: vec![0.0; sc.agents],
         };
         w.refresh_front();
         w.hash_state();
@@ -258,10 +262,24 @@ impl World {
         self.tick += 1;
         let fire_t_s = self.sc.fire.preburn_s + self.sim_time_s();
         let radius_m = self.sc.vehicle.suppress_radius_m;
+        let rate = self.sc.vehicle.suppress_rate_cells_per_s;
+        let per_tick = rate * self.sc.dt_s;
         match &mut self.fire {
             Fire::Grid(g) => {
-                for (v, alive) in self.vehicles.iter().zip(&self.alive) {
-                    if *alive && radius_m > 0.0 {
+                for ((v, alive), credit) in self
+                    .vehicles
+                    .iter()
+                    .zip(&self.alive)
+                    .zip(&mut self.suppress_credit)
+                {
+                    if !*alive || radius_m <= 0.0 {
+                        continue;
+                    }
+                    if rate > 0.0 {
+                        *credit = (*credit + per_tick).min(per_tick + 1.0);
+                        let n = g.suppress_disc_limited(v.pos(), radius_m, credit.floor() as usize);
+                        *credit -= n as f64;
+                    } else {
                         g.suppress_disc(v.pos(), radius_m);
                     }
                 }

@@ -223,6 +223,21 @@ impl FireGrid {
     /// Puts out every burning cell whose centre lies within `radius_m` of `centre_m`; returns
     /// how many. Only the cells under the disc's bounding box are visited.
     pub fn suppress_disc(&mut self, centre_m: [f64; 2], radius_m: f64) -> usize {
+        self.suppress_disc_limited(centre_m, radius_m, usize::MAX)
+    }
+
+    /// Like [`FireGrid::suppress_disc`], but puts out at most `max_cells` cells, nearest to
+    /// the centre first (ties by cell index, so the choice is deterministic): a UAV's
+    /// suppressant flow is finite.
+    pub fn suppress_disc_limited(
+        &mut self,
+        centre_m: [f64; 2],
+        radius_m: f64,
+        max_cells: usize,
+    ) -> usize {
+        if max_cells == 0 {
+            return 0;
+        }
         if radius_m.is_nan() || radius_m < 0.0 || !centre_m.iter().all(|v| v.is_finite()) {
             return 0;
         }
@@ -239,21 +254,28 @@ impl FireGrid {
             return 0;
         };
         let r2 = radius_m * radius_m;
-        let mut count = 0;
+        let mut hits: Vec<(f64, u32)> = Vec::new();
         for iy in y0..=y1 {
             let dy = (iy as f64 + 0.5) * cell - centre_m[1];
             for ix in x0..=x1 {
                 let dx = (ix as f64 + 0.5) * cell - centre_m[0];
                 let idx = (iy * self.cols + ix) as u32;
-                if dx * dx + dy * dy <= r2 && self.state[idx as usize] == CellState::Burning {
-                    self.state[idx as usize] = CellState::Suppressed;
-                    self.remove_burning(idx);
-                    count += 1;
+                let d2 = dx * dx + dy * dy;
+                if d2 <= r2 && self.state[idx as usize] == CellState::Burning {
+                    hits.push((d2, idx));
                 }
             }
         }
-        self.suppressed += count;
-        count
+        if hits.len() > max_cells {
+            hits.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            hits.truncate(max_cells);
+        }
+        for &(_, idx) in &hits {
+            self.state[idx as usize] = CellState::Suppressed;
+            self.remove_burning(idx);
+        }
+        self.suppressed += hits.len();
+        hits.len()
     }
 
     /// The cells burning now. Order is deterministic (ignition order, perturbed by
