@@ -180,7 +180,7 @@ fn a_dead_world_stops_the_run_with_a_clear_error_and_a_partial_summary() {
 }
 
 /// A soak: hundreds of random kills with restarts; nothing may leak. Run with
-/// `cargo test --workspace -- --ignored soak` (about a minute).
+/// `cargo test --workspace -- --ignored soak` (about half a minute: 310 sim-s at 10x).
 #[test]
 #[ignore]
 fn soak_hundreds_of_random_kills_leak_nothing() {
@@ -199,22 +199,50 @@ fn soak_hundreds_of_random_kills_leak_nothing() {
             "--duration",
             "310",
             "--preset",
-            "paper-suppress-double",
+            "paper-track-static",
+            "--realtime-factor",
+            "10",
             "--faults",
             &p,
         ],
     );
     assert!(out.status.success(), "{}", text(&out));
     let faults = s["faults"].as_array().unwrap();
-    let detected = faults.iter().filter(|f| f["detected"] == true).count();
     assert_eq!(faults.len(), 300);
-    assert_eq!(detected, 300);
-    assert_eq!(s["processes"]["restarted"], 300);
-    assert_eq!(s["processes"]["spawned"], 311);
+    // A random target still restarting has no process to kill: such faults are skipped.
+    let landed: Vec<_> = faults.iter().filter(|f| !f["pid"].is_null()).collect();
+    assert!(
+        landed.len() >= 290,
+        "only {} of 300 kills landed",
+        landed.len()
+    );
+    assert!(
+        landed.iter().all(|f| f["detected"] == true),
+        "every kill that landed was detected"
+    );
+    assert_eq!(
+        s["processes"]["restarted"].as_u64().unwrap(),
+        landed.len() as u64
+    );
+    assert_eq!(
+        s["processes"]["spawned"].as_u64().unwrap(),
+        11 + landed.len() as u64
+    );
     assert_eq!(
         std::fs::read_dir("/proc/self/fd").unwrap().count(),
-        fds_before
+        fds_before,
+        "fds leaked"
     );
+    let run_id = s["run_id"].as_str().unwrap();
+    let stray = std::fs::read_dir("/proc")
+        .unwrap()
+        .flatten()
+        .filter(|e| {
+            std::fs::read(e.path().join("cmdline"))
+                .is_ok_and(|c| String::from_utf8_lossy(&c).contains(run_id))
+        })
+        .count();
+    assert_eq!(stray, 0, "processes of the run left behind");
     eprintln!(
         "soak: {} kills, spawned {}, killed {}, deadline misses {}",
         faults.len(),

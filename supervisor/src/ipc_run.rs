@@ -851,12 +851,12 @@ fn restart(sup: &mut Supervisor, id: usize) -> anyhow::Result<()> {
     let pid = sup.spawn(Role::Agent(id))?;
     sup.processes.restarted += 1;
     let now = Instant::now();
-    // The most recent kill/term fault on this agent is the one this restart answers.
+    // The most recent detected kill/term fault on this agent is the one this restart answers.
     if let Some(r) = sup
         .records
         .iter_mut()
         .rev()
-        .find(|r| r.agent == Some(id) && r.action != "hang")
+        .find(|r| r.agent == Some(id) && r.action != "hang" && r.detected)
         && !r.restarted
     {
         r.restarted = true;

@@ -291,6 +291,7 @@ mod tests {
             inertia_kgm2: 1.0,
             offset_m: 0.5,
             suppress_radius_m: 10.0,
+            suppress_rate_cells_per_s: 0.0,
         }
     }
 
