@@ -620,7 +620,7 @@ impl Scenario {
 
 /// toml's messages span several lines with a source excerpt; keep the first line (which has
 /// line and column) and the message proper, joined, so the CLI prints one clear line.
-fn one_line(msg: &str) -> String {
+pub fn one_line(msg: &str) -> String {
     let lines: Vec<&str> = msg
         .lines()
         .map(str::trim)

@@ -169,15 +169,7 @@ impl FaultPlan {
     pub fn from_toml(text: &str, path: &Path) -> Result<Self, PlanError> {
         let plan: FaultPlan = toml::from_str(text).map_err(|e| PlanError::Parse {
             path: path.to_owned(),
-            message: {
-                let s = e.to_string();
-                let lines: Vec<&str> = s.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
-                match (lines.first(), lines.last()) {
-                    (Some(h), Some(t)) if h != t => format!("{h}: {t}"),
-                    (Some(h), _) => h.to_string(),
-                    _ => s,
-                }
-            },
+            message: firefleet_common::scenario::one_line(&e.to_string()),
         })?;
         plan.validate()
             .map_err(|(key, message)| PlanError::Invalid {
