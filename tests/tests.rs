@@ -6,5 +6,6 @@
 
 mod cli;
 mod faults;
+mod outputs;
 mod swarm;
 mod util;

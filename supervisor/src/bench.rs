@@ -36,7 +36,12 @@ use crate::summary::LinkPercentilesUs;
 #[derive(clap::Args, Debug, Clone)]
 pub struct BenchArgs {
     /// Swarm sizes to measure, comma-separated.
-    #[arg(long, value_name = "LIST", value_delimiter = ',', default_value = "1,10,32")]
+    #[arg(
+        long,
+        value_name = "LIST",
+        value_delimiter = ',',
+        default_value = "1,10,32"
+    )]
     pub agents: Vec<usize>,
     /// Lockstep ticks per measurement (the floor runs as many, in two halves around the swarm).
     #[arg(long, value_name = "K", default_value_t = 1000)]
@@ -122,6 +127,9 @@ pub struct BenchResult {
     /// Wall time of the swarm run and of both floor halves, start-up included.
     pub wall_s: f64,
     pub baseline_wall_s: f64,
+    /// 1-minute load average before and after this measurement (other load on the machine
+    /// makes both sides slower, not always equally).
+    pub loadavg_1m: [f64; 2],
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -244,9 +252,32 @@ fn start_signal_thread(pids: LivePids) {
                 for pid in pids.lock().unwrap().iter() {
                     signal(*pid, libc::SIGTERM);
                 }
+                // A swarm run in progress: its supervisor's own signal thread may not have
+                // been the one to get the signal, so end its world, which ends the run.
+                for pid in children_of(std::process::id()) {
+                    signal(pid, libc::SIGTERM);
+                }
             }
         }
     });
+}
+
+/// Pids whose parent is `parent` (from /proc).
+fn children_of(parent: u32) -> Vec<i32> {
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    dir.flatten()
+        .filter_map(|e| e.file_name().to_str()?.parse::<i32>().ok())
+        .filter(|pid| {
+            let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+            // "pid (comm) S ppid ...": comm may hold spaces and parentheses.
+            stat.rfind(')')
+                .and_then(|i| stat[i + 1..].split_whitespace().nth(1))
+                .and_then(|pp| pp.parse::<u32>().ok())
+                == Some(parent)
+        })
+        .collect()
 }
 
 fn hist_us(h: &Histogram<u64>) -> TickUs {
@@ -299,6 +330,7 @@ fn measure_all(
         for &n in &args.agents {
             let i = results.len();
             let label = format!("{n} agents, {cells} cells, {k} ticks");
+            let load0 = loadavg_1m();
             let mut base = Histogram::<u64>::new_with_bounds(1, 100_000_000, 3)?;
             let mut base_misses = 0;
             let mut base_wall = 0.0;
@@ -338,11 +370,20 @@ fn measure_all(
                 baseline_misses: base_misses,
                 wall_s: round2(wall_s),
                 baseline_wall_s: round2(base_wall),
+                loadavg_1m: [load0, loadavg_1m()],
             });
         }
     }
     progress.done();
     Ok(results)
+}
+
+fn loadavg_1m() -> f64 {
+    read_trim("/proc/loadavg")
+        .split_whitespace()
+        .next()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.0)
 }
 
 fn round2(x: f64) -> f64 {
@@ -377,6 +418,7 @@ fn swarm(
         tick_deadline_ms: args.tick_deadline_ms,
         realtime_factor: None,
         fixtures: Vec::new(),
+        faults: Default::default(),
         synthetic_cells: Some(cells),
     };
     let r = ipc_run::run(&sc, &dir, &opts)?;
@@ -390,7 +432,10 @@ fn swarm(
         );
     }
     let Some(outcome) = r.outcome else {
-        bail!("the swarm run ({agents} agents) ended early: {}", r.end_reason);
+        bail!(
+            "the swarm run ({agents} agents) ended early: {}",
+            r.end_reason
+        );
     };
     if outcome.ticks != args.ticks {
         bail!(
@@ -438,4 +483,62 @@ pub fn table(r: &BenchReport) -> String {
         }
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_bench_scenario_runs_exactly_k_ticks_and_its_fire_never_goes_out() {
+        for k in [1, 7, 1000, 123_457] {
+            let sc = scenario(32, k).unwrap();
+            assert_eq!(sc.ticks(), k);
+            assert_eq!(sc.agents, 32);
+        }
+        let sc = scenario(4, 300).unwrap();
+        let mut w = firefleet_world::sim::World::new(&sc).unwrap();
+        let cmds = vec![None; sc.agents];
+        while !w.is_done() {
+            w.step(&cmds);
+        }
+        assert_eq!(w.tick(), 300);
+        assert!(w.fire_out_time_s().is_none(), "the fire went out");
+    }
+
+    #[test]
+    fn the_table_has_one_row_per_result() {
+        let r = BenchResult {
+            agents: 32,
+            payload_cells: 0,
+            ticks: 10,
+            tick_us: TickUs::default(),
+            baseline_us: TickUs::default(),
+            ratio_p50: 1.0,
+            ratio_p99: 1.0,
+            links_us: LinksUs::default(),
+            deadline_misses: 0,
+            baseline_misses: 0,
+            wall_s: 0.0,
+            baseline_wall_s: 0.0,
+            loadavg_1m: [0.0, 0.0],
+        };
+        let report = BenchReport {
+            machine: machine(),
+            ticks: 10,
+            results: vec![r.clone(), r],
+        };
+        let t = table(&report);
+        assert_eq!(
+            t.lines()
+                .filter(|l| l.trim_start().starts_with("32"))
+                .count(),
+            2
+        );
+        let json = serde_json::to_value(&report).unwrap();
+        assert_eq!(json["results"][0]["agents"], 32);
+        assert!(json["results"][0]["baseline_us"]["p50"].is_number());
+        assert!(json["results"][0]["links_us"]["agent_compute"]["p99.9"].is_number());
+        assert!(json["machine"]["cpus"].as_u64().unwrap() >= 1);
+    }
 }

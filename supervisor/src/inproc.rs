@@ -35,6 +35,7 @@ pub fn run(
         rec.record(&world, 0)?;
         progress(world.tick(), total);
     }
+    rec.snapshot(&world)?;
     rec.finish()?;
     Ok(WorldOutcome::from_world(&world, 0, rejected))
 }

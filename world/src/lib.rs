@@ -10,4 +10,5 @@ pub mod latency;
 pub mod process;
 pub mod record;
 pub mod sim;
+pub mod snapshot;
 pub mod vehicle;

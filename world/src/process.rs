@@ -348,6 +348,7 @@ pub fn run(args: &WorldArgs) -> Result<WorldOutcome, WorldProcessError> {
     fill_header(&mut header, &world, true);
     let _ = publish(&bc_pub, &mut header, &[]);
     let _ = bc_notifier.notify();
+    rec.snapshot(&world)?;
     rec.finish()?;
     let mut outcome = WorldOutcome::from_world(&world, counters.deadline_misses, counters.rejected);
     outcome.late_commands = counters.late;

@@ -99,7 +99,7 @@ struct Snapshots {
 }
 
 /// Snapshots a run takes when nobody says otherwise: about this many…
-pub const SNAPSHOTS_PER_RUN: f64 = 60.0;
+pub const SNAPSHOTS_PER_RUN: f64 = 120.0;
 /// …but fewer on big grids: at most this many grid cells written over the run (≥ 6 snapshots).
 pub const SNAPSHOT_CELL_BUDGET: f64 = 30.0e6;
 

@@ -1,0 +1,1027 @@
+//! Pictures of a run, like the paper's Figs. 5–10, rendered from the run directory's files
+//! alone (`summary.json`, `scenario.toml`, `ticks.csv`, `trajectories.csv`, `snapshots/`).
+//!
+//! [`render`] writes into the run directory:
+//! - `snapshots.png`: four panels at t = 0, T/3, 2T/3 and T (T the last snapshot): fire cells
+//!   (burning red, burnt black, suppressed blue) or the fire front (track), and the UAVs with
+//!   short trails (Figs. 5, 6, 7, 9);
+//! - `burning_cells.png` (suppress): cells on fire vs time (Figs. 8, 10), or
+//!   `front_distance.png` (track): distance to the front and the gap ratio vs time;
+//! - `separation_psi.png`: the smallest distance between two UAVs, and Ψ with its parts.
+//!
+//! Rendering is a pure function of those files: no clock, no system fonts (the text is drawn
+//! by ab_glyph from a font embedded at build time), so the same files give the same bytes.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+use anyhow::{Context, Result, anyhow};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::{FontStyle, register_font};
+
+use firefleet_world::snapshot::{self, AscGrid};
+
+/// The only font family the pictures use (registered from an embedded TTF).
+const FONT: &str = "sans-serif";
+
+pub const SNAPSHOTS_PNG: &str = "snapshots.png";
+pub const BURNING_PNG: &str = "burning_cells.png";
+pub const FRONT_PNG: &str = "front_distance.png";
+pub const SEPARATION_PNG: &str = "separation_psi.png";
+
+const BURNING: RGBColor = RGBColor(222, 38, 24);
+const BURNT: RGBColor = RGBColor(35, 35, 35);
+const SUPPRESSED: RGBColor = RGBColor(110, 165, 240);
+const UAV: RGBColor = RGBColor(0, 150, 60);
+const FRONT: RGBColor = RGBColor(230, 90, 0);
+const GRID_LINE: RGBColor = RGBColor(225, 225, 225);
+
+fn init_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        let ok = register_font(FONT, FontStyle::Normal, epaint_default_fonts::HACK_REGULAR).is_ok();
+        debug_assert!(ok, "the embedded font parses");
+    });
+}
+
+/// Renders every picture of the run in `dir` (into `dir`), returning their paths.
+pub fn render(dir: &Path) -> Result<Vec<PathBuf>> {
+    init_font();
+    let run = Run::load(dir)?;
+    let mut out = Vec::new();
+    if !run.snaps.is_empty() {
+        let p = dir.join(SNAPSHOTS_PNG);
+        snapshots_figure(&run, &p).context("drawing snapshots.png")?;
+        out.push(p);
+    }
+    if run.is_track() {
+        let p = dir.join(FRONT_PNG);
+        front_figure(&run, &p).context("drawing front_distance.png")?;
+        out.push(p);
+    } else {
+        let p = dir.join(BURNING_PNG);
+        burning_figure(&run, &p).context("drawing burning_cells.png")?;
+        out.push(p);
+    }
+    let p = dir.join(SEPARATION_PNG);
+    separation_figure(&run, &p).context("drawing separation_psi.png")?;
+    out.push(p);
+    Ok(out)
+}
+
+/// A CSV of numbers by column name (an empty field reads as NaN).
+#[derive(Default)]
+struct Table {
+    cols: BTreeMap<String, Vec<f64>>,
+    rows: usize,
+}
+
+impl Table {
+    fn read(path: &Path) -> Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let mut lines = text.lines();
+        let header: Vec<String> = lines
+            .next()
+            .ok_or_else(|| anyhow!("{} is empty", path.display()))?
+            .split(',')
+            .map(|s| s.trim().to_string())
+            .collect();
+        let mut data: Vec<Vec<f64>> = vec![Vec::new(); header.len()];
+        let mut rows = 0;
+        for line in lines.filter(|l| !l.trim().is_empty()) {
+            let mut fields = line.split(',');
+            for col in data.iter_mut() {
+                let v = fields
+                    .next()
+                    .and_then(|f| f.trim().parse::<f64>().ok())
+                    .unwrap_or(f64::NAN);
+                col.push(v);
+            }
+            rows += 1;
+        }
+        Ok(Table {
+            cols: header.into_iter().zip(data).collect(),
+            rows,
+        })
+    }
+
+    fn col(&self, name: &str) -> &[f64] {
+        self.cols.get(name).map(Vec::as_slice).unwrap_or(&[])
+    }
+}
+
+#[derive(Clone, Copy)]
+struct Fix {
+    t: f64,
+    x: f64,
+    y: f64,
+    alive: bool,
+}
+
+struct Snap {
+    t: f64,
+    asc: Option<String>,
+    geojson: String,
+}
+
+/// Everything the pictures show, read from the run directory.
+struct Run {
+    dir: PathBuf,
+    preset: String,
+    seed: String,
+    agents: usize,
+    task: String,
+    fire_out_s: Option<f64>,
+    duration_s: f64,
+    width_m: f64,
+    height_m: f64,
+    ticks: Table,
+    /// Per UAV, its fixes in time order.
+    tracks: Vec<Vec<Fix>>,
+    snaps: Vec<Snap>,
+}
+
+impl Run {
+    fn load(dir: &Path) -> Result<Self> {
+        let summary: serde_json::Value = match std::fs::read_to_string(dir.join("summary.json")) {
+            Ok(t) => serde_json::from_str(&t).context("parsing summary.json")?,
+            Err(_) => serde_json::Value::Null,
+        };
+        let sc = firefleet_common::Scenario::from_file(&dir.join("scenario.toml")).ok();
+        let preset = summary["preset"]
+            .as_str()
+            .map(str::to_string)
+            .or_else(|| sc.as_ref().and_then(|s| s.preset.clone()))
+            .unwrap_or_else(|| "scenario".into());
+        let seed = summary["seed"]
+            .as_u64()
+            .or(sc.as_ref().map(|s| s.seed))
+            .map(|s| s.to_string())
+            .unwrap_or_else(|| "?".into());
+        let task = summary["task"]
+            .as_str()
+            .map(str::to_string)
+            .or_else(|| sc.as_ref().map(|s| s.task.as_str().to_string()))
+            .unwrap_or_else(|| "suppress".into());
+        let ticks = Table::read(&dir.join(firefleet_world::record::TICKS_CSV))?;
+        let traj = Table::read(&dir.join(firefleet_world::record::TRAJECTORIES_CSV))?;
+        let mut tracks: Vec<Vec<Fix>> = Vec::new();
+        let (t, id, x, y, alive) = (
+            traj.col("sim_time_s"),
+            traj.col("id"),
+            traj.col("x_m"),
+            traj.col("y_m"),
+            traj.col("alive"),
+        );
+        for k in 0..traj.rows {
+            let Some(i) = id.get(k).filter(|v| v.is_finite()).map(|v| *v as usize) else {
+                continue;
+            };
+            if i >= tracks.len() {
+                tracks.resize_with(i + 1, Vec::new);
+            }
+            tracks[i].push(Fix {
+                t: t[k],
+                x: x[k],
+                y: y[k],
+                alive: alive.get(k).is_none_or(|a| *a != 0.0),
+            });
+        }
+        let mut snaps = Vec::new();
+        let index = dir.join(snapshot::SNAPSHOT_DIR).join(snapshot::INDEX_CSV);
+        if let Ok(text) = std::fs::read_to_string(&index) {
+            for line in text.lines().skip(1) {
+                let f: Vec<&str> = line.split(',').collect();
+                if f.len() < 4 {
+                    continue;
+                }
+                let Ok(t) = f[1].parse::<f64>() else { continue };
+                snaps.push(Snap {
+                    t,
+                    asc: (!f[2].is_empty()).then(|| f[2].to_string()),
+                    geojson: f[3].to_string(),
+                });
+            }
+        }
+        let agents = summary["agents"]
+            .as_u64()
+            .map_or(tracks.len(), |a| a as usize);
+        let last_t = ticks.col("sim_time_s").last().copied().unwrap_or(0.0);
+        let (width_m, height_m) = sc
+            .as_ref()
+            .map(|s| (s.terrain.width_m, s.terrain.height_m))
+            .unwrap_or_else(|| bounds_of(&tracks));
+        Ok(Run {
+            dir: dir.to_path_buf(),
+            preset,
+            seed,
+            agents,
+            task,
+            fire_out_s: summary["fire_out_time_s"].as_f64(),
+            duration_s: sc.as_ref().map_or(last_t, |s| s.duration_s),
+            width_m,
+            height_m,
+            ticks,
+            tracks,
+            snaps,
+        })
+    }
+
+    fn is_track(&self) -> bool {
+        self.task == "track"
+    }
+
+    fn title(&self, what: &str) -> String {
+        format!(
+            "{what} · {} · seed {} · {} UAVs",
+            self.preset, self.seed, self.agents
+        )
+    }
+
+    fn snap_path(&self, name: &str) -> PathBuf {
+        self.dir.join(snapshot::SNAPSHOT_DIR).join(name)
+    }
+
+    /// Seconds of trail drawn behind each UAV: three quarters of the time between panels.
+    fn trail_s(&self) -> f64 {
+        let t_end = self.snaps.last().map_or(self.duration_s, |s| s.t);
+        (t_end / 4.0).clamp(1.0, 150.0).round()
+    }
+}
+
+fn bounds_of(tracks: &[Vec<Fix>]) -> (f64, f64) {
+    let (mut w, mut h) = (1.0f64, 1.0f64);
+    for f in tracks.iter().flatten() {
+        w = w.max(f.x);
+        h = h.max(f.y);
+    }
+    (w, h)
+}
+
+/// Indices of four snapshots nearest t = 0, T/3, 2T/3, T.
+fn four_snapshots(snaps: &[Snap]) -> Vec<usize> {
+    let t_end = snaps.last().map_or(0.0, |s| s.t);
+    let mut out = Vec::new();
+    for k in 0..4 {
+        let target = t_end * k as f64 / 3.0;
+        let best = (0..snaps.len())
+            .min_by(|&a, &b| {
+                (snaps[a].t - target)
+                    .abs()
+                    .total_cmp(&(snaps[b].t - target).abs())
+            })
+            .unwrap_or(0);
+        if out.last() != Some(&best) {
+            out.push(best);
+        }
+    }
+    out
+}
+
+/// Polygons (rings in metres) of the features of a snapshot's GeoJSON whose `region` is
+/// `region`.
+fn geojson_rings(text: &str, region: &str) -> Vec<Vec<(f64, f64)>> {
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(text) else {
+        return Vec::new();
+    };
+    let mut rings = Vec::new();
+    for f in v["features"].as_array().into_iter().flatten() {
+        if f["properties"]["region"].as_str() != Some(region) {
+            continue;
+        }
+        let g = &f["geometry"];
+        let polys: Vec<&serde_json::Value> = match g["type"].as_str() {
+            Some("MultiPolygon") => g["coordinates"].as_array().into_iter().flatten().collect(),
+            Some("Polygon") => vec![&g["coordinates"]],
+            _ => Vec::new(),
+        };
+        for poly in polys {
+            for ring in poly.as_array().into_iter().flatten() {
+                let pts: Vec<(f64, f64)> = ring
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .filter_map(|p| Some((p[0].as_f64()?, p[1].as_f64()?)))
+                    .collect();
+                if pts.len() >= 2 {
+                    rings.push(pts);
+                }
+            }
+        }
+    }
+    rings
+}
+
+/// Tick labels with as many decimals as ticks about `span / 5` apart need.
+fn tick_fmt(span: f64) -> impl Fn(&f64) -> String {
+    let step = (span / 5.0).abs();
+    let decimals = if step > 0.0 && step.is_finite() {
+        (-step.log10().floor()).clamp(0.0, 4.0) as usize
+    } else {
+        0
+    };
+    move |v: &f64| {
+        let t = format!("{v:.decimals$}");
+        if t.starts_with('-') && t[1..].chars().all(|c| c == '0' || c == '.') {
+            t[1..].to_string()
+        } else {
+            t
+        }
+    }
+}
+
+/// Tick labels of a log axis: powers of ten as `1e5`, the rest plainly.
+fn log_tick(v: &f64) -> String {
+    if *v >= 1e4 || *v < 1e-2 {
+        format!("{v:e}")
+    } else {
+        let t = format!("{v:.2}");
+        t.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}
+
+fn minutes(t_s: f64) -> String {
+    format!("{:.2} min", t_s / 60.0)
+}
+
+fn font(size: f64) -> TextStyle<'static> {
+    (FONT, size).into_font().color(&BLACK)
+}
+
+/// A small legend swatch and its label at pixel `(x, y)`; returns the x after it.
+fn swatch(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    x: i32,
+    y: i32,
+    color: RGBColor,
+    kind: Swatch,
+    label: &str,
+) -> Result<i32> {
+    match kind {
+        Swatch::Cell => area.draw(&Rectangle::new(
+            [(x, y - 9), (x + 18, y + 9)],
+            color.filled(),
+        ))?,
+        Swatch::Uav => {
+            area.draw(&Rectangle::new(
+                [(x + 2, y - 7), (x + 16, y + 7)],
+                color.filled(),
+            ))?;
+            area.draw(&Rectangle::new(
+                [(x + 2, y - 7), (x + 16, y + 7)],
+                BLACK.stroke_width(1),
+            ))?;
+        }
+        Swatch::Line => area.draw(&PathElement::new(
+            vec![(x, y), (x + 30, y)],
+            color.stroke_width(4),
+        ))?,
+    }
+    let style = font(24.0).pos(plotters::style::text_anchor::Pos::new(
+        plotters::style::text_anchor::HPos::Left,
+        plotters::style::text_anchor::VPos::Center,
+    ));
+    area.draw_text(label, &style, (x + 40, y))?;
+    let (w, _) = area.estimate_text_size(label, &font(24.0))?;
+    Ok(x + 40 + w as i32 + 40)
+}
+
+#[derive(Clone, Copy)]
+enum Swatch {
+    Cell,
+    Uav,
+    Line,
+}
+
+fn snapshots_figure(run: &Run, path: &Path) -> Result<()> {
+    let (w, h) = (1600u32, 1740u32);
+    let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (head, body) = root.split_vertically(120);
+    let what = if run.is_track() {
+        "Fire front and UAVs"
+    } else {
+        "Fire and UAVs"
+    };
+    let centre = plotters::style::text_anchor::Pos::new(
+        plotters::style::text_anchor::HPos::Center,
+        plotters::style::text_anchor::VPos::Top,
+    );
+    head.draw_text(
+        &run.title(what),
+        &font(38.0).pos(centre),
+        (w as i32 / 2, 14),
+    )?;
+    let trail = run.trail_s();
+    let mut x = 150;
+    let y = 88;
+    if run.is_track() {
+        x = swatch(&head, x, y, FRONT, Swatch::Line, "fire front")?;
+    } else {
+        x = swatch(&head, x, y, BURNING, Swatch::Cell, "burning")?;
+        x = swatch(&head, x, y, BURNT, Swatch::Cell, "burnt")?;
+        x = swatch(&head, x, y, SUPPRESSED, Swatch::Cell, "suppressed")?;
+    }
+    x = swatch(&head, x, y, UAV, Swatch::Uav, "UAV")?;
+    swatch(
+        &head,
+        x,
+        y,
+        UAV,
+        Swatch::Line,
+        &format!("its path over the last {trail:.0} s"),
+    )?;
+
+    let panels = body.split_evenly((2, 2));
+    for (k, (&si, area)) in four_snapshots(&run.snaps).iter().zip(&panels).enumerate() {
+        let snap = &run.snaps[si];
+        let grid = match &snap.asc {
+            Some(name) => {
+                let text = std::fs::read_to_string(run.snap_path(name))
+                    .with_context(|| format!("reading snapshots/{name}"))?;
+                Some(snapshot::read_asc(&text).map_err(|e| anyhow!("snapshots/{name}: {e}"))?)
+            }
+            None => None,
+        };
+        let mut label = format!("{}) t = {}", (b'a' + k as u8) as char, minutes(snap.t));
+        if let Some(g) = &grid {
+            let burning = g.values.iter().filter(|v| **v == 1).count();
+            let cells = if burning == 1 { "cell" } else { "cells" };
+            label.push_str(&format!(", {burning} {cells} burning"));
+        }
+        panel(run, area, &label, snap, grid.as_ref(), trail)?;
+    }
+    root.present()?;
+    Ok(())
+}
+
+fn panel_builder<'a, 'b, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    label: &str,
+    extra_right: u32,
+    extra_bottom: u32,
+) -> ChartBuilder<'a, 'b, DB> {
+    let mut b = ChartBuilder::on(area);
+    b.caption(label, font(30.0))
+        .margin_top(8)
+        .margin_bottom(14 + extra_bottom)
+        .margin_left(14)
+        .margin_right(30 + extra_right)
+        .x_label_area_size(56)
+        .y_label_area_size(76);
+    b
+}
+
+fn panel(
+    run: &Run,
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    label: &str,
+    snap: &Snap,
+    grid: Option<&AscGrid>,
+    trail_s: f64,
+) -> Result<()> {
+    let (wm, hm) = (run.width_m, run.height_m);
+    // Lay the panel out once off-screen, then add margin so one metre is as long in x as in
+    // y (the terrain is not stretched).
+    let (aw, ah) = area.dim_in_pixel();
+    let (pw, ph) = {
+        let mut buf = vec![0u8; aw as usize * ah as usize * 3];
+        let scratch = BitMapBackend::with_buffer(&mut buf, (aw, ah)).into_drawing_area();
+        let c = panel_builder(&scratch, label, 0, 0).build_cartesian_2d(0.0..wm, 0.0..hm)?;
+        c.plotting_area().dim_in_pixel()
+    };
+    let want_w = (ph as f64 * wm / hm).round() as u32;
+    let (extra_r, extra_b) = if pw > want_w {
+        (pw - want_w, 0)
+    } else {
+        let want_h = (pw as f64 * hm / wm).round() as u32;
+        (0, ph.saturating_sub(want_h))
+    };
+    let mut chart =
+        panel_builder(area, label, extra_r, extra_b).build_cartesian_2d(0.0..wm, 0.0..hm)?;
+    let (fx, fy) = (tick_fmt(wm), tick_fmt(hm));
+    chart
+        .configure_mesh()
+        .light_line_style(GRID_LINE.mix(0.0))
+        .bold_line_style(GRID_LINE)
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .label_style(font(22.0))
+        .axis_desc_style(font(24.0))
+        .x_labels(6)
+        .y_labels(6)
+        .x_label_formatter(&fx)
+        .y_label_formatter(&fy)
+        .draw()?;
+    if let Some(g) = grid {
+        let c = g.cell_m;
+        let cells = (0..g.rows).flat_map(|iy| (0..g.cols).map(move |ix| (ix, iy)));
+        chart.draw_series(cells.filter_map(|(ix, iy)| {
+            let color = match g.get(ix, iy) {
+                1 => BURNING,
+                2 => BURNT,
+                3 => SUPPRESSED,
+                _ => return None,
+            };
+            let (x0, y0) = (g.xll + ix as f64 * c, g.yll + iy as f64 * c);
+            Some(Rectangle::new([(x0, y0), (x0 + c, y0 + c)], color.filled()))
+        }))?;
+        // A few burning cells are a few pixels: ring them so they are seen.
+        let burning: Vec<(f64, f64)> = (0..g.rows)
+            .flat_map(|iy| (0..g.cols).map(move |ix| (ix, iy)))
+            .filter(|&(ix, iy)| g.get(ix, iy) == 1)
+            .map(|(ix, iy)| (g.xll + (ix as f64 + 0.5) * c, g.yll + (iy as f64 + 0.5) * c))
+            .collect();
+        if burning.len() <= 40 {
+            chart.draw_series(
+                burning
+                    .into_iter()
+                    .map(|p| Circle::new(p, 13, BURNING.stroke_width(3))),
+            )?;
+        }
+    }
+    if run.is_track() {
+        let text = std::fs::read_to_string(run.snap_path(&snap.geojson)).unwrap_or_default();
+        for ring in geojson_rings(&text, "front") {
+            chart.draw_series(std::iter::once(Polygon::new(
+                ring.clone(),
+                FRONT.mix(0.12).filled(),
+            )))?;
+            chart.draw_series(std::iter::once(PathElement::new(
+                ring,
+                FRONT.stroke_width(4),
+            )))?;
+        }
+    }
+    let t = snap.t;
+    for track in &run.tracks {
+        let pts: Vec<(f64, f64)> = track
+            .iter()
+            .filter(|f| f.t >= t - trail_s - 1e-6 && f.t <= t + 1e-6)
+            .map(|f| (f.x, f.y))
+            .collect();
+        if pts.len() >= 2 {
+            chart.draw_series(std::iter::once(PathElement::new(
+                pts,
+                UAV.mix(0.7).stroke_width(2),
+            )))?;
+        }
+    }
+    for track in &run.tracks {
+        let Some(f) = track
+            .iter()
+            .rev()
+            .find(|f| f.t <= t + 1e-6)
+            .or(track.first())
+        else {
+            continue;
+        };
+        let r = 8;
+        let marker = EmptyElement::at((f.x, f.y))
+            + Rectangle::new(
+                [(-r, -r), (r, r)],
+                if f.alive {
+                    UAV.filled()
+                } else {
+                    WHITE.filled()
+                },
+            )
+            + Rectangle::new(
+                [(-r, -r), (r, r)],
+                if f.alive {
+                    BLACK.stroke_width(2)
+                } else {
+                    RGBColor(120, 120, 120).stroke_width(3)
+                },
+            );
+        chart.draw_series(std::iter::once(marker))?;
+    }
+    Ok(())
+}
+
+/// At most about `max` points of `(x, y)` pairs with finite y, keeping each bucket's minimum
+/// and maximum so spikes survive.
+fn decimate(xs: &[f64], ys: &[f64], max: usize) -> Vec<(f64, f64)> {
+    let pts: Vec<(f64, f64)> = xs
+        .iter()
+        .zip(ys)
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .map(|(x, y)| (*x, *y))
+        .collect();
+    if pts.len() <= max {
+        return pts;
+    }
+    let per = pts.len().div_ceil(max / 2);
+    let mut out = Vec::with_capacity(max + 2);
+    for chunk in pts.chunks(per) {
+        let (mut lo, mut hi) = (0, 0);
+        for (i, p) in chunk.iter().enumerate() {
+            if p.1 < chunk[lo].1 {
+                lo = i;
+            }
+            if p.1 > chunk[hi].1 {
+                hi = i;
+            }
+        }
+        let (a, b) = (lo.min(hi), lo.max(hi));
+        out.push(chunk[a]);
+        if b != a {
+            out.push(chunk[b]);
+        }
+    }
+    out
+}
+
+fn minutes_of(ticks: &Table) -> Vec<f64> {
+    ticks.col("sim_time_s").iter().map(|t| t / 60.0).collect()
+}
+
+/// (min, max) of the finite values of several series, padded; never empty.
+fn y_range(series: &[&[(f64, f64)]], from_zero: bool) -> std::ops::Range<f64> {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for s in series {
+        for p in s.iter() {
+            lo = lo.min(p.1);
+            hi = hi.max(p.1);
+        }
+    }
+    if !lo.is_finite() {
+        return 0.0..1.0;
+    }
+    if from_zero {
+        lo = lo.min(0.0);
+    }
+    let pad = ((hi - lo) * 0.06).max(1e-9 + hi.abs() * 1e-6);
+    let lo = if from_zero && lo >= 0.0 {
+        0.0
+    } else {
+        lo - pad
+    };
+    lo..hi + pad
+}
+
+fn t_range(run: &Run) -> std::ops::Range<f64> {
+    let t = run.ticks.col("sim_time_s").last().copied().unwrap_or(0.0);
+    // A little room past the end, so a line at the last tick (fire out) is not the axis.
+    0.0..(t / 60.0 * 1.02).max(1e-3)
+}
+
+fn burning_figure(run: &Run, path: &Path) -> Result<()> {
+    let root = BitMapBackend::new(path, (1400, 860)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let tm = minutes_of(&run.ticks);
+    let burning = decimate(&tm, run.ticks.col("burning_cells"), 4000);
+    let affected = decimate(&tm, run.ticks.col("affected_cells"), 4000);
+    let final_affected = affected.last().map_or(0.0, |p| p.1);
+    let mut note = match run.fire_out_s {
+        Some(t) => format!("fire out at {}", minutes(t)),
+        None => format!(
+            "fire still burning at {} ({} cells)",
+            minutes(run.ticks.col("sim_time_s").last().copied().unwrap_or(0.0)),
+            burning.last().map_or(0.0, |p| p.1)
+        ),
+    };
+    // Burnt and suppressed at the end, from the last cell snapshot.
+    if let Some(g) = run
+        .snaps
+        .iter()
+        .rev()
+        .find_map(|s| s.asc.as_ref())
+        .and_then(|n| std::fs::read_to_string(run.snap_path(n)).ok())
+        .and_then(|t| snapshot::read_asc(&t).ok())
+    {
+        let count = |v: i32| g.values.iter().filter(|x| **x == v).count();
+        note.push_str(&format!(
+            "; {final_affected:.0} cells affected: {} burnt, {} suppressed",
+            count(2),
+            count(3)
+        ));
+    }
+    let (head, body) = root.split_vertically(60);
+    let centre = plotters::style::text_anchor::Pos::new(
+        plotters::style::text_anchor::HPos::Center,
+        plotters::style::text_anchor::VPos::Top,
+    );
+    head.draw_text(
+        &run.title("Cells on fire"),
+        &font(34.0).pos(centre),
+        (700, 14),
+    )?;
+    let mut chart = ChartBuilder::on(&body)
+        .caption(note, font(24.0))
+        .margin(20)
+        .margin_right(40)
+        .x_label_area_size(60)
+        .y_label_area_size(100)
+        .build_cartesian_2d(t_range(run), y_range(&[&burning], true))?;
+    let yr = chart.y_range();
+    chart
+        .configure_mesh()
+        .light_line_style(GRID_LINE.mix(0.5))
+        .bold_line_style(GRID_LINE)
+        .x_desc("time (min)")
+        .y_desc("cells on fire")
+        .label_style(font(22.0))
+        .axis_desc_style(font(26.0))
+        .x_label_formatter(&tick_fmt(t_range(run).end))
+        .y_label_formatter(&tick_fmt(yr.end - yr.start))
+        .draw()?;
+    chart.draw_series(AreaSeries::new(
+        burning.iter().copied(),
+        0.0,
+        BURNING.mix(0.18),
+    ))?;
+    chart
+        .draw_series(LineSeries::new(
+            burning.iter().copied(),
+            BURNING.stroke_width(4),
+        ))?
+        .label("burning cells")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 30, y)], BURNING.stroke_width(4)));
+    if let Some(t) = run.fire_out_s {
+        let ymax = chart.y_range().end;
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(t / 60.0, 0.0), (t / 60.0, ymax)],
+                12,
+                8,
+                BLACK.stroke_width(2),
+            ))?
+            .label("fire out")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 30, y)], BLACK.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .label_font(font(24.0))
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK.mix(0.4))
+        .legend_area_size(45)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+fn front_figure(run: &Run, path: &Path) -> Result<()> {
+    let root = BitMapBackend::new(path, (1400, 1100)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (head, body) = root.split_vertically(60);
+    let centre = plotters::style::text_anchor::Pos::new(
+        plotters::style::text_anchor::HPos::Center,
+        plotters::style::text_anchor::VPos::Top,
+    );
+    head.draw_text(
+        &run.title("Tracking the front"),
+        &font(34.0).pos(centre),
+        (700, 14),
+    )?;
+    let (top, bottom) = body.split_vertically(540);
+    let tm = minutes_of(&run.ticks);
+    let mean = decimate(&tm, run.ticks.col("front_distance_mean_m"), 4000);
+    let max = decimate(&tm, run.ticks.col("front_distance_max_m"), 4000);
+    let gap = decimate(&tm, run.ticks.col("front_gap_ratio"), 4000);
+    let last = |s: &[(f64, f64)]| s.last().map_or(f64::NAN, |p| p.1);
+    let mut chart = ChartBuilder::on(&top)
+        .caption(
+            format!(
+                "distance from the UAVs to the front (at the end: mean {:.2} m, max {:.2} m)",
+                last(&mean),
+                last(&max)
+            ),
+            font(24.0),
+        )
+        .margin(20)
+        .margin_right(40)
+        .x_label_area_size(50)
+        .y_label_area_size(100)
+        .build_cartesian_2d(t_range(run), y_range(&[&mean, &max], true))?;
+    let yr = chart.y_range();
+    chart
+        .configure_mesh()
+        .light_line_style(GRID_LINE.mix(0.5))
+        .bold_line_style(GRID_LINE)
+        .x_desc("time (min)")
+        .y_desc("distance (m)")
+        .label_style(font(22.0))
+        .axis_desc_style(font(26.0))
+        .x_label_formatter(&tick_fmt(t_range(run).end))
+        .y_label_formatter(&tick_fmt(yr.end - yr.start))
+        .draw()?;
+    let blue = RGBColor(30, 90, 200);
+    chart
+        .draw_series(LineSeries::new(max.iter().copied(), FRONT.stroke_width(3)))?
+        .label("farthest UAV")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 30, y)], FRONT.stroke_width(3)));
+    chart
+        .draw_series(LineSeries::new(mean.iter().copied(), blue.stroke_width(4)))?
+        .label("mean over UAVs")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 30, y)], blue.stroke_width(4)));
+    chart
+        .configure_series_labels()
+        .label_font(font(24.0))
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK.mix(0.4))
+        .legend_area_size(45)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()?;
+    let mut chart = ChartBuilder::on(&bottom)
+        .caption(
+            format!(
+                "spacing along the front: largest gap / even gap (1 = evenly spread; at the end {:.2})",
+                last(&gap)
+            ),
+            font(24.0),
+        )
+        .margin(20)
+        .margin_right(40)
+        .x_label_area_size(60)
+        .y_label_area_size(100)
+        .build_cartesian_2d(t_range(run), y_range(&[&gap, &[(0.0, 1.0)]], true))?;
+    let yr = chart.y_range();
+    chart
+        .configure_mesh()
+        .light_line_style(GRID_LINE.mix(0.5))
+        .bold_line_style(GRID_LINE)
+        .x_desc("time (min)")
+        .y_desc("gap ratio")
+        .label_style(font(22.0))
+        .axis_desc_style(font(26.0))
+        .x_label_formatter(&tick_fmt(t_range(run).end))
+        .y_label_formatter(&tick_fmt(yr.end - yr.start))
+        .draw()?;
+    chart.draw_series(DashedLineSeries::new(
+        vec![(0.0, 1.0), (t_range(run).end, 1.0)],
+        12,
+        8,
+        BLACK.mix(0.6).stroke_width(2),
+    ))?;
+    chart.draw_series(LineSeries::new(
+        gap.iter().copied(),
+        RGBColor(120, 40, 160).stroke_width(4),
+    ))?;
+    root.present()?;
+    Ok(())
+}
+
+fn separation_figure(run: &Run, path: &Path) -> Result<()> {
+    let root = BitMapBackend::new(path, (1400, 1100)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (head, body) = root.split_vertically(60);
+    let centre = plotters::style::text_anchor::Pos::new(
+        plotters::style::text_anchor::HPos::Center,
+        plotters::style::text_anchor::VPos::Top,
+    );
+    head.draw_text(
+        &run.title("Separation and utility"),
+        &font(34.0).pos(centre),
+        (700, 14),
+    )?;
+    let (top, bottom) = body.split_vertically(500);
+    let tm = minutes_of(&run.ticks);
+    let sep = decimate(&tm, run.ticks.col("separation_min_m"), 4000);
+    let overall = sep.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+    let caption = if overall.is_finite() {
+        let at = sep.iter().find(|p| p.1 == overall).map_or(0.0, |p| p.0);
+        format!(
+            "smallest distance between two UAVs (overall minimum {overall:.2} m at {at:.2} min)"
+        )
+    } else {
+        "smallest distance between two UAVs (one UAV: none)".to_string()
+    };
+    let mut chart = ChartBuilder::on(&top)
+        .caption(caption, font(24.0))
+        .margin(20)
+        .margin_right(40)
+        .x_label_area_size(50)
+        .y_label_area_size(100)
+        .build_cartesian_2d(t_range(run), y_range(&[&sep], true))?;
+    let yr = chart.y_range();
+    chart
+        .configure_mesh()
+        .light_line_style(GRID_LINE.mix(0.5))
+        .bold_line_style(GRID_LINE)
+        .x_desc("time (min)")
+        .y_desc("min separation (m)")
+        .label_style(font(22.0))
+        .axis_desc_style(font(26.0))
+        .x_label_formatter(&tick_fmt(t_range(run).end))
+        .y_label_formatter(&tick_fmt(yr.end - yr.start))
+        .draw()?;
+    chart.draw_series(LineSeries::new(
+        sep.iter().copied(),
+        RGBColor(30, 90, 200).stroke_width(4),
+    ))?;
+
+    let parts: [(&str, &str, RGBColor, u32); 4] = [
+        ("psi", "Ψ = U + V + kinetic", RGBColor(110, 110, 110), 8),
+        ("psi_u", "U (task utility)", BURNING, 3),
+        ("psi_v", "V (UAV interaction)", RGBColor(30, 90, 200), 3),
+        ("psi_kinetic", "kinetic", RGBColor(0, 150, 60), 3),
+    ];
+    let series: Vec<Vec<(f64, f64)>> = parts
+        .iter()
+        .map(|(col, ..)| decimate(&tm, run.ticks.col(col), 4000))
+        .collect();
+    // Ψ falls by orders of magnitude and its parts differ as much: a log axis shows all four.
+    let series: Vec<Vec<(f64, f64)>> = series
+        .into_iter()
+        .map(|s| s.into_iter().filter(|p| p.1 > 0.0).collect())
+        .collect();
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for p in series.iter().flatten() {
+        lo = lo.min(p.1);
+        hi = hi.max(p.1);
+    }
+    if !lo.is_finite() {
+        (lo, hi) = (1e-3, 1.0);
+    }
+    let mut chart = ChartBuilder::on(&bottom)
+        .caption(
+            "Ψ, what the control law drives down, and its parts (log scale)",
+            font(24.0),
+        )
+        .margin(20)
+        .margin_right(350)
+        .x_label_area_size(60)
+        .y_label_area_size(100)
+        .build_cartesian_2d(t_range(run), (lo / 2.0..hi * 2.0).log_scale())?;
+    chart
+        .configure_mesh()
+        .light_line_style(GRID_LINE.mix(0.5))
+        .bold_line_style(GRID_LINE)
+        .x_desc("time (min)")
+        .y_desc("Ψ")
+        .label_style(font(22.0))
+        .axis_desc_style(font(26.0))
+        .x_label_formatter(&tick_fmt(t_range(run).end))
+        .y_label_formatter(&log_tick)
+        .draw()?;
+    // Ψ first (wide, grey), its parts over it; the legend sits right of the plot.
+    let (bw, _) = bottom.dim_in_pixel();
+    let mut y = 120;
+    for ((_, label, color, width), s) in parts.iter().zip(&series) {
+        chart.draw_series(LineSeries::new(
+            s.iter().copied(),
+            color.stroke_width(*width),
+        ))?;
+        let x = bw as i32 - 330;
+        bottom.draw(&PathElement::new(
+            vec![(x, y), (x + 30, y)],
+            color.stroke_width(*width),
+        ))?;
+        let style = font(22.0).pos(plotters::style::text_anchor::Pos::new(
+            plotters::style::text_anchor::HPos::Left,
+            plotters::style::text_anchor::VPos::Center,
+        ));
+        bottom.draw_text(label, &style, (x + 40, y))?;
+        y += 40;
+    }
+    root.present()?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decimation_keeps_extremes() {
+        let xs: Vec<f64> = (0..10_000).map(f64::from).collect();
+        let mut ys = vec![0.0; 10_000];
+        ys[5_555] = 7.0;
+        ys[1_234] = -3.0;
+        let d = decimate(&xs, &ys, 1000);
+        assert!(d.len() <= 1002);
+        assert!(d.contains(&(5555.0, 7.0)) && d.contains(&(1234.0, -3.0)));
+        assert!(d.windows(2).all(|w| w[0].0 < w[1].0));
+    }
+
+    #[test]
+    fn four_panels_span_the_run() {
+        let snaps: Vec<Snap> = (0..=60)
+            .map(|k| Snap {
+                t: k as f64 * 5.0,
+                asc: None,
+                geojson: String::new(),
+            })
+            .collect();
+        let t: Vec<f64> = four_snapshots(&snaps).iter().map(|&i| snaps[i].t).collect();
+        assert_eq!(t, [0.0, 100.0, 200.0, 300.0]);
+    }
+
+    #[test]
+    fn rings_come_from_the_named_region() {
+        let text = r#"{"type":"FeatureCollection","features":[
+            {"type":"Feature","properties":{"region":"front"},"geometry":{"type":"MultiPolygon","coordinates":[[[[0,0],[1,0],[1,1],[0,0]]]]}},
+            {"type":"Feature","properties":{"region":"burning"},"geometry":{"type":"MultiPolygon","coordinates":[]}}]}"#;
+        let r = geojson_rings(text, "front");
+        assert_eq!(
+            r,
+            vec![vec![(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 0.0)]]
+        );
+        assert!(geojson_rings(text, "burning").is_empty());
+    }
+}
