@@ -615,6 +615,9 @@ fn supervise(
         match ev {
             None => {}
             Some(Event::World(line)) => {
+                if line == "ending" {
+                    sup.finishing = true;
+                }
                 if line.starts_with("done") {
                     sup.finishing = true;
                     return finish_world(sup, rx, line.contains("completed"));
@@ -811,12 +814,16 @@ fn inject_due(sup: &mut Supervisor) {
 fn agent_down(sup: &mut Supervisor, link: &WorldLink, id: usize, kind: ExitKind) {
     // Remove its stale iceoryx2 resources at once (so a restart can reconnect) and tell the
     // world to stop waiting for it.
-    let dead = ffipc::remove_dead_nodes(&link.cfg);
-    tracing::info!(id, %kind, ?dead, "agent down");
-    link.send(SUP_AGENT_DOWN, id, sup.incarnation[id]);
     if sup.finishing {
-        return;
+        return; // the run is ending: agents exit because the world said so
     }
+    // A clean exit removed its own node; only a dead one leaves resources to clean (the
+    // scan lists every node of the run, so it is not done for every clean exit).
+    if !kind.is_clean() {
+        let dead = ffipc::remove_dead_nodes(&link.cfg);
+        tracing::info!(id, %kind, ?dead, "removed stale resources");
+    }
+    link.send(SUP_AGENT_DOWN, id, sup.incarnation[id]);
     let plan = &sup.opts.faults;
     let wanted = match plan.restart {
         RestartPolicy::Never => false,

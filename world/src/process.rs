@@ -344,7 +344,9 @@ pub fn run(args: &WorldArgs) -> Result<WorldOutcome, WorldProcessError> {
         rec.record(&world, counters.misses_this_tick)?;
         counters.misses_this_tick = 0;
     }
-    // Tell the agents the run is over; they exit cleanly.
+    // Tell the supervisor first (agents exiting from now on are the run ending, not
+    // failures), then the agents; they exit cleanly.
+    status(format_args!("ending"));
     fill_header(&mut header, &world, true);
     let _ = publish(&bc_pub, &mut header, &[]);
     let _ = bc_notifier.notify();
