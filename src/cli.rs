@@ -312,6 +312,10 @@ fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         }
         None => None,
     };
+    if args.transport == Transport::Ipc {
+        // Before anything is created: a run that cannot open its connections fails up front.
+        ipc_run::ensure_fd_limit(sc.agents)?;
+    }
     let label = format!(
         "{}-s{}",
         sc.preset.as_deref().unwrap_or("scenario"),

@@ -251,3 +251,22 @@ fn soak_hundreds_of_random_kills_leak_nothing() {
         s["deadline_misses"]
     );
 }
+
+#[test]
+fn an_agent_that_hangs_after_connecting_costs_one_deadline_not_one_per_tick() {
+    let dir = TempDir::new("hanginit");
+    let (out, s, _) = run(
+        &dir,
+        &[
+            "--agents",
+            "3",
+            "--duration",
+            "3",
+            "--agent-fixture",
+            "1=hang-after-init",
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s["ticks"], 30);
+    assert_eq!(s["deadline_misses"], 1);
+}

@@ -249,3 +249,20 @@ fn misbehaving_agents_cannot_stall_or_corrupt_the_world() {
         "non-finite state integrated"
     );
 }
+
+#[test]
+fn too_low_a_file_descriptor_limit_is_refused_with_a_clear_message() {
+    // A hard limit of 64 open files cannot serve 100 agents' connections in the world.
+    let mut cmd = std::process::Command::new("sh");
+    cmd.arg("-c").arg(format!(
+        "ulimit -n 64 && exec {} run --agents 100 --quiet --no-plots --out /dev/null/x",
+        env!("CARGO_BIN_EXE_firefleet")
+    ));
+    let out = Guarded::spawn(cmd).wait(T);
+    assert!(!out.status.success());
+    let msg = text(&out);
+    assert!(
+        msg.contains("open-file limit") && msg.contains("ulimit -n"),
+        "{msg}"
+    );
+}

@@ -500,12 +500,13 @@ mod tests {
 
     #[test]
     fn no_collisions_on_the_static_ellipse_or_over_a_fire() {
-        // The paper's Proposition 2, with the preset gains, double integrator, 5 m/s limit,
-        // dt = 0.1 s, 300 s, seeds 1–5. Measured closest approach: track 0.83 m (seed 3, in
-        // the first 7 s, while UAVs converge on the ellipse at full speed; 0.81 m at dt =
-        // 0.01 s, so it is the gains, not the step), suppress 1.73 m. Proposition 2 only
-        // promises r > 0; the bounds below leave margin under what was measured.
-        let g = gains();
+        // The paper's Proposition 2 with the gains the paper presets ship (all four share
+        // them), double integrator, 5 m/s limit, dt = 0.1 s, 300 s, seeds 1–5. Proposition 2
+        // only promises r > 0; the presets must keep 1 m. (With the first-draft gains
+        // k_h = 200, a = 1 the track task came within 0.83 m: a was too weak.)
+        let g = firefleet_common::presets::by_name("paper-track-static")
+            .unwrap()
+            .control;
         let mut closest_track: f64 = f64::INFINITY;
         let mut closest_suppress: f64 = f64::INFINITY;
         let burning = cells_around(40, 40);
@@ -527,7 +528,7 @@ mod tests {
             }
         }
         eprintln!("closest approach: track {closest_track:.3} m, suppress {closest_suppress:.3} m");
-        assert!(closest_track > 0.5, "track: {closest_track}");
+        assert!(closest_track > 1.0, "track: {closest_track}");
         assert!(closest_suppress > 1.0, "suppress: {closest_suppress}");
     }
 
