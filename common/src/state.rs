@@ -29,6 +29,18 @@ impl VehicleState {
     pub fn vel(&self) -> [f64; 2] {
         [self.vx_mps, self.vy_mps]
     }
+    /// Every field in declaration order: the canonical form hashed and checked for finiteness.
+    pub fn fields(&self) -> [f64; 7] {
+        [
+            self.x_m,
+            self.y_m,
+            self.vx_mps,
+            self.vy_mps,
+            self.heading_rad,
+            self.speed_mps,
+            self.omega_radps,
+        ]
+    }
 }
 
 /// The ellipse fitted to the fire front (paper eq. 26): centre, semi-axis `e_m` along the

@@ -10,9 +10,14 @@ use firefleet_supervisor::inproc;
 fn whole_run(c: &mut Criterion) {
     let mut group = c.benchmark_group("inproc_run_seed1");
     group.sample_size(10);
-    for preset in ["paper-suppress-single", "paper-suppress-double", "paper-track-static"] {
+    for preset in [
+        "paper-suppress-single",
+        "paper-suppress-double",
+        "paper-track-static",
+    ] {
         let sc = Scenario::preset(preset).expect("preset");
-        let dir = std::env::temp_dir().join(format!("firefleet-bench-{}-{preset}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("firefleet-bench-{}-{preset}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("bench dir");
         group.bench_function(preset, |b| {
             b.iter(|| inproc::run(&sc, &dir, |_, _| {}, || false).expect("run"));

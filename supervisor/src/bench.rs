@@ -234,15 +234,7 @@ static STOP: AtomicBool = AtomicBool::new(false);
 
 /// SIGINT/SIGTERM: stop after the measurement in progress (a floor run is ended at once).
 fn start_signal_thread(pids: LivePids) {
-    // SAFETY: plain signal-mask calls on a zeroed sigset.
-    let set = unsafe {
-        let mut set: libc::sigset_t = std::mem::zeroed();
-        libc::sigemptyset(&mut set);
-        libc::sigaddset(&mut set, libc::SIGINT);
-        libc::sigaddset(&mut set, libc::SIGTERM);
-        libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut());
-        set
-    };
+    let set = crate::signals::block_stop_signals();
     std::thread::spawn(move || {
         loop {
             let mut sig: libc::c_int = 0;

@@ -119,15 +119,7 @@ impl ChildCount {
 /// Blocks SIGINT and SIGTERM in this thread (and the threads it starts) and receives them in
 /// a thread of their own. Call before starting any other thread.
 fn start_signal_thread(tx: Sender<Event>) {
-    // SAFETY: plain signal-mask calls on a zeroed sigset.
-    let set = unsafe {
-        let mut set: libc::sigset_t = std::mem::zeroed();
-        libc::sigemptyset(&mut set);
-        libc::sigaddset(&mut set, libc::SIGINT);
-        libc::sigaddset(&mut set, libc::SIGTERM);
-        libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut());
-        set
-    };
+    let set = crate::signals::block_stop_signals();
     std::thread::spawn(move || {
         loop {
             let mut sig: libc::c_int = 0;

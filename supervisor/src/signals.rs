@@ -22,3 +22,18 @@ pub fn install_stop_flag() -> &'static AtomicBool {
 pub fn stop_requested() -> bool {
     STOP.load(Ordering::Relaxed)
 }
+
+/// Blocks SIGINT and SIGTERM in the calling thread (and every thread it starts later) and
+/// returns the set, for a thread that receives them with `sigwait`. Call before starting any
+/// other thread; children unblock them again in `spawn::spawn_child`.
+pub fn block_stop_signals() -> libc::sigset_t {
+    // SAFETY: plain signal-mask calls on a zeroed sigset.
+    unsafe {
+        let mut set: libc::sigset_t = std::mem::zeroed();
+        libc::sigemptyset(&mut set);
+        libc::sigaddset(&mut set, libc::SIGINT);
+        libc::sigaddset(&mut set, libc::SIGTERM);
+        libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut());
+        set
+    }
+}

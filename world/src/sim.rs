@@ -345,15 +345,7 @@ impl World {
     fn hash_state(&mut self) {
         self.hasher.update(self.tick.to_le_bytes());
         for (v, a) in self.vehicles.iter().zip(&self.alive) {
-            for x in [
-                v.x_m,
-                v.y_m,
-                v.vx_mps,
-                v.vy_mps,
-                v.heading_rad,
-                v.speed_mps,
-                v.omega_radps,
-            ] {
+            for x in v.fields() {
                 self.hasher.update(x.to_le_bytes());
             }
             self.hasher.update([*a as u8]);

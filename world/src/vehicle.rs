@@ -92,17 +92,7 @@ pub fn step(v: &mut VehicleState, u: Control, model: &Vehicle, dt_s: f64) {
         VehicleModel::Unicycle => step_unicycle(v, u, model, dt_s),
     }
     debug_assert!(
-        [
-            v.x_m,
-            v.y_m,
-            v.vx_mps,
-            v.vy_mps,
-            v.heading_rad,
-            v.speed_mps,
-            v.omega_radps
-        ]
-        .iter()
-        .all(|x| x.is_finite()),
+        v.fields().iter().all(|x| x.is_finite()),
         "vehicle state went non-finite: {v:?}"
     );
 }
