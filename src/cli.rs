@@ -368,9 +368,14 @@ fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
                 realtime_factor: args.realtime_factor,
                 fixtures: args.agent_fixture.clone(),
                 faults: faults.clone().unwrap_or_default(),
+                progress: progress_bar(args.quiet, sc.ticks()),
                 synthetic_cells: None,
             };
-            let r = ipc_run::run(&sc, &dir, &opts)?;
+            let r = ipc_run::run(&sc, &dir, &opts);
+            if let Some(b) = &opts.progress {
+                b.finish_and_clear();
+            }
+            let r = r?;
             let outcome = r.outcome.clone().unwrap_or_default();
             let mut s = Summary::new(&sc, transport, &outcome, t0.elapsed().as_secs_f64());
             s.processes = r.processes.clone();

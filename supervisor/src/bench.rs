@@ -412,6 +412,7 @@ fn swarm(
         fixtures: Vec::new(),
         faults: Default::default(),
         synthetic_cells: Some(cells),
+        progress: None,
     };
     let r = ipc_run::run(&sc, &dir, &opts)?;
     if args.keep_runs.is_none() {

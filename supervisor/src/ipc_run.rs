@@ -40,6 +40,8 @@ pub struct IpcOptions {
     pub fixtures: Vec<(usize, Fixture)>,
     /// Faults to inject and the restart policy.
     pub faults: FaultPlan,
+    /// Moved to the world's tick each sim second (from its status lines), if given.
+    pub progress: Option<indicatif::ProgressBar>,
     /// (bench) The world broadcasts this many synthetic burning cells instead of its fire.
     pub synthetic_cells: Option<usize>,
 }
@@ -685,7 +687,12 @@ fn ms(d: Duration) -> f64 {
 fn handle_world_line(sup: &mut Supervisor, link: &WorldLink, line: &str) {
     let f: Vec<&str> = line.split_whitespace().collect();
     match f.as_slice() {
-        ["t", _tick, sim] => sup.sim_s = sim.parse().unwrap_or(sup.sim_s),
+        ["t", tick, sim] => {
+            sup.sim_s = sim.parse().unwrap_or(sup.sim_s);
+            if let (Some(bar), Ok(k)) = (&sup.opts.progress, tick.parse::<u64>()) {
+                bar.set_position(k);
+            }
+        }
         ["at", _tick, sim] => {
             sup.sim_s = sim.parse().unwrap_or(sup.sim_s);
             inject_due(sup);
