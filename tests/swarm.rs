@@ -266,3 +266,56 @@ fn too_low_a_file_descriptor_limit_is_refused_with_a_clear_message() {
         "{msg}"
     );
 }
+
+#[test]
+fn ctrl_c_stops_an_ipc_run_cleanly_and_keeps_what_was_measured() {
+    let dir = TempDir::new("sigint");
+    let mut cmd = ff();
+    cmd.args([
+        "run",
+        "--agents",
+        "4",
+        "--realtime-factor",
+        "2",
+        "--quiet",
+        "--no-plots",
+        "--out",
+        &out_arg(&dir, "r"),
+    ]);
+    let run = Guarded::spawn(cmd);
+    let sup = run.pid();
+    let t0 = Instant::now();
+    let mut kids = Vec::new();
+    while t0.elapsed() < Duration::from_secs(30) && kids.len() < 5 {
+        kids = children_of(sup);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(800));
+    // SAFETY: SIGINT to our own child, by pid (what a terminal's Ctrl-C delivers to it).
+    unsafe { libc::kill(sup, libc::SIGINT) };
+    let out = run.wait(T);
+    assert!(
+        !out.status.success(),
+        "an interrupted run is not a completed one"
+    );
+    let s = summary(&dir.join("r"));
+    assert_eq!(s["completed"], false);
+    assert_eq!(s["end_reason"], "interrupted");
+    assert!(
+        s["ticks"].as_u64().unwrap() > 0,
+        "what was measured so far is kept"
+    );
+    let rows = std::fs::read_to_string(dir.join("r").join("ticks.csv"))
+        .unwrap()
+        .lines()
+        .count() as u64
+        - 1;
+    assert_eq!(rows, s["ticks"].as_u64().unwrap() + 1);
+    for (pid, _) in &kids {
+        assert!(!alive(*pid), "child {pid} outlived the run");
+    }
+    assert_eq!(
+        shm_files_of_run(s["run_id"].as_str().unwrap()),
+        Vec::<String>::new()
+    );
+}
