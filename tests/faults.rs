@@ -47,7 +47,7 @@ fn a_killed_agent_is_detected_restarted_and_rejoins() {
             "--agents",
             "4",
             "--duration",
-            "6",
+            "12",
             "--realtime-factor",
             "5",
             "--faults",
@@ -65,6 +65,8 @@ fn a_killed_agent_is_detected_restarted_and_rejoins() {
     assert_eq!(s["processes"]["restarted"], 1);
     assert_eq!(s["processes"]["killed"], 1);
     assert_eq!(s["processes"]["spawned"], 6);
+    // Paced (12 sim-s at 5x): the restart has seconds of wall time to rejoin even on a
+    // loaded machine; nothing here asserts a wall-clock bound.
     for e in ["\"fault\"", "\"detected\"", "\"restart\"", "\"rejoin\""] {
         assert!(
             events.contains(&format!("\"event\":{e}")),
@@ -80,7 +82,19 @@ fn a_hung_agent_is_found_by_missed_ticks_and_rejoins_after_sigcont() {
         &dir,
         "[[fault]]\nat_s = 1.0\naction = \"hang\"\ntarget = \"agent:2\"\nduration_s = 2.0\n",
     );
-    let (out, s, _) = run(&dir, &["--agents", "4", "--duration", "6", "--faults", &p]);
+    let (out, s, _) = run(
+        &dir,
+        &[
+            "--agents",
+            "4",
+            "--duration",
+            "6",
+            "--realtime-factor",
+            "3",
+            "--faults",
+            &p,
+        ],
+    );
     assert!(out.status.success(), "{}", text(&out));
     let f = &s["faults"][0];
     assert_eq!(f["detected"], true, "{f}");
@@ -151,6 +165,8 @@ fn the_restart_intensity_limit_leaves_a_crashing_agent_down() {
             "3",
             "--duration",
             "5",
+            "--realtime-factor",
+            "2",
             "--faults",
             &p,
             "--agent-fixture",
