@@ -36,7 +36,10 @@ fn an_ipc_run_is_one_process_per_agent_plus_the_world() {
     let mut seen = std::collections::BTreeMap::new();
     while t0.elapsed() < Duration::from_secs(30) && alive(sup) {
         for (pid, cmdline) in children_of(sup) {
-            seen.insert(pid, cmdline);
+            // A zombie (exited, not yet reaped) has an empty command line: keep what we saw.
+            if !cmdline.is_empty() {
+                seen.insert(pid, cmdline);
+            }
         }
         std::thread::sleep(Duration::from_millis(20));
     }
