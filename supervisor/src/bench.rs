@@ -30,7 +30,6 @@ use firefleet_world::latency::{LinkLatencies, Percentiles};
 use crate::floor::{self, LivePids};
 use crate::ipc_run::{self, IpcOptions};
 use crate::spawn::signal;
-use crate::summary::LinkPercentilesUs;
 
 /// `firefleet bench`.
 #[derive(clap::Args, Debug, Clone)]
@@ -62,51 +61,6 @@ pub struct BenchArgs {
     pub keep_runs: Option<PathBuf>,
 }
 
-/// p50, p99 and max of a tick latency, in µs.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
-pub struct TickUs {
-    pub p50: f64,
-    pub p90: f64,
-    pub p99: f64,
-    #[serde(rename = "p99.9")]
-    pub p99_9: f64,
-    pub max: f64,
-    pub count: u64,
-}
-
-impl From<&Percentiles> for TickUs {
-    fn from(p: &Percentiles) -> Self {
-        TickUs {
-            p50: p.p50,
-            p90: p.p90,
-            p99: p.p99,
-            p99_9: p.p999,
-            max: p.max,
-            count: p.count,
-        }
-    }
-}
-
-/// firefleet's links, each p50/p90/p99/p99.9/max in µs.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
-pub struct LinksUs {
-    pub tick: LinkPercentilesUs,
-    pub world_to_agent: LinkPercentilesUs,
-    pub agent_compute: LinkPercentilesUs,
-    pub agent_to_world: LinkPercentilesUs,
-}
-
-impl From<&LinkLatencies> for LinksUs {
-    fn from(l: &LinkLatencies) -> Self {
-        LinksUs {
-            tick: (&l.tick).into(),
-            world_to_agent: (&l.world_to_agent).into(),
-            agent_compute: (&l.agent_compute).into(),
-            agent_to_world: (&l.agent_to_world).into(),
-        }
-    }
-}
-
 /// One (N, C) measurement.
 #[derive(Clone, Debug, Serialize)]
 pub struct BenchResult {
@@ -114,13 +68,13 @@ pub struct BenchResult {
     pub payload_cells: usize,
     pub ticks: u64,
     /// firefleet's lockstep tick (world publish → last command in).
-    pub tick_us: TickUs,
+    pub tick_us: Percentiles,
     /// The floor's tick, same N and K, measured around firefleet's run.
-    pub baseline_us: TickUs,
+    pub baseline_us: Percentiles,
     /// tick_us.p50 / baseline_us.p50.
     pub ratio_p50: f64,
     pub ratio_p99: f64,
-    pub links_us: LinksUs,
+    pub links_us: LinkLatencies,
     /// Ticks of the swarm that hit their deadline, and of the floor that timed out.
     pub deadline_misses: u64,
     pub baseline_misses: u64,
@@ -272,8 +226,8 @@ fn children_of(parent: u32) -> Vec<i32> {
         .collect()
 }
 
-fn hist_us(h: &Histogram<u64>) -> TickUs {
-    (&firefleet_world::latency::percentiles(h)).into()
+fn hist_us(h: &Histogram<u64>) -> Percentiles {
+    firefleet_world::latency::percentiles(h)
 }
 
 /// Runs the bench; writes the JSON and prints the table.
@@ -346,7 +300,7 @@ fn measure_all(
             stop_check()?;
             floor_half(k / 2, "floor (2nd half)")?;
             stop_check()?;
-            let tick_us: TickUs = (&lat.tick).into();
+            let tick_us: Percentiles = lat.tick;
             let baseline_us = hist_us(&base);
             let ratio = |a: f64, b: f64| if b > 0.0 { round2(a / b) } else { 0.0 };
             results.push(BenchResult {
@@ -357,7 +311,7 @@ fn measure_all(
                 baseline_us,
                 ratio_p50: ratio(tick_us.p50, baseline_us.p50),
                 ratio_p99: ratio(tick_us.p99, baseline_us.p99),
-                links_us: (&lat).into(),
+                links_us: lat,
                 deadline_misses: misses,
                 baseline_misses: base_misses,
                 wall_s: round2(wall_s),
@@ -505,11 +459,11 @@ mod tests {
             agents: 32,
             payload_cells: 0,
             ticks: 10,
-            tick_us: TickUs::default(),
-            baseline_us: TickUs::default(),
+            tick_us: Percentiles::default(),
+            baseline_us: Percentiles::default(),
             ratio_p50: 1.0,
             ratio_p99: 1.0,
-            links_us: LinksUs::default(),
+            links_us: LinkLatencies::default(),
             deadline_misses: 0,
             baseline_misses: 0,
             wall_s: 0.0,

@@ -6,6 +6,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use firefleet_common::Scenario;
+use firefleet_world::latency::LinkLatencies;
 use firefleet_world::record::WorldOutcome;
 
 /// Process bookkeeping of a run (all zero for the in-process transport but `spawned`).
@@ -18,57 +19,25 @@ pub struct Processes {
 }
 
 /// Tick latency percentiles in microseconds (world publish → last command of that tick in),
-/// and every link of the loop in full (`tick_*` stay for the scripts that read them).
+/// and every link of the loop in full (`tick_*` stay for the scripts that read them): tick,
+/// world_to_agent (published → agent took it), agent_compute (took it → sent its command),
+/// agent_to_world (sent → world received), each count/p50/p90/p99/p99.9/max.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct TickLatency {
     pub tick_p50: f64,
     pub tick_p99: f64,
     pub tick_max: f64,
-    /// World publish → last command of the tick in.
-    pub tick: LinkPercentilesUs,
-    /// World publish (cells written) → agent took the broadcast.
-    pub world_to_agent: LinkPercentilesUs,
-    /// Agent took the broadcast → agent sent its command.
-    pub agent_compute: LinkPercentilesUs,
-    /// Agent sent → world received.
-    pub agent_to_world: LinkPercentilesUs,
+    #[serde(flatten)]
+    pub links: LinkLatencies,
 }
 
-/// One link's latency percentiles in microseconds (HdrHistogram, 3 significant digits).
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
-pub struct LinkPercentilesUs {
-    pub count: u64,
-    pub p50: f64,
-    pub p90: f64,
-    pub p99: f64,
-    #[serde(rename = "p99.9")]
-    pub p99_9: f64,
-    pub max: f64,
-}
-
-impl From<&firefleet_world::latency::Percentiles> for LinkPercentilesUs {
-    fn from(p: &firefleet_world::latency::Percentiles) -> Self {
-        LinkPercentilesUs {
-            count: p.count,
-            p50: p.p50,
-            p90: p.p90,
-            p99: p.p99,
-            p99_9: p.p999,
-            max: p.max,
-        }
-    }
-}
-
-impl From<&firefleet_world::latency::LinkLatencies> for TickLatency {
-    fn from(l: &firefleet_world::latency::LinkLatencies) -> Self {
+impl From<&LinkLatencies> for TickLatency {
+    fn from(l: &LinkLatencies) -> Self {
         TickLatency {
             tick_p50: l.tick.p50,
             tick_p99: l.tick.p99,
             tick_max: l.tick.max,
-            tick: (&l.tick).into(),
-            world_to_agent: (&l.world_to_agent).into(),
-            agent_compute: (&l.agent_compute).into(),
-            agent_to_world: (&l.agent_to_world).into(),
+            links: *l,
         }
     }
 }

@@ -10,6 +10,7 @@ pub struct Percentiles {
     pub p50: f64,
     pub p90: f64,
     pub p99: f64,
+    #[serde(rename = "p99.9")]
     pub p999: f64,
     pub max: f64,
 }
