@@ -22,6 +22,8 @@ use crate::control::Observation;
 
 /// How long an agent keeps trying to open the world's services.
 pub const OPEN_TIMEOUT: Duration = Duration::from_secs(30);
+/// Bound on drain rounds per wake-up.
+pub const MAX_DRAIN_ROUNDS: usize = 64;
 /// Longest wait between two checks that the supervisor still lives.
 pub const LIVENESS_PERIOD: Duration = Duration::from_millis(500);
 
@@ -212,11 +214,18 @@ pub fn run(args: &AgentArgs) -> Result<AgentEnd, AgentError> {
         if !parent_alive(args.parent_pid) {
             return Ok(AgentEnd::Orphaned);
         }
-        // Events first, then keep only the newest sample.
-        ipc!("listener", bc_listener.try_wait(|_| {}));
+        // Events first, then keep only the newest sample. Drain until a try_wait finds no
+        // event, so iceoryx2 0.10's listener flag is clear before the next sleep (see the
+        // world's `Io::drain` for the lost wake-up this prevents).
         let mut latest = None;
-        while let Some(s) = ipc!("receive", bc_sub.receive()) {
-            latest = Some(s);
+        for _ in 0..MAX_DRAIN_ROUNDS {
+            let events = ipc!("listener", bc_listener.try_wait(|_| {}));
+            while let Some(s) = ipc!("receive", bc_sub.receive()) {
+                latest = Some(s);
+            }
+            if events == 0 {
+                break;
+            }
         }
         let Some(sample) = latest else { continue };
         let received_ns = ffipc::monotonic_ns();

@@ -211,8 +211,9 @@ pub fn world_main(a: &FloorWorldArgs) -> anyhow::Result<()> {
         tick_notifier.notify().map_err(e("notify"))?;
         let until = t_pub + TICK_TIMEOUT;
         loop {
-            // Events first, then samples (as the world does).
-            listener.try_wait(|_| {}).map_err(e("listener"))?;
+            // Events first, then samples, and sleep only after a try_wait that found nothing
+            // (as the world does: it avoids iceoryx2 0.10's lost wake-up).
+            let events = listener.try_wait(|_| {}).map_err(e("listener"))?;
             while let Some(s) = reply_sub.receive().map_err(e("receive"))? {
                 let r = *s.payload();
                 let id = r.id as usize;
@@ -229,6 +230,9 @@ pub fn world_main(a: &FloorWorldArgs) -> anyhow::Result<()> {
                 misses += 1;
                 break;
             };
+            if events > 0 {
+                continue;
+            }
             if !wait(rest)? {
                 go = false;
                 break;
@@ -314,10 +318,15 @@ pub fn agent_main(a: &FloorAgentArgs) -> anyhow::Result<()> {
         if r == WaitSetRunResult::TerminationRequest || !parent_alive(a.parent_pid) {
             return Ok(());
         }
-        tick_listener.try_wait(|_| {}).map_err(e("listener"))?;
         let mut latest = None;
-        while let Some(s) = tick_sub.receive().map_err(e("receive"))? {
-            latest = Some(*s.payload());
+        for _ in 0..64 {
+            let events = tick_listener.try_wait(|_| {}).map_err(e("listener"))?;
+            while let Some(s) = tick_sub.receive().map_err(e("receive"))? {
+                latest = Some(*s.payload());
+            }
+            if events == 0 {
+                break;
+            }
         }
         let Some(t) = latest else { continue };
         if t.done != 0 {

@@ -42,6 +42,9 @@ use crate::sim::World;
 /// A runnable-but-late agent is waited for at most this many deadlines.
 pub const SLOW_AGENT_CAP_FACTOR: u32 = 20;
 
+/// Bound on drain rounds per wake-up (a flooding agent cannot keep the world draining).
+pub const MAX_DRAIN_ROUNDS: usize = 64;
+
 /// Spare subscriber/publisher slots beyond the agent count, for restarted agents whose dead
 /// predecessor's port is not cleaned yet.
 pub const SPARE_PORTS: usize = 8;
@@ -396,6 +399,12 @@ impl Io<'_> {
 
     /// Takes every pending notification, supervisor message and command. Returns true when
     /// the supervisor asked the run to stop. `tick == u64::MAX`: start-up, only hellos count.
+    ///
+    /// It returns only after a `try_wait` that found no event, then receiving once more.
+    /// iceoryx2 0.10's listener can lose a wake-up: a notify that lands between its reset of
+    /// the "notified" flag and its emptying of the socket leaves the flag set with no datagram,
+    /// and the next notifiers, seeing the flag, send none, so a WaitSet would sleep through
+    /// them. A `try_wait` that finds nothing proves the flag is clear before we sleep.
     fn drain(
         &self,
         slots: &mut [Slot],
@@ -404,8 +413,32 @@ impl Io<'_> {
         mut lat: Option<(u64, &mut LinkHistograms)>,
         c: &mut Counters,
     ) -> Result<bool, WorldProcessError> {
-        // Events first, then samples: a notification racing with the drain is never lost.
-        ipc!("listener", self.listener.try_wait(|_| {}));
+        let mut stop = false;
+        for _ in 0..MAX_DRAIN_ROUNDS {
+            // Events first, then samples: a command sent before its notify is always seen.
+            let events = ipc!("listener", self.listener.try_wait(|_| {}));
+            stop |= self.receive(
+                slots,
+                world,
+                tick,
+                lat.as_mut().map(|(p, h)| (*p, &mut **h)),
+                c,
+            )?;
+            if events == 0 {
+                break;
+            }
+        }
+        Ok(stop)
+    }
+
+    fn receive(
+        &self,
+        slots: &mut [Slot],
+        world: &mut World,
+        tick: u64,
+        mut lat: Option<(u64, &mut LinkHistograms)>,
+        c: &mut Counters,
+    ) -> Result<bool, WorldProcessError> {
         let mut stop = false;
         while let Some(m) = ipc!("supervisor receive", self.sup.receive()) {
             let m = *m.payload();
