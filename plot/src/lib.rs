@@ -669,6 +669,32 @@ fn t_range(run: &Run) -> std::ops::Range<f64> {
     0.0..(t / 60.0 * 1.02).max(1e-3)
 }
 
+/// The grid, axis titles and tick labels every time-series chart shares: minutes along x,
+/// `y_desc` up y, labels rounded to the ranges shown.
+fn time_mesh(
+    chart: &mut ChartContext<
+        '_,
+        BitMapBackend<'_>,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    run: &Run,
+    y_desc: &str,
+) -> Result<()> {
+    let yr = chart.y_range();
+    chart
+        .configure_mesh()
+        .light_line_style(GRID_LINE.mix(0.5))
+        .bold_line_style(GRID_LINE)
+        .x_desc("time (min)")
+        .y_desc(y_desc)
+        .label_style(font(22.0))
+        .axis_desc_style(font(26.0))
+        .x_label_formatter(&tick_fmt(t_range(run).end))
+        .y_label_formatter(&tick_fmt(yr.end - yr.start))
+        .draw()?;
+    Ok(())
+}
+
 fn burning_figure(run: &Run, path: &Path) -> Result<()> {
     let root = BitMapBackend::new(path, (1400, 860)).into_drawing_area();
     root.fill(&WHITE)?;
@@ -717,18 +743,7 @@ fn burning_figure(run: &Run, path: &Path) -> Result<()> {
         .x_label_area_size(60)
         .y_label_area_size(100)
         .build_cartesian_2d(t_range(run), y_range(&[&burning], true))?;
-    let yr = chart.y_range();
-    chart
-        .configure_mesh()
-        .light_line_style(GRID_LINE.mix(0.5))
-        .bold_line_style(GRID_LINE)
-        .x_desc("time (min)")
-        .y_desc("cells on fire")
-        .label_style(font(22.0))
-        .axis_desc_style(font(26.0))
-        .x_label_formatter(&tick_fmt(t_range(run).end))
-        .y_label_formatter(&tick_fmt(yr.end - yr.start))
-        .draw()?;
+    time_mesh(&mut chart, run, "cells on fire")?;
     chart.draw_series(AreaSeries::new(
         burning.iter().copied(),
         0.0,
@@ -798,18 +813,7 @@ fn front_figure(run: &Run, path: &Path) -> Result<()> {
         .x_label_area_size(50)
         .y_label_area_size(100)
         .build_cartesian_2d(t_range(run), y_range(&[&mean, &max], true))?;
-    let yr = chart.y_range();
-    chart
-        .configure_mesh()
-        .light_line_style(GRID_LINE.mix(0.5))
-        .bold_line_style(GRID_LINE)
-        .x_desc("time (min)")
-        .y_desc("distance (m)")
-        .label_style(font(22.0))
-        .axis_desc_style(font(26.0))
-        .x_label_formatter(&tick_fmt(t_range(run).end))
-        .y_label_formatter(&tick_fmt(yr.end - yr.start))
-        .draw()?;
+    time_mesh(&mut chart, run, "distance (m)")?;
     let blue = RGBColor(30, 90, 200);
     chart
         .draw_series(LineSeries::new(max.iter().copied(), FRONT.stroke_width(3)))?
@@ -840,18 +844,7 @@ fn front_figure(run: &Run, path: &Path) -> Result<()> {
         .x_label_area_size(60)
         .y_label_area_size(100)
         .build_cartesian_2d(t_range(run), y_range(&[&gap, &[(0.0, 1.0)]], true))?;
-    let yr = chart.y_range();
-    chart
-        .configure_mesh()
-        .light_line_style(GRID_LINE.mix(0.5))
-        .bold_line_style(GRID_LINE)
-        .x_desc("time (min)")
-        .y_desc("gap ratio")
-        .label_style(font(22.0))
-        .axis_desc_style(font(26.0))
-        .x_label_formatter(&tick_fmt(t_range(run).end))
-        .y_label_formatter(&tick_fmt(yr.end - yr.start))
-        .draw()?;
+    time_mesh(&mut chart, run, "gap ratio")?;
     chart.draw_series(DashedLineSeries::new(
         vec![(0.0, 1.0), (t_range(run).end, 1.0)],
         12,
@@ -898,18 +891,7 @@ fn separation_figure(run: &Run, path: &Path) -> Result<()> {
         .x_label_area_size(50)
         .y_label_area_size(100)
         .build_cartesian_2d(t_range(run), y_range(&[&sep], true))?;
-    let yr = chart.y_range();
-    chart
-        .configure_mesh()
-        .light_line_style(GRID_LINE.mix(0.5))
-        .bold_line_style(GRID_LINE)
-        .x_desc("time (min)")
-        .y_desc("min separation (m)")
-        .label_style(font(22.0))
-        .axis_desc_style(font(26.0))
-        .x_label_formatter(&tick_fmt(t_range(run).end))
-        .y_label_formatter(&tick_fmt(yr.end - yr.start))
-        .draw()?;
+    time_mesh(&mut chart, run, "min separation (m)")?;
     chart.draw_series(LineSeries::new(
         sep.iter().copied(),
         RGBColor(30, 90, 200).stroke_width(4),

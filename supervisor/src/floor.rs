@@ -319,7 +319,7 @@ pub fn agent_main(a: &FloorAgentArgs) -> anyhow::Result<()> {
             return Ok(());
         }
         let mut latest = None;
-        for _ in 0..64 {
+        for _ in 0..firefleet_agent::process::MAX_DRAIN_ROUNDS {
             let events = tick_listener.try_wait(|_| {}).map_err(e("listener"))?;
             while let Some(s) = tick_sub.receive().map_err(e("receive"))? {
                 latest = Some(*s.payload());
