@@ -1,3 +1,6 @@
-//! firefleet's command line: parses arguments and hands over to the libraries.
+//! firefleet's command line: parses arguments, resolves them into a plan once, and hands
+//! over to the libraries.
 
 pub mod cli;
+pub mod out;
+pub mod run;

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use crate::util::{TempDir, run_with_watchdog, shm_files_of_run, summary, text};
+use crate::util::{TempDir, run_root, run_with_watchdog, shm_files_of_run, summary, text};
 
 const T: Duration = Duration::from_secs(120);
 
@@ -26,10 +26,7 @@ fn run(dir: &TempDir, extra: &[&str]) -> (std::process::Output, serde_json::Valu
             Vec::<String>::new(),
             "shared memory left behind"
         );
-        assert!(
-            !std::path::Path::new("/tmp/firefleet").join(id).exists(),
-            "run directory left behind"
-        );
+        assert!(!run_root().join(id).exists(), "run directory left behind");
     }
     (out, s, events)
 }
@@ -127,13 +124,13 @@ fn sigterm_ends_an_agent_cleanly_and_on_failure_leaves_it_down() {
 }
 
 #[test]
-fn an_agent_that_ignores_sigterm_is_not_counted_as_detected_and_the_run_goes_on() {
+fn an_agent_that_ignores_sigterm_is_killed_after_the_grace_and_the_run_goes_on() {
     let dir = TempDir::new("ignterm");
     let p = plan(
         &dir,
         "[[fault]]\nat_s = 1.0\naction = \"term\"\ntarget = \"agent:1\"\n",
     );
-    let (out, s, _) = run(
+    let (out, s, events) = run(
         &dir,
         &[
             "--agents",
@@ -146,8 +143,15 @@ fn an_agent_that_ignores_sigterm_is_not_counted_as_detected_and_the_run_goes_on(
             "1=ignore-term",
         ],
     );
+    assert!(events.contains("\"event\":\"term-timeout\""), "{events}");
     assert!(out.status.success(), "{}", text(&out));
-    assert_eq!(s["faults"][0]["detected"], false, "it never exited");
+    let f = &s["faults"][0];
+    assert_eq!(f["detected"], true, "{f}");
+    assert!(
+        f["detect_ms"].as_f64().unwrap() >= 2000.0,
+        "killed only after the 2 s grace: {f}"
+    );
+    assert_eq!(s["processes"]["killed"], 1);
     assert_eq!(s["ticks"], 30);
 }
 
@@ -156,7 +160,7 @@ fn the_restart_intensity_limit_leaves_a_crashing_agent_down() {
     let dir = TempDir::new("limit");
     let p = plan(
         &dir,
-        "restart = \"always\"\nrestart_delay_ms = 10\nmax_restarts = 3\nrestart_window_s = 60.0\n",
+        "restart = \"always\"\nrestart_delay_s = 0.1\nmax_restarts = 3\nrestart_window_s = 60.0\n",
     );
     let (out, s, events) = run(
         &dir,
@@ -203,7 +207,7 @@ fn soak_hundreds_of_random_kills_leak_nothing() {
     let dir = TempDir::new("soak");
     let p = plan(
         &dir,
-        "restart = \"always\"\nrestart_delay_ms = 5\nmax_restarts = 1000\n\
+        "restart = \"always\"\nrestart_delay_s = 0.1\nmax_restarts = 1000\n\
          [[fault]]\nat_s = 1.0\naction = \"kill\"\ntarget = \"agent:random\"\ncount = 300\nevery_s = 1.0\n",
     );
     let fds_before = std::fs::read_dir("/proc/self/fd").unwrap().count();
@@ -225,7 +229,7 @@ fn soak_hundreds_of_random_kills_leak_nothing() {
     assert!(out.status.success(), "{}", text(&out));
     let faults = s["faults"].as_array().unwrap();
     assert_eq!(faults.len(), 300);
-    // A random target still restarting has no process to kill: such faults are skipped.
+    // A random target still restarting (0.1 s of sim time) is skipped, decided by sim time.
     let landed: Vec<_> = faults.iter().filter(|f| !f["pid"].is_null()).collect();
     assert!(
         landed.len() >= 290,

@@ -3,7 +3,7 @@
 use std::time::{Duration, Instant};
 
 use crate::util::{
-    Guarded, TempDir, alive, children_of, ff, run_id_from_cmdline, run_with_watchdog,
+    Guarded, TempDir, alive, children_of, ff, run_id_of_world, run_root, run_with_watchdog,
     shm_files_of_run, summary, text,
 };
 
@@ -163,11 +163,7 @@ fn a_sigkilled_supervisor_takes_every_process_with_it_and_the_next_run_starts_cl
     assert!(kids.len() >= 7, "only {} children", kids.len());
     let run_id = kids
         .iter()
-        .find_map(|(_, c)| {
-            c.contains(" world ")
-                .then(|| run_id_from_cmdline(c))
-                .flatten()
-        })
+        .find_map(|(p, c)| c.contains(" world ").then(|| run_id_of_world(*p)).flatten())
         .unwrap();
     std::thread::sleep(Duration::from_millis(300));
     // SAFETY: kill by the pid of our own child.
@@ -203,11 +199,7 @@ fn a_sigkilled_supervisor_takes_every_process_with_it_and_the_next_run_starts_cl
         Vec::<String>::new(),
         "the killed run's shared memory was swept"
     );
-    assert!(
-        !std::path::Path::new("/tmp/firefleet")
-            .join(&run_id)
-            .exists()
-    );
+    assert!(!run_root().join(&run_id).exists());
 }
 
 #[test]

@@ -159,13 +159,21 @@ pub fn shm_files_of_run(run_id: &str) -> Vec<String> {
         .unwrap_or_default()
 }
 
-/// The `--run-id` argument of a world process's command line.
-pub fn run_id_from_cmdline(cmdline: &str) -> Option<String> {
-    let mut it = cmdline.split_whitespace();
-    while let Some(a) = it.next() {
-        if a == "--run-id" {
-            return it.next().map(str::to_string);
-        }
+/// The run id of a world process, from the config in its environment.
+pub fn run_id_of_world(pid: i32) -> Option<String> {
+    let env = std::fs::read(format!("/proc/{pid}/environ")).ok()?;
+    let var = env
+        .split(|b| *b == 0)
+        .find_map(|kv| kv.strip_prefix(b"FIREFLEET_WORLD_CONFIG="))?;
+    let v: serde_json::Value = serde_json::from_slice(var).ok()?;
+    v["ipc"]["run_id"].as_str().map(str::to_string)
+}
+
+/// This user's run root (where a run keeps its lock and iceoryx2 files while it lives).
+pub fn run_root() -> PathBuf {
+    match std::env::var_os("XDG_RUNTIME_DIR") {
+        Some(d) if !d.is_empty() && Path::new(&d).is_absolute() => Path::new(&d).join("firefleet"),
+        // SAFETY: getuid has no preconditions.
+        _ => PathBuf::from(format!("/tmp/firefleet-{}", unsafe { libc::getuid() })),
     }
-    None
 }

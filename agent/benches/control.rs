@@ -6,8 +6,8 @@ use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 
-use firefleet_agent::command;
-use firefleet_agent::control::Observation;
+use firefleet_agent::FlightComputer;
+use firefleet_agent::controller::{Observation, law};
 use firefleet_common::{CellIndex, FrontEllipse, Scenario, VehicleState};
 
 fn swarm(n: usize) -> Vec<VehicleState> {
@@ -41,18 +41,23 @@ fn bench_task(c: &mut Criterion, preset: &str, group_name: &str, cell_counts: &[
         for &nc in cell_counts {
             let vs = swarm(n);
             let alive = vec![true; n];
+            let ages = vec![0u32; n];
             let burning = cells(nc);
             let obs = Observation {
                 id: 0,
+                tick: 0,
+                sim_time_s: 0.0,
                 vehicles: &vs,
                 alive: &alive,
+                age_ticks: &ages,
                 front,
                 burning: &burning,
                 cell_m: 1.0,
             };
+            let mut fc = FlightComputer::new(law("paper").expect("built in"), &sc);
             group.throughput(Throughput::Elements((n + nc) as u64));
             group.bench_function(BenchmarkId::new(format!("agents_{n}"), nc), |b| {
-                b.iter(|| command(black_box(&sc), black_box(&obs)))
+                b.iter(|| fc.command(black_box(&obs)))
             });
         }
     }

@@ -5,12 +5,28 @@
 
 use firefleet_common::{Control, Scenario};
 
-use crate::control::{self, Observation};
+use crate::controller::{Controller, LawInfo, Observation};
 
-/// Agent `obs.id`'s command for this tick.
-pub fn command(sc: &Scenario, obs: &Observation) -> Control {
-    let u = control::control(sc.task, &sc.control, obs);
-    clamp_accel(u, sc.vehicle.max_accel_mps2)
+/// One UAV's flight computer: a control law and the airframe's acceleration limit. Both
+/// transports fly agents through this, so a law's output is limited the same way in both.
+pub struct FlightComputer {
+    law: Box<dyn Controller>,
+    max_accel_mps2: f64,
+}
+
+impl FlightComputer {
+    /// A fresh flight computer (a restarted agent gets a fresh one: its law's initial state).
+    pub fn new(law: &LawInfo, sc: &Scenario) -> Self {
+        FlightComputer {
+            law: (law.make)(sc),
+            max_accel_mps2: sc.vehicle.max_accel_mps2,
+        }
+    }
+
+    /// Agent `obs.id`'s command for this tick.
+    pub fn command(&mut self, obs: &Observation) -> Control {
+        clamp_accel(self.law.control(obs), self.max_accel_mps2)
+    }
 }
 
 /// Scales `u` down to `max_mps2` (0 = no limit), keeping its direction.

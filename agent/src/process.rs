@@ -2,24 +2,32 @@
 //! computer. It waits for the world's broadcast (event-driven, in a WaitSet), computes its
 //! command from exactly what it observes, and sends it back, once per tick.
 //!
+//! Its whole configuration is one [`AgentConfig`], handed over once in the
+//! `FIREFLEET_AGENT_CONFIG` environment variable (JSON) and read once — the same contract an
+//! external agent program gets (`docs/protocol.md`).
+//!
 //! It dies with its supervisor (`PR_SET_PDEATHSIG`, set before exec, plus a parent check on
 //! every wake-up) and exits cleanly on SIGTERM (the WaitSet reports the termination request).
-//! Fixtures (`--fixture`) turn it into a deliberately misbehaving agent for the tests.
+//! A [`Fixture`] turns it into a deliberately misbehaving agent for the tests.
 
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
+use serde::{Deserialize, Serialize};
 
-use firefleet_common::agent_to_world::AgentToWorld;
-use firefleet_common::ipc::{self as ffipc, HELLO_TICK};
+use firefleet_common::agent_to_world::{AgentMessageKind, AgentToWorld};
+use firefleet_common::ipc::{self as ffipc, RunIpc};
+use firefleet_common::supervisor_to_world::{SupervisorCommand, SupervisorToWorld};
 use firefleet_common::world_to_agent::WorldToAgentHeader;
-use firefleet_common::{CellIndex, Control, Scenario};
+use firefleet_common::{CellIndex, Control, MAX_AGENTS, PROTOCOL_VERSION, Scenario};
 
-use crate::command;
-use crate::control::Observation;
+use crate::command::FlightComputer;
+use crate::controller::Observation;
+use crate::fixture::Fixture;
 
+/// The environment variable that carries an [`AgentConfig`].
+pub const AGENT_CONFIG_ENV: &str = "FIREFLEET_AGENT_CONFIG";
 /// How long an agent keeps trying to open the world's services.
 pub const OPEN_TIMEOUT: Duration = Duration::from_secs(30);
 /// Bound on drain rounds per wake-up.
@@ -27,44 +35,86 @@ pub const MAX_DRAIN_ROUNDS: usize = 64;
 /// Longest wait between two checks that the supervisor still lives.
 pub const LIVENESS_PERIOD: Duration = Duration::from_millis(500);
 
-/// Deliberate misbehaviour, for tests of the world's and supervisor's defences.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum Fixture {
-    /// Sends NaN commands.
-    Nan,
-    /// Answers for a tick far in the future.
-    WrongTick,
-    /// Connects, then never answers.
-    Silent,
-    /// Exits with status 3 before connecting.
-    CrashAtStart,
-    /// Connects, then hangs (sleeps) forever.
-    HangAfterInit,
-    /// Ignores SIGTERM (needs SIGKILL).
-    IgnoreTerm,
-    /// Sends 50 commands per tick.
-    Flood,
+/// Names of the services an agent opens (in its config, so an external agent needs no
+/// constant of ours).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ServiceNames {
+    pub broadcast: String,
+    pub broadcast_event: String,
+    pub command: String,
+    pub command_event: String,
 }
 
-#[derive(Clone, Debug)]
-pub struct AgentArgs {
-    pub run_id: String,
-    pub id: usize,
+impl Default for ServiceNames {
+    fn default() -> Self {
+        ServiceNames {
+            broadcast: ffipc::SVC_BROADCAST.into(),
+            broadcast_event: ffipc::SVC_BROADCAST_EVENT.into(),
+            command: ffipc::SVC_COMMAND.into(),
+            command_event: ffipc::SVC_COMMAND_EVENT.into(),
+        }
+    }
+}
+
+/// One agent process's whole configuration, written once by the supervisor
+/// (`docs/protocol.md` documents every field).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct AgentConfig {
+    pub protocol_version: u32,
+    pub ipc: RunIpc,
+    pub services: ServiceNames,
+    pub agent_id: usize,
+    /// How often this id was (re)started; goes into every message.
     pub incarnation: u32,
-    pub scenario: PathBuf,
-    /// The supervisor's pid: if the parent changes, the supervisor died.
-    pub parent_pid: u32,
+    /// The per-spawn secret; goes into every message.
+    pub token: u64,
+    /// The supervisor's pid: when the parent changes, the supervisor died.
+    pub supervisor_pid: u32,
+    /// The built-in law this agent flies (`firefleet controllers`).
+    pub controller: String,
+    /// The resolved scenario: task, gains, limits, terrain.
+    pub scenario: Scenario,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fixture: Option<Fixture>,
+}
+
+impl AgentConfig {
+    pub fn from_env() -> Result<Self, AgentError> {
+        let text = std::env::var(AGENT_CONFIG_ENV).map_err(|_| {
+            AgentError::Config(format!(
+                "{AGENT_CONFIG_ENV} is not set: the agent role is started by `firefleet run`"
+            ))
+        })?;
+        let c: AgentConfig = serde_json::from_str(&text)
+            .map_err(|e| AgentError::Config(format!("{AGENT_CONFIG_ENV}: {e}")))?;
+        if c.protocol_version != PROTOCOL_VERSION {
+            return Err(AgentError::Config(format!(
+                "protocol version {} in the config, this agent speaks {PROTOCOL_VERSION}",
+                c.protocol_version
+            )));
+        }
+        if c.agent_id >= c.scenario.agents {
+            return Err(AgentError::Config(format!(
+                "agent id {} is out of range for {} agents",
+                c.agent_id, c.scenario.agents
+            )));
+        }
+        Ok(c)
+    }
+
+    pub fn to_env_value(&self) -> String {
+        serde_json::to_string(self).expect("an agent config always serialises")
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum AgentError {
-    #[error("scenario: {0}")]
-    Scenario(#[from] firefleet_common::ScenarioError),
-    #[error("agent id {id} is out of range for {agents} agents")]
-    BadId { id: usize, agents: usize },
+    #[error("config: {0}")]
+    Config(String),
     #[error("iceoryx2: {0}")]
     Ipc(String),
+    #[error("{0}")]
+    Law(#[from] crate::controller::UnknownLaw),
 }
 
 macro_rules! ipc {
@@ -89,31 +139,31 @@ fn parent_alive(parent: u32) -> bool {
     unsafe { libc::getppid() as u32 == parent }
 }
 
-pub fn run(args: &AgentArgs) -> Result<AgentEnd, AgentError> {
-    if args.fixture == Some(Fixture::CrashAtStart) {
+pub fn run(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
+    let fixture = c.fixture;
+    if fixture == Some(Fixture::CrashAtStart) {
         std::process::exit(3);
     }
-    let mode = if args.fixture == Some(Fixture::IgnoreTerm) {
+    let mode = if fixture == Some(Fixture::IgnoreTerm) {
         // SAFETY: setting a signal disposition to SIG_IGN.
         unsafe { libc::signal(libc::SIGTERM, libc::SIG_IGN) };
         SignalHandlingMode::Disabled
     } else {
         SignalHandlingMode::HandleTerminationRequests
     };
-    let sc = Scenario::from_file(&args.scenario)?;
-    if args.id >= sc.agents {
-        return Err(AgentError::BadId {
-            id: args.id,
-            agents: sc.agents,
-        });
-    }
-    let cfg = ffipc::config(&args.run_id, true).map_err(|e| AgentError::Ipc(e.to_string()))?;
+    let law = crate::controller::law(&c.controller)?;
+    let mut flight = FlightComputer::new(law, &c.scenario);
+    let sc = &c.scenario;
+    let cfg = c
+        .ipc
+        .config(true)
+        .map_err(|e| AgentError::Ipc(e.to_string()))?;
     let node = ipc!(
         "node",
         NodeBuilder::new()
             .name(&ipc!(
                 "node name",
-                NodeName::new(&ffipc::agent_node_name(args.id))
+                NodeName::new(&ffipc::agent_node_name(c.agent_id))
             ))
             .config(&cfg)
             .signal_handling_mode(mode)
@@ -127,7 +177,7 @@ pub fn run(args: &AgentArgs) -> Result<AgentEnd, AgentError> {
             loop {
                 match $b {
                     Ok(s) => break s,
-                    Err(e) if t0.elapsed() >= OPEN_TIMEOUT || !parent_alive(args.parent_pid) => {
+                    Err(e) if t0.elapsed() >= OPEN_TIMEOUT || !parent_alive(c.supervisor_pid) => {
                         return Err(AgentError::Ipc(format!("open {}: {e:?}", $what)));
                     }
                     Err(_) => std::thread::sleep(Duration::from_millis(20)),
@@ -138,7 +188,7 @@ pub fn run(args: &AgentArgs) -> Result<AgentEnd, AgentError> {
     let svc =
         |s: &str| ServiceName::new(s).map_err(|e| AgentError::Ipc(format!("service name: {e:?}")));
     let bc = open!(
-        node.service_builder(&svc(ffipc::SVC_BROADCAST)?)
+        node.service_builder(&svc(&c.services.broadcast)?)
             .publish_subscribe::<[CellIndex]>()
             .user_header::<WorldToAgentHeader>()
             .open(),
@@ -146,21 +196,21 @@ pub fn run(args: &AgentArgs) -> Result<AgentEnd, AgentError> {
     );
     let bc_sub = ipc!("broadcast subscriber", bc.subscriber_builder().create());
     let bc_ev = open!(
-        node.service_builder(&svc(ffipc::SVC_BROADCAST_EVENT)?)
+        node.service_builder(&svc(&c.services.broadcast_event)?)
             .event()
             .open(),
         "broadcast event"
     );
     let bc_listener = ipc!("broadcast listener", bc_ev.listener_builder().create());
     let cmd = open!(
-        node.service_builder(&svc(ffipc::SVC_COMMAND)?)
+        node.service_builder(&svc(&c.services.command)?)
             .publish_subscribe::<AgentToWorld>()
             .open(),
         "command"
     );
     let cmd_pub = ipc!("command publisher", cmd.publisher_builder().create());
     let cmd_ev = open!(
-        node.service_builder(&svc(ffipc::SVC_COMMAND_EVENT)?)
+        node.service_builder(&svc(&c.services.command_event)?)
             .event()
             .open(),
         "command event"
@@ -174,33 +224,50 @@ pub fn run(args: &AgentArgs) -> Result<AgentEnd, AgentError> {
     );
     let _guard = ipc!("waitset attach", waitset.attach_notification(&bc_listener));
 
-    let pid = std::process::id();
-    let msg = |tick: u64, control: Control, received_ns: u64| AgentToWorld {
-        agent_id: args.id as u32,
-        incarnation: args.incarnation,
-        pid,
-        _pad: 0,
-        tick,
-        control,
-        received_ns,
-        sent_ns: ffipc::monotonic_ns(),
-    };
+    let msg =
+        |kind: AgentMessageKind, tick: u64, control: Control, received_ns: u64| AgentToWorld {
+            agent_id: c.agent_id as u32,
+            incarnation: c.incarnation,
+            protocol_version: PROTOCOL_VERSION,
+            kind: kind.code(),
+            token: c.token,
+            tick,
+            control,
+            received_ns,
+            sent_ns: ffipc::monotonic_ns(),
+        };
     ipc!(
         "hello",
-        cmd_pub.send_copy(msg(HELLO_TICK, Control::default(), 0))
+        cmd_pub.send_copy(msg(AgentMessageKind::Hello, 0, Control::default(), 0))
     );
     ipc!("notify", cmd_notifier.notify());
 
-    if args.fixture == Some(Fixture::HangAfterInit) {
-        while parent_alive(args.parent_pid) {
+    if fixture == Some(Fixture::ForgeStop) {
+        forge_stop(&node, &svc(ffipc::SVC_SUPERVISOR)?);
+    }
+    if fixture == Some(Fixture::HangAfterInit) {
+        while parent_alive(c.supervisor_pid) {
             std::thread::sleep(LIVENESS_PERIOD);
         }
         return Ok(AgentEnd::Orphaned);
     }
 
-    let mut alive = vec![false; sc.agents];
+    let n = sc.agents.min(MAX_AGENTS);
+    let mut alive = vec![false; n];
+    let ages = vec![0u32; n];
     let mut last_tick = None;
+    let mut hello_at = Instant::now();
     loop {
+        // Until the first broadcast arrives, say hello again now and then: a hello the world
+        // could not place yet (it overtook the supervisor's report) is not lost.
+        if last_tick.is_none() && hello_at.elapsed() >= LIVENESS_PERIOD {
+            ipc!(
+                "hello",
+                cmd_pub.send_copy(msg(AgentMessageKind::Hello, 0, Control::default(), 0))
+            );
+            ipc!("notify", cmd_notifier.notify());
+            hello_at = Instant::now();
+        }
         let r = ipc!(
             "wait",
             waitset.wait_and_process_once_with_timeout(
@@ -211,12 +278,12 @@ pub fn run(args: &AgentArgs) -> Result<AgentEnd, AgentError> {
         if r == WaitSetRunResult::TerminationRequest {
             return Ok(AgentEnd::Terminated);
         }
-        if !parent_alive(args.parent_pid) {
+        if !parent_alive(c.supervisor_pid) {
             return Ok(AgentEnd::Orphaned);
         }
         // Events first, then keep only the newest sample. Drain until a try_wait finds no
         // event, so iceoryx2 0.10's listener flag is clear before the next sleep (see the
-        // world's `Io::drain` for the lost wake-up this prevents).
+        // world's drain for the lost wake-up this prevents).
         let mut latest = None;
         for _ in 0..MAX_DRAIN_ROUNDS {
             let events = ipc!("listener", bc_listener.try_wait(|_| {}));
@@ -233,25 +300,34 @@ pub fn run(args: &AgentArgs) -> Result<AgentEnd, AgentError> {
         if h.done != 0 {
             return Ok(AgentEnd::RunDone);
         }
-        if last_tick == Some(h.tick) || args.fixture == Some(Fixture::Silent) {
+        if h.protocol_version != PROTOCOL_VERSION {
+            return Err(AgentError::Config(format!(
+                "the world broadcasts protocol version {}, this agent speaks {PROTOCOL_VERSION}",
+                h.protocol_version
+            )));
+        }
+        if last_tick == Some(h.tick) || fixture == Some(Fixture::Silent) {
             continue;
         }
         last_tick = Some(h.tick);
-        let agents = (h.agents as usize).min(sc.agents);
+        let agents = (h.agents as usize).min(n);
         for (id, a) in alive.iter_mut().enumerate().take(agents) {
             *a = h.is_alive(id);
         }
         let obs = Observation {
-            id: args.id,
+            id: c.agent_id,
+            tick: h.tick,
+            sim_time_s: h.sim_time_s,
             vehicles: &h.vehicles[..agents],
             alive: &alive[..agents],
+            age_ticks: &ages[..agents],
             front: h.front,
             burning: sample.payload(),
             cell_m: sc.terrain.cell_m,
         };
-        let mut u = command(&sc, &obs);
+        let mut u = flight.command(&obs);
         let mut tick = h.tick;
-        match args.fixture {
+        match fixture {
             Some(Fixture::Nan) => {
                 u = Control {
                     ux_mps2: f64::NAN,
@@ -262,14 +338,59 @@ pub fn run(args: &AgentArgs) -> Result<AgentEnd, AgentError> {
             _ => {}
         }
         drop(sample);
-        let copies = if args.fixture == Some(Fixture::Flood) {
+        let copies = if fixture == Some(Fixture::Flood) {
             50
         } else {
             1
         };
         for _ in 0..copies {
-            ipc!("send", cmd_pub.send_copy(msg(tick, u, received_ns)));
+            ipc!(
+                "send",
+                cmd_pub.send_copy(msg(AgentMessageKind::Command, tick, u, received_ns))
+            );
             ipc!("notify", cmd_notifier.notify());
         }
+        if fixture == Some(Fixture::ForgeOthers) && c.agent_id != 0 {
+            let forged = |kind: AgentMessageKind| AgentToWorld {
+                agent_id: 0,
+                incarnation: u32::MAX,
+                token: c.token ^ 0x5a5a,
+                ..msg(
+                    kind,
+                    tick,
+                    Control {
+                        ux_mps2: 1e3,
+                        uy_mps2: 0.0,
+                    },
+                    received_ns,
+                )
+            };
+            let _ = cmd_pub.send_copy(forged(AgentMessageKind::Hello));
+            let _ = cmd_pub.send_copy(AgentToWorld {
+                incarnation: 0,
+                ..forged(AgentMessageKind::Command)
+            });
+            let _ = cmd_notifier.notify();
+        }
+    }
+}
+
+/// The forge-stop fixture: try to become a second publisher on the supervisor's service and
+/// send stop and resume. The service allows exactly one publisher (the supervisor's), so the
+/// attempt must fail; the outcome goes to stderr for the test to read.
+fn forge_stop(node: &Node<ipc::Service>, name: &ServiceName) {
+    let attempt = node
+        .service_builder(name)
+        .publish_subscribe::<SupervisorToWorld>()
+        .open()
+        .map_err(|e| format!("{e:?}"))
+        .and_then(|s| s.publisher_builder().create().map_err(|e| format!("{e:?}")));
+    match attempt {
+        Ok(p) => {
+            let _ = p.send_copy(SupervisorCommand::Stop.into());
+            let _ = p.send_copy(SupervisorCommand::Resume { tick: 0 }.into());
+            eprintln!("forge-stop fixture: sent a forged stop");
+        }
+        Err(e) => eprintln!("forge-stop fixture: refused: {e}"),
     }
 }

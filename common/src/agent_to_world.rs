@@ -1,80 +1,83 @@
-//! Agent → world: one command per tick, and the world ↔ supervisor control messages.
+//! Agent → world: a hello when an agent has attached, then one command per tick
+//! (`docs/protocol.md` gives the byte layout and the rules).
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::limits::MAX_AGENTS;
 use crate::state::Control;
 
-/// Agent i's answer to the broadcast of `tick`.
+/// What an [`AgentToWorld`] message is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AgentMessageKind {
+    /// "I have opened every service and will answer from the next broadcast on."
+    Hello,
+    /// The answer to the broadcast of `tick`.
+    Command,
+}
+
+impl AgentMessageKind {
+    pub const fn code(self) -> u32 {
+        match self {
+            AgentMessageKind::Hello => 1,
+            AgentMessageKind::Command => 2,
+        }
+    }
+
+    pub fn from_code(code: u32) -> Option<Self> {
+        match code {
+            1 => Some(AgentMessageKind::Hello),
+            2 => Some(AgentMessageKind::Command),
+            _ => None,
+        }
+    }
+}
+
+/// One message from agent `agent_id`. The world believes it only if `token` is the secret
+/// the supervisor handed to that agent's current process (its config), so no process can
+/// speak for another agent.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("firefleet.AgentToWorld.v1")]
 pub struct AgentToWorld {
     pub agent_id: u32,
-    /// How often this agent id was (re)started; lets the world tell a restarted agent apart.
+    /// The incarnation from the agent's config (how often this id was (re)started).
     pub incarnation: u32,
-    /// The agent's process id: the world looks at its scheduler state when it is late.
-    pub pid: u32,
-    pub _pad: u32,
-    /// The tick this command answers.
+    /// [`crate::PROTOCOL_VERSION`] the agent speaks.
+    pub protocol_version: u32,
+    /// [`AgentMessageKind::code`].
+    pub kind: u32,
+    /// The per-spawn secret from the agent's config.
+    pub token: u64,
+    /// The tick this command answers (0 in a hello).
     pub tick: u64,
     pub control: Control,
     /// CLOCK_MONOTONIC when the agent took the broadcast, and when it sent this.
     pub received_ns: u64,
     pub sent_ns: u64,
 }
-const _: () = assert!(size_of::<AgentToWorld>() == 56);
+const _: () = assert!(size_of::<AgentToWorld>() == 64);
 
-/// What the supervisor tells the world (rare, never per tick).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
-pub struct SupervisorToWorld {
-    /// One of the `SUP_*` kinds.
-    pub kind: u32,
-    pub agent_id: u32,
-    pub incarnation: u32,
-    pub _pad: u32,
-}
-const _: () = assert!(size_of::<SupervisorToWorld>() == 16);
+#[cfg(test)]
+mod tests {
+    use super::*;
 
-/// The agent's process is gone: stop waiting for it, fly its vehicle by the failsafe.
-pub const SUP_AGENT_DOWN: u32 = 1;
-/// The agent (re)started: wait for it again once it answers.
-pub const SUP_AGENT_UP: u32 = 2;
-/// Stop the run now (Ctrl-C or a fatal supervisor condition); write what was measured.
-pub const SUP_STOP: u32 = 3;
-/// The world paused at a fault time (`at` status line); the supervisor acted: go on.
-pub const SUP_RESUME: u32 = 4;
-
-/// What the world reports to the supervisor: its progress, and per agent how it answers.
-/// Published each tick (latest value only); the supervisor reads it when it wakes.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, ZeroCopySend)]
-pub struct WorldStatus {
-    pub tick: u64,
-    pub sim_time_s: f64,
-    /// 1 once the run is over (the world then writes its outcome and exits).
-    pub done: u32,
-    pub agents: u32,
-    pub deadline_misses: u64,
-    pub rejected_commands: u64,
-    /// Per agent: the last tick whose command was accepted (u64::MAX: none yet).
-    pub last_accepted_tick: [u64; MAX_AGENTS],
-    /// Per agent: ticks missed in a row (a hang shows here first).
-    pub missed_streak: [u32; MAX_AGENTS],
-}
-const _: () = assert!(size_of::<WorldStatus>() == 40 + 8 * MAX_AGENTS + 4 * MAX_AGENTS);
-
-impl Default for WorldStatus {
-    fn default() -> Self {
-        Self {
-            tick: 0,
-            sim_time_s: 0.0,
-            done: 0,
-            agents: 0,
-            deadline_misses: 0,
-            rejected_commands: 0,
-            last_accepted_tick: [u64::MAX; MAX_AGENTS],
-            missed_streak: [0; MAX_AGENTS],
+    #[test]
+    fn kinds_round_trip_and_unknown_codes_are_none() {
+        for k in [AgentMessageKind::Hello, AgentMessageKind::Command] {
+            assert_eq!(AgentMessageKind::from_code(k.code()), Some(k));
         }
+        assert_eq!(AgentMessageKind::from_code(0), None);
+        assert_eq!(AgentMessageKind::from_code(7), None);
+    }
+
+    #[test]
+    fn the_documented_offsets_hold() {
+        let m = AgentToWorld::default();
+        let base = &m as *const _ as usize;
+        let off = |p: *const u8| p as usize - base;
+        assert_eq!(off(&m.token as *const _ as *const u8), 16);
+        assert_eq!(off(&m.tick as *const _ as *const u8), 24);
+        assert_eq!(off(&m.control as *const _ as *const u8), 32);
+        assert_eq!(off(&m.received_ns as *const _ as *const u8), 48);
+        assert_eq!(off(&m.sent_ns as *const _ as *const u8), 56);
     }
 }

@@ -1,20 +1,32 @@
-//! Names, configuration and clean-up of one run's iceoryx2 resources.
+//! Names, configuration, ownership and clean-up of one run's iceoryx2 resources
+//! (`docs/design.md` §2, "Run isolation").
 //!
 //! Every run has its own id; its iceoryx2 prefix (`ff_<id>_`) and root path
-//! (`/tmp/firefleet/<id>/iox2/`) carry it, so two runs on one machine never see each other.
-//! The supervisor holds an exclusive `flock` on `/tmp/firefleet/<id>/lock` for the run's
-//! whole life: a run whose lock can be taken is dead, and any later run sweeps its leftovers
-//! (a SIGKILLed supervisor cannot clean up after itself).
+//! (`<run root>/<id>/iox2/`) carry it, so two runs on one machine never see each other.
+//!
+//! **The run root is private to the user**: `$XDG_RUNTIME_DIR/firefleet` when that is set,
+//! else `/tmp/firefleet-<uid>`, created 0700. It is refused — and nothing in it touched — when
+//! it is a symbolic link, is not owned by the user, or is writable by group or others, so no
+//! other user can plant, rename or replace what a run keeps there.
+//!
+//! **A run's identity is taken atomically**: its directory is built under a hidden name, its
+//! `lock` file created and `flock`ed inside, and only then renamed to the run id. The
+//! supervisor holds that lock for the run's whole life, so a run directory whose lock can be
+//! taken is provably dead, and any later run sweeps its leftovers (a SIGKILLed supervisor
+//! cannot clean up after itself). The sweep walks the root without following links, and
+//! removes only what it proves is a dead run of this user: a directory with its own lock,
+//! and `/dev/shm` files with that run's prefix owned by this user. Only "no such file" means
+//! "no lock"; any other error (EACCES, EMFILE, …) leaves the run alone.
 
-use std::fs::File;
+use std::fs::{File, OpenOptions};
+use std::io;
 use std::os::fd::AsRawFd;
+use std::os::unix::fs::{DirBuilderExt, MetadataExt, OpenOptionsExt};
 use std::path::{Path as StdPath, PathBuf};
 
 use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
-
-/// Everything of every run lives below this directory.
-pub const RUNS_ROOT: &str = "/tmp/firefleet";
+use serde::{Deserialize, Serialize};
 
 /// World → agents broadcast (slice of burning cells + [`crate::world_to_agent::WorldToAgentHeader`]).
 pub const SVC_BROADCAST: &str = "firefleet/world_to_agent/broadcast";
@@ -22,13 +34,12 @@ pub const SVC_BROADCAST: &str = "firefleet/world_to_agent/broadcast";
 pub const SVC_BROADCAST_EVENT: &str = "firefleet/world_to_agent/event";
 /// Agent → world commands (one shared service: ~5 fds per agent in the world instead of ~8).
 pub const SVC_COMMAND: &str = "firefleet/agent_to_world/command";
-/// "A command (or a supervisor message) is waiting" (agents and supervisor notify, world listens).
+/// "A command is waiting" (agents notify, the world listens).
 pub const SVC_COMMAND_EVENT: &str = "firefleet/agent_to_world/event";
-/// Supervisor → world control messages.
+/// Supervisor → world messages (created by the supervisor: one publisher, one subscriber).
 pub const SVC_SUPERVISOR: &str = "firefleet/supervisor_to_world/control";
-
-/// The tick an agent's first message carries: "I am connected" (never a real tick).
-pub const HELLO_TICK: u64 = u64::MAX;
+/// "A supervisor message is waiting" (the supervisor notifies, the world listens).
+pub const SVC_SUPERVISOR_EVENT: &str = "firefleet/supervisor_to_world/event";
 
 /// Iceoryx2 node name of agent `id` (the supervisor maps dead nodes back to ids by it).
 pub fn agent_node_name(id: usize) -> String {
@@ -52,36 +63,139 @@ pub fn new_run_id() -> String {
     format!("{:x}{:08x}", std::process::id(), nanos & 0xffff_ffff)
 }
 
-pub fn run_dir(run_id: &str) -> PathBuf {
-    StdPath::new(RUNS_ROOT).join(run_id)
+/// A run id as [`new_run_id`] makes them (hex digits only): anything else in the run root
+/// is not a run and is never swept.
+pub fn is_run_id(s: &str) -> bool {
+    (8..=24).contains(&s.len()) && s.bytes().all(|b| b.is_ascii_hexdigit())
 }
 
+/// iceoryx2 prefix of a run's shared-memory files.
 pub fn prefix(run_id: &str) -> String {
     format!("ff_{run_id}_")
 }
 
-/// The iceoryx2 configuration of a run. `lean` (agents) turns off the dead-node scans that
-/// every node creation and service open would otherwise do: with N agents starting at once
-/// they cost O(N²) (256 agents: ~20 s instead of ~3 s); the supervisor cleans up instead.
-pub fn config(run_id: &str, lean: bool) -> Result<Config, IpcSetupError> {
-    let mut cfg = Config::default();
-    cfg.global.prefix = FileName::new(prefix(run_id).as_bytes())
-        .map_err(|e| IpcSetupError(format!("prefix: {e:?}")))?;
-    let root = format!("{}/iox2/", run_dir(run_id).display());
-    cfg.global.set_root_path(
-        &Path::new(root.as_bytes()).map_err(|e| IpcSetupError(format!("root path: {e:?}")))?,
-    );
-    if lean {
-        cfg.global.node.cleanup_dead_nodes_on_creation = false;
-        cfg.global.node.cleanup_dead_nodes_on_destruction = false;
-        cfg.global.service.cleanup_dead_nodes_on_open = false;
+/// The iceoryx2 identity of a run: what every process of it (and an external agent) needs to
+/// join its services. Handed to children in their config.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RunIpc {
+    pub run_id: String,
+    /// `global.prefix` of the iceoryx2 config.
+    pub prefix: String,
+    /// `global.root_path` of the iceoryx2 config (ends with `/`).
+    pub root_path: String,
+}
+
+impl RunIpc {
+    pub fn new(root: &StdPath, run_id: &str) -> Self {
+        RunIpc {
+            run_id: run_id.to_string(),
+            prefix: prefix(run_id),
+            root_path: format!("{}/iox2/", root.join(run_id).display()),
+        }
     }
-    Ok(cfg)
+
+    /// The iceoryx2 configuration of the run. `lean` (agents) turns off the dead-node scans
+    /// that every node creation and service open would otherwise do: with N agents starting at
+    /// once they cost O(N²) (256 agents: ~20 s instead of ~3 s); the supervisor cleans up.
+    pub fn config(&self, lean: bool) -> Result<Config, IpcSetupError> {
+        let mut cfg = Config::default();
+        cfg.global.prefix = FileName::new(self.prefix.as_bytes())
+            .map_err(|e| IpcSetupError(format!("prefix: {e:?}")))?;
+        cfg.global.set_root_path(
+            &Path::new(self.root_path.as_bytes())
+                .map_err(|e| IpcSetupError(format!("root path: {e:?}")))?,
+        );
+        if lean {
+            cfg.global.node.cleanup_dead_nodes_on_creation = false;
+            cfg.global.node.cleanup_dead_nodes_on_destruction = false;
+            cfg.global.service.cleanup_dead_nodes_on_open = false;
+        }
+        Ok(cfg)
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
 #[error("iceoryx2 set-up: {0}")]
 pub struct IpcSetupError(pub String);
+
+/// Why the run root cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum RunRootError {
+    #[error(
+        "run root {0}: is a symbolic link; refusing to use it (remove it, or set XDG_RUNTIME_DIR)"
+    )]
+    Symlink(PathBuf),
+    #[error("run root {0}: is not a directory")]
+    NotADirectory(PathBuf),
+    #[error("run root {path}: owned by uid {owner}, not by you (uid {uid}); refusing to use it")]
+    NotOwned { path: PathBuf, owner: u32, uid: u32 },
+    #[error(
+        "run root {path}: mode {mode:o} lets group or others write or enter it; refusing to use it (chmod 700 it)"
+    )]
+    Open { path: PathBuf, mode: u32 },
+    #[error("run root {path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+}
+
+fn uid() -> u32 {
+    // SAFETY: getuid has no preconditions.
+    unsafe { libc::getuid() }
+}
+
+/// Where this user's runs live: `$XDG_RUNTIME_DIR/firefleet`, else `/tmp/firefleet-<uid>`.
+pub fn run_root_path() -> PathBuf {
+    match std::env::var_os("XDG_RUNTIME_DIR") {
+        Some(d) if !d.is_empty() && StdPath::new(&d).is_absolute() => {
+            StdPath::new(&d).join("firefleet")
+        }
+        _ => PathBuf::from(format!("/tmp/firefleet-{}", uid())),
+    }
+}
+
+/// The run root, created 0700 if missing, checked (not a link, owned by this user, not open
+/// to group or others) either way.
+pub fn run_root() -> Result<PathBuf, RunRootError> {
+    let path = run_root_path();
+    match std::fs::DirBuilder::new().mode(0o700).create(&path) {
+        Ok(()) => {}
+        Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {}
+        Err(source) => return Err(RunRootError::Io { path, source }),
+    }
+    check_private_dir(&path)?;
+    Ok(path)
+}
+
+/// A directory is private to this user: not a link, a directory, owned by us, mode `?700`.
+pub fn check_private_dir(path: &StdPath) -> Result<(), RunRootError> {
+    let meta = std::fs::symlink_metadata(path).map_err(|source| RunRootError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    if meta.file_type().is_symlink() {
+        return Err(RunRootError::Symlink(path.to_owned()));
+    }
+    if !meta.is_dir() {
+        return Err(RunRootError::NotADirectory(path.to_owned()));
+    }
+    if meta.uid() != uid() {
+        return Err(RunRootError::NotOwned {
+            path: path.to_owned(),
+            owner: meta.uid(),
+            uid: uid(),
+        });
+    }
+    if meta.mode() & 0o077 != 0 {
+        return Err(RunRootError::Open {
+            path: path.to_owned(),
+            mode: meta.mode() & 0o7777,
+        });
+    }
+    Ok(())
+}
 
 /// What removing a dead node found.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -121,43 +235,65 @@ pub fn alive_nodes(cfg: &Config) -> usize {
     n
 }
 
-/// Removes every trace of a run: dead nodes' resources, the global management segment, any
-/// shared-memory file with the run's prefix, and the run's directory. Only call once no
-/// process of the run is alive.
-pub fn remove_run(run_id: &str) {
-    if let Ok(cfg) = config(run_id, false) {
+/// Removes every trace of a run: dead nodes' resources, the global management segment, this
+/// user's shared-memory files with the run's prefix, and the run's directory (links inside
+/// it are removed, never followed). Only call once no process of the run is alive.
+pub fn remove_run(root: &StdPath, run_id: &str) {
+    let ipc = RunIpc::new(root, run_id);
+    if let Ok(cfg) = ipc.config(false) {
         remove_dead_nodes(&cfg);
         // SAFETY: no process of this run is alive any more (the caller's contract), so nobody
         // uses the segment.
         let _ = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&cfg) };
     }
-    let p = prefix(run_id);
+    let me = uid();
     if let Ok(dir) = std::fs::read_dir("/dev/shm") {
         for e in dir.flatten() {
-            if e.file_name().to_string_lossy().starts_with(&p) {
+            let ours = e
+                .metadata()
+                .map(|m| m.uid() == me && !m.file_type().is_symlink())
+                .unwrap_or(false);
+            if ours && e.file_name().to_string_lossy().starts_with(&ipc.prefix) {
                 let _ = std::fs::remove_file(e.path());
             }
         }
     }
-    let _ = std::fs::remove_dir_all(run_dir(run_id));
+    let _ = std::fs::remove_dir_all(root.join(run_id));
 }
 
 /// The supervisor's hold on its run: while it lives, no other run sweeps this one.
 pub struct RunLock {
+    root: PathBuf,
     run_id: String,
     _file: File,
 }
 
+fn flock_now(f: &File) -> bool {
+    // SAFETY: flock on an fd we own; released when the file closes.
+    unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) == 0 }
+}
+
 impl RunLock {
-    pub fn acquire(run_id: &str) -> std::io::Result<Self> {
-        let dir = run_dir(run_id);
-        std::fs::create_dir_all(&dir)?;
-        let file = File::create(dir.join("lock"))?;
-        // SAFETY: flock on an fd we own.
-        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-            return Err(std::io::Error::last_os_error());
+    /// Takes a fresh run's identity in `root` (see the module doc: hidden directory, lock
+    /// taken inside it, then renamed into place).
+    pub fn acquire(root: &StdPath, run_id: &str) -> io::Result<Self> {
+        let hidden = root.join(format!(".{run_id}.new"));
+        std::fs::DirBuilder::new().mode(0o700).create(&hidden)?;
+        let file = OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+            .mode(0o600)
+            .open(hidden.join("lock"))?;
+        if !flock_now(&file) {
+            return Err(io::Error::last_os_error());
         }
+        std::fs::DirBuilder::new()
+            .mode(0o700)
+            .create(hidden.join("iox2"))?;
+        std::fs::rename(&hidden, root.join(run_id))?;
         Ok(RunLock {
+            root: root.to_owned(),
             run_id: run_id.to_string(),
             _file: file,
         })
@@ -166,37 +302,60 @@ impl RunLock {
     pub fn run_id(&self) -> &str {
         &self.run_id
     }
+
+    pub fn root(&self) -> &StdPath {
+        &self.root
+    }
+
+    pub fn ipc(&self) -> RunIpc {
+        RunIpc::new(&self.root, &self.run_id)
+    }
 }
 
-/// Removes the leftovers of every run whose supervisor is gone (its lock is free). Returns
-/// the ids swept. Runs that are alive are never touched.
-pub fn sweep_dead_runs() -> Vec<String> {
+/// Is the run `run_id` in `root` provably dead? Only if its lock file exists, is a plain file
+/// and can be locked now. Any doubt (no lock, a link, EACCES, EMFILE …) says "not proven".
+pub fn run_is_dead(root: &StdPath, run_id: &str) -> bool {
+    let dir = root.join(run_id);
+    match std::fs::symlink_metadata(&dir) {
+        Ok(m) if m.is_dir() && m.uid() == uid() => {}
+        _ => return false,
+    }
+    match OpenOptions::new()
+        .write(true)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+        .open(dir.join("lock"))
+    {
+        Ok(f) => f.metadata().map(|m| m.is_file()).unwrap_or(false) && flock_now(&f),
+        Err(_) => false,
+    }
+}
+
+/// Removes the leftovers of every run in `root` whose supervisor is gone (its lock is free).
+/// Returns the ids swept. Runs that are alive, and anything that is not provably a dead run of
+/// this user, are never touched.
+pub fn sweep_dead_runs(root: &StdPath) -> Vec<String> {
     let mut swept = Vec::new();
-    let Ok(dir) = std::fs::read_dir(RUNS_ROOT) else {
+    let Ok(dir) = std::fs::read_dir(root) else {
         return swept;
     };
     for e in dir.flatten() {
-        let id = e.file_name().to_string_lossy().to_string();
-        let lock = e.path().join("lock");
-        let Ok(file) = File::options().write(true).open(&lock) else {
-            // No lock file: a run directory being created right now, or garbage; leave it
-            // unless it is older than a minute.
-            let old = e
-                .metadata()
-                .and_then(|m| m.modified())
-                .map(|t| t.elapsed().map(|d| d.as_secs() > 60).unwrap_or(false))
-                .unwrap_or(false);
-            if old {
-                remove_run(&id);
-                swept.push(id);
-            }
+        let name = e.file_name().to_string_lossy().to_string();
+        // A hidden ".<id>.new" is a run being created, or one whose creator died before the
+        // rename: its lock tells which.
+        let id = name
+            .strip_prefix('.')
+            .and_then(|n| n.strip_suffix(".new"))
+            .unwrap_or(&name)
+            .to_string();
+        if !is_run_id(&id) || !run_is_dead(root, &name) {
             continue;
-        };
-        // SAFETY: flock on an fd we own; released when `file` drops.
-        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } == 0 {
-            remove_run(&id);
-            swept.push(id);
         }
+        if name.starts_with('.') {
+            let _ = std::fs::remove_dir_all(root.join(&name));
+        } else {
+            remove_run(root, &id);
+        }
+        swept.push(id);
     }
     swept
 }
@@ -226,4 +385,85 @@ pub fn monotonic_ns() -> u64 {
     // SAFETY: valid pointer to a timespec.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// A per-spawn secret: 53 random bits (exact in every JSON reader, JavaScript's included).
+pub fn new_token() -> u64 {
+    let mut b = [0u8; 8];
+    // SAFETY: getrandom writes at most b.len() bytes into b.
+    let n = unsafe { libc::getrandom(b.as_mut_ptr().cast(), b.len(), 0) };
+    if n != b.len() as isize {
+        // No entropy source (cannot happen on Linux ≥ 3.17): fall back to time and pid.
+        b = (monotonic_ns() ^ ((std::process::id() as u64) << 32)).to_le_bytes();
+    }
+    (u64::from_le_bytes(b) & ((1u64 << 53) - 1)).max(1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp_root(tag: &str) -> PathBuf {
+        let p = std::env::temp_dir().join(format!("ff-root-{}-{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::DirBuilder::new().mode(0o700).create(&p).unwrap();
+        p
+    }
+
+    #[test]
+    fn a_held_run_is_never_swept_and_a_released_one_is() {
+        let root = tmp_root("sweep");
+        let id = new_run_id();
+        let lock = RunLock::acquire(&root, &id).unwrap();
+        assert!(root.join(&id).join("lock").exists());
+        assert!(sweep_dead_runs(&root).is_empty(), "a live run is not swept");
+        drop(lock);
+        assert_eq!(sweep_dead_runs(&root), vec![id.clone()]);
+        assert!(!root.join(&id).exists());
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn the_sweep_touches_nothing_it_cannot_prove_is_a_dead_run() {
+        let root = tmp_root("strangers");
+        // A directory without a lock, a non-run name, and a link to precious data.
+        let precious = tmp_root("precious");
+        std::fs::write(precious.join("notes.txt"), "keep").unwrap();
+        std::fs::create_dir_all(root.join("deadbeef00000000")).unwrap();
+        std::fs::create_dir_all(root.join("project")).unwrap();
+        std::os::unix::fs::symlink(&precious, root.join("cafe000000000000")).unwrap();
+        assert!(sweep_dead_runs(&root).is_empty());
+        assert!(root.join("deadbeef00000000").exists() && root.join("project").exists());
+        assert!(precious.join("notes.txt").exists());
+        let _ = std::fs::remove_dir_all(&root);
+        let _ = std::fs::remove_dir_all(&precious);
+    }
+
+    #[test]
+    fn a_root_open_to_others_or_a_link_is_refused() {
+        use std::os::unix::fs::PermissionsExt;
+        let root = tmp_root("modes");
+        check_private_dir(&root).unwrap();
+        std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o755)).unwrap();
+        assert!(matches!(
+            check_private_dir(&root),
+            Err(RunRootError::Open { .. })
+        ));
+        let link = root.with_extension("link");
+        let _ = std::fs::remove_file(&link);
+        std::os::unix::fs::symlink(&root, &link).unwrap();
+        assert!(matches!(
+            check_private_dir(&link),
+            Err(RunRootError::Symlink(_))
+        ));
+        let _ = std::fs::remove_file(&link);
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn tokens_are_53_bit_and_differ() {
+        let (a, b) = (new_token(), new_token());
+        assert!(a < 1 << 53 && b < 1 << 53 && a != 0);
+        assert_ne!(a, b);
+    }
 }

@@ -1,4 +1,4 @@
-//! The paper's four experiments, built in (DESIGN §4).
+//! The paper's four experiments, built in (`docs/presets.md`).
 //!
 //! The paper states neither gains nor spread rates. The values here were chosen by measuring
 //! over seeds 1–5 (docs/presets.md has the sweeps, the results and the law's weak points):
@@ -53,7 +53,7 @@ pub const PRESETS: [(&str, &str); 4] = [
     ),
 ];
 
-/// Free burning before the UAVs start, suppress presets. 300 s (not DESIGN's 180 s): with
+/// Free burning before the UAVs start, suppress presets. 300 s (not the 180 s first tried): with
 /// 180 s the swarm puts either fire out in under a minute, far from the paper's "just before
 /// 5 min" and "about 10 min"; 300 s gives 77–225 s and 109–332 s over seeds 1–5.
 pub const SUPPRESS_PREBURN_S: f64 = 300.0;

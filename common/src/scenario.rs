@@ -254,12 +254,12 @@ impl Scenario {
 
     /// Parses and validates scenario text; `path` only names the source in errors.
     pub fn from_toml(text: &str, path: &Path) -> Result<Self, ScenarioError> {
-        let parse_err = |e: toml::de::Error| ScenarioError::Parse {
+        let parse_err = |message: String| ScenarioError::Parse {
             path: path.to_owned(),
-            message: one_line(&e.to_string()),
+            message,
         };
         // First pass: only to learn which preset the file starts from.
-        let table: toml::Table = toml::from_str(text).map_err(parse_err)?;
+        let table: toml::Table = parse_toml(text).map_err(parse_err)?;
         let preset = match table.get("preset") {
             None => None,
             Some(toml::Value::String(s)) => Some(s.clone()),
@@ -283,7 +283,7 @@ impl Scenario {
             None => presets::default_scenario(),
         };
         BASE.with(|b| *b.borrow_mut() = Some(base));
-        let parsed = toml::from_str::<Scenario>(text);
+        let parsed = parse_toml::<Scenario>(text);
         BASE.with(|b| *b.borrow_mut() = None);
         let mut sc = parsed.map_err(parse_err)?;
         sc.preset = preset;
@@ -618,6 +618,73 @@ impl Scenario {
     }
 }
 
+/// Deserializes TOML into `T` with an error a user can act on, on one line: where (line and
+/// column), which key (`fire.wind_speed_mps`), and what was wrong, in words (`expected a
+/// number, found the string "3"`), never serde's type names.
+pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, String> {
+    let de = toml::de::Deserializer::parse(text).map_err(|e| one_line(&e.to_string()))?;
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let key = e.path().to_string();
+        let inner = e.into_inner();
+        let at = inner
+            .span()
+            .map(|s| {
+                let before = &text[..s.start.min(text.len())];
+                let line = before.matches('\n').count() + 1;
+                let col = before.len() - before.rfind('\n').map(|i| i + 1).unwrap_or(0) + 1;
+                format!("line {line}, column {col}: ")
+            })
+            .unwrap_or_default();
+        let what = plain_words(inner.message());
+        if key.is_empty() || key == "." {
+            format!("{at}{what}")
+        } else {
+            format!("{at}`{key}`: {what}")
+        }
+    })
+}
+
+/// serde's "invalid type: string \"ten\", expected usize" in words a user reads.
+fn plain_words(msg: &str) -> String {
+    let msg = msg.trim();
+    let Some(rest) = msg
+        .strip_prefix("invalid type: ")
+        .or_else(|| msg.strip_prefix("invalid value: "))
+    else {
+        return msg.to_string();
+    };
+    let rest = rest.replace('`', "");
+    let Some((found, expected)) = rest.split_once(", expected ") else {
+        return msg.to_string();
+    };
+    let expected = match expected {
+        "usize" | "u64" | "u32" | "u16" | "u8" => "a whole number (0 or more)".to_string(),
+        "i64" | "i32" => "a whole number".to_string(),
+        "f64" | "f32" => "a number".to_string(),
+        "a boolean" | "bool" => "true or false".to_string(),
+        "a sequence" => "a list".to_string(),
+        e if e.starts_with("struct ") || e == "a map" => "a table".to_string(),
+        e if e.starts_with("an array of length") => e.replace("an array", "a list"),
+        e => e.to_string(),
+    };
+    let found = if let Some(s) = found.strip_prefix("string ") {
+        format!("the string {s}")
+    } else if let Some(n) = found.strip_prefix("integer ") {
+        format!("the whole number {n}")
+    } else if let Some(n) = found.strip_prefix("floating point ") {
+        format!("the number {n}")
+    } else if let Some(b) = found.strip_prefix("boolean ") {
+        b.to_string()
+    } else if found == "sequence" {
+        "a list".to_string()
+    } else if found == "map" {
+        "a table".to_string()
+    } else {
+        found.to_string()
+    };
+    format!("expected {expected}, found {found}")
+}
+
 /// toml's messages span several lines with a source excerpt; keep the first line (which has
 /// line and column) and the message proper, joined, so the CLI prints one clear line.
 pub fn one_line(msg: &str) -> String {
@@ -679,9 +746,24 @@ mod tests {
     }
 
     #[test]
-    fn wrong_type_names_line() {
+    fn wrong_type_names_file_line_and_key_in_words() {
         let err = parse("agents = \"ten\"\n").unwrap_err().to_string();
         assert!(err.contains("line 1") && err.contains("test.toml"), "{err}");
+        assert!(
+            err.contains("`agents`: expected a whole number (0 or more), found the string \"ten\""),
+            "{err}"
+        );
+        let err = parse("[fire]\nwind_speed_mps = \"3\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("line 2") && err.contains("`fire.wind_speed_mps`: expected a number"),
+            "{err}"
+        );
+        let err = parse("[fire]\nignitions = [[1.0]]\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("fire.ignitions"), "{err}");
     }
 
     #[test]

@@ -64,6 +64,7 @@ const _: () = assert!(size_of::<FrontEllipse>() == 48);
 /// `((ix + 0.5)·cell_m, (iy + 0.5)·cell_m)`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord, ZeroCopySend)]
+#[type_name("firefleet.CellIndex.v1")]
 pub struct CellIndex {
     pub ix: u32,
     pub iy: u32,

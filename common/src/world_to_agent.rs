@@ -1,4 +1,4 @@
-//! World → agents: the one broadcast of each tick.
+//! World → agents: the one broadcast of each tick (`docs/protocol.md` gives the byte layout).
 //!
 //! A publish-subscribe service whose payload is the slice of burning cells (the large part:
 //! zero-copy is exactly for it) and whose user header carries everything else: tick, time,
@@ -12,19 +12,23 @@ use crate::state::{CellIndex, FrontEllipse, VehicleState};
 /// Payload element of the broadcast slice.
 pub type BroadcastCell = CellIndex;
 
-/// The broadcast's fixed part.
+/// The broadcast's fixed part (its iceoryx2 type name is versioned with the protocol).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[type_name("firefleet.WorldToAgentHeader.v1")]
 pub struct WorldToAgentHeader {
+    /// [`crate::PROTOCOL_VERSION`] of the world that published it.
+    pub protocol_version: u32,
+    /// Number of vehicles in `vehicles` (the scenario's agents).
+    pub agents: u32,
     /// The tick agents answer: their command must carry this number.
     pub tick: u64,
     pub sim_time_s: f64,
     /// CLOCK_MONOTONIC at publish, for the latency of the world → agent link.
     pub published_ns: u64,
-    /// Number of vehicles in `vehicles` (the scenario's agents).
-    pub agents: u32,
     /// 1: the run is over, agents exit cleanly.
     pub done: u32,
+    pub _pad: u32,
     /// Bit i set: agent i's vehicle is flown by its agent; clear: by the failsafe.
     pub alive: [u64; ALIVE_MASK_WORDS],
     /// Track task: the fitted front (`valid` = 0 when unknown).
@@ -34,17 +38,19 @@ pub struct WorldToAgentHeader {
     pub vehicles: [VehicleState; MAX_AGENTS],
 }
 const _: () = assert!(
-    size_of::<WorldToAgentHeader>() == 8 * 4 + 8 * ALIVE_MASK_WORDS + 48 + 8 + 56 * MAX_AGENTS
+    size_of::<WorldToAgentHeader>() == 8 * 5 + 8 * ALIVE_MASK_WORDS + 48 + 8 + 56 * MAX_AGENTS
 );
 
 impl Default for WorldToAgentHeader {
     fn default() -> Self {
         Self {
+            protocol_version: crate::PROTOCOL_VERSION,
+            agents: 0,
             tick: 0,
             sim_time_s: 0.0,
             published_ns: 0,
-            agents: 0,
             done: 0,
+            _pad: 0,
             alive: [0; ALIVE_MASK_WORDS],
             front: FrontEllipse::default(),
             cells_truncated: 0,
@@ -83,5 +89,23 @@ mod tests {
         h.set_alive(63, true);
         h.set_alive(63, false);
         assert!(!h.is_alive(63));
+    }
+
+    #[test]
+    fn the_documented_offsets_hold() {
+        // docs/protocol.md lists these; a foreign agent reads the header by them.
+        let h = WorldToAgentHeader::default();
+        let base = &h as *const _ as usize;
+        let off = |p: *const u8| p as usize - base;
+        assert_eq!(off(&h.tick as *const _ as *const u8), 8);
+        assert_eq!(off(&h.sim_time_s as *const _ as *const u8), 16);
+        assert_eq!(off(&h.published_ns as *const _ as *const u8), 24);
+        assert_eq!(off(&h.done as *const _ as *const u8), 32);
+        assert_eq!(off(&h.alive as *const _ as *const u8), 40);
+        assert_eq!(off(&h.front as *const _ as *const u8), 72);
+        assert_eq!(off(&h.cells_truncated as *const _ as *const u8), 120);
+        assert_eq!(off(&h.vehicles as *const _ as *const u8), 128);
+        assert_eq!(size_of::<WorldToAgentHeader>(), 128 + 56 * MAX_AGENTS);
+        assert_eq!(align_of::<WorldToAgentHeader>(), 8);
     }
 }

@@ -21,7 +21,9 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 
-use firefleet_world::snapshot::{self, AscGrid};
+use firefleet_common::rundir::{
+    self, AscGrid, SnapshotRow, Summary, TickRow, TrajectoryRow, read_asc, read_rows,
+};
 
 /// The only font family the pictures use (registered from an embedded TTF).
 const FONT: &str = "sans-serif";
@@ -75,37 +77,28 @@ pub fn render(dir: &Path) -> Result<Vec<PathBuf>> {
 #[derive(Default)]
 struct Table {
     cols: BTreeMap<String, Vec<f64>>,
-    rows: usize,
 }
 
 impl Table {
-    fn read(path: &Path) -> Result<Self> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let mut lines = text.lines();
-        let header: Vec<String> = lines
-            .next()
-            .ok_or_else(|| anyhow!("{} is empty", path.display()))?
-            .split(',')
-            .map(|s| s.trim().to_string())
-            .collect();
-        let mut data: Vec<Vec<f64>> = vec![Vec::new(); header.len()];
-        let mut rows = 0;
-        for line in lines.filter(|l| !l.trim().is_empty()) {
-            let mut fields = line.split(',');
-            for col in data.iter_mut() {
-                let v = fields
-                    .next()
-                    .and_then(|f| f.trim().parse::<f64>().ok())
-                    .unwrap_or(f64::NAN);
-                col.push(v);
-            }
-            rows += 1;
-        }
-        Ok(Table {
-            cols: header.into_iter().zip(data).collect(),
-            rows,
-        })
+    /// `ticks.csv`'s numeric columns, from its typed rows (an absent value reads as NaN).
+    fn of_ticks(rows: &[TickRow]) -> Self {
+        let opt = |v: Option<f64>| v.unwrap_or(f64::NAN);
+        let mut cols: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+        let mut put = |name: &str, f: &dyn Fn(&TickRow) -> f64| {
+            cols.insert(name.to_string(), rows.iter().map(f).collect());
+        };
+        put("sim_time_s", &|r| r.sim_time_s);
+        put("burning_cells", &|r| r.burning_cells as f64);
+        put("affected_cells", &|r| r.affected_cells as f64);
+        put("psi", &|r| r.psi);
+        put("psi_u", &|r| r.psi_u);
+        put("psi_v", &|r| r.psi_v);
+        put("psi_kinetic", &|r| r.psi_kinetic);
+        put("separation_min_m", &|r| opt(r.separation_min_m));
+        put("front_distance_mean_m", &|r| opt(r.front_distance_mean_m));
+        put("front_distance_max_m", &|r| opt(r.front_distance_max_m));
+        put("front_gap_ratio", &|r| opt(r.front_gap_ratio));
+        Table { cols }
     }
 
     fn col(&self, name: &str) -> &[f64] {
@@ -146,69 +139,57 @@ struct Run {
 
 impl Run {
     fn load(dir: &Path) -> Result<Self> {
-        let summary: serde_json::Value = match std::fs::read_to_string(dir.join("summary.json")) {
-            Ok(t) => serde_json::from_str(&t).context("parsing summary.json")?,
-            Err(_) => serde_json::Value::Null,
-        };
-        let sc = firefleet_common::Scenario::from_file(&dir.join("scenario.toml")).ok();
-        let preset = summary["preset"]
-            .as_str()
-            .map(str::to_string)
+        // The summary may be missing (a run cut short before it was written).
+        let summary = Summary::read(dir).ok();
+        let sc = firefleet_common::Scenario::from_file(&dir.join(rundir::SCENARIO_TOML)).ok();
+        let preset = summary
+            .as_ref()
+            .and_then(|s| s.preset.clone())
             .or_else(|| sc.as_ref().and_then(|s| s.preset.clone()))
             .unwrap_or_else(|| "scenario".into());
-        let seed = summary["seed"]
-            .as_u64()
+        let seed = summary
+            .as_ref()
+            .map(|s| s.seed)
             .or(sc.as_ref().map(|s| s.seed))
             .map(|s| s.to_string())
             .unwrap_or_else(|| "?".into());
-        let task = summary["task"]
-            .as_str()
-            .map(str::to_string)
+        let task = summary
+            .as_ref()
+            .map(|s| s.task.clone())
             .or_else(|| sc.as_ref().map(|s| s.task.as_str().to_string()))
             .unwrap_or_else(|| "suppress".into());
-        let ticks = Table::read(&dir.join(firefleet_world::record::TICKS_CSV))?;
-        let traj = Table::read(&dir.join(firefleet_world::record::TRAJECTORIES_CSV))?;
+        let tick_rows: Vec<TickRow> = read_rows(&dir.join(rundir::TICKS_CSV))?;
+        let ticks = Table::of_ticks(&tick_rows);
+        let traj: Vec<TrajectoryRow> = read_rows(&dir.join(rundir::TRAJECTORIES_CSV))?;
         let mut tracks: Vec<Vec<Fix>> = Vec::new();
-        let (t, id, x, y, alive) = (
-            traj.col("sim_time_s"),
-            traj.col("id"),
-            traj.col("x_m"),
-            traj.col("y_m"),
-            traj.col("alive"),
-        );
-        for k in 0..traj.rows {
-            let Some(i) = id.get(k).filter(|v| v.is_finite()).map(|v| *v as usize) else {
-                continue;
-            };
-            if i >= tracks.len() {
-                tracks.resize_with(i + 1, Vec::new);
+        for r in &traj {
+            // Ids are bounded by the reader (below MAX_AGENTS).
+            if r.id >= tracks.len() {
+                tracks.resize_with(r.id + 1, Vec::new);
             }
-            tracks[i].push(Fix {
-                t: t[k],
-                x: x[k],
-                y: y[k],
-                alive: alive.get(k).is_none_or(|a| *a != 0.0),
+            tracks[r.id].push(Fix {
+                t: r.sim_time_s,
+                x: r.x_m,
+                y: r.y_m,
+                alive: r.alive,
             });
         }
-        let mut snaps = Vec::new();
-        let index = dir.join(snapshot::SNAPSHOT_DIR).join(snapshot::INDEX_CSV);
-        if let Ok(text) = std::fs::read_to_string(&index) {
-            for line in text.lines().skip(1) {
-                let f: Vec<&str> = line.split(',').collect();
-                if f.len() < 4 {
-                    continue;
-                }
-                let Ok(t) = f[1].parse::<f64>() else { continue };
-                snaps.push(Snap {
-                    t,
-                    asc: (!f[2].is_empty()).then(|| f[2].to_string()),
-                    geojson: f[3].to_string(),
-                });
-            }
-        }
-        let agents = summary["agents"]
-            .as_u64()
-            .map_or(tracks.len(), |a| a as usize);
+        let index = dir
+            .join(rundir::SNAPSHOT_DIR)
+            .join(rundir::SNAPSHOT_INDEX_CSV);
+        let snaps: Vec<Snap> = if index.exists() {
+            read_rows::<SnapshotRow>(&index)?
+                .into_iter()
+                .map(|r| Snap {
+                    t: r.sim_time_s,
+                    asc: (!r.asc.is_empty()).then_some(r.asc),
+                    geojson: r.geojson,
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let agents = summary.as_ref().map_or(tracks.len(), |s| s.agents);
         let last_t = ticks.col("sim_time_s").last().copied().unwrap_or(0.0);
         let (width_m, height_m) = sc
             .as_ref()
@@ -220,7 +201,7 @@ impl Run {
             seed,
             agents,
             task,
-            fire_out_s: summary["fire_out_time_s"].as_f64(),
+            fire_out_s: summary.as_ref().and_then(|s| s.fire_out_time_s),
             duration_s: sc.as_ref().map_or(last_t, |s| s.duration_s),
             width_m,
             height_m,
@@ -242,7 +223,7 @@ impl Run {
     }
 
     fn snap_path(&self, name: &str) -> PathBuf {
-        self.dir.join(snapshot::SNAPSHOT_DIR).join(name)
+        self.dir.join(rundir::SNAPSHOT_DIR).join(name)
     }
 
     /// Seconds of trail drawn behind each UAV: three quarters of the time between panels.
@@ -442,13 +423,13 @@ fn snapshots_figure(run: &Run, path: &Path) -> Result<()> {
             Some(name) => {
                 let text = std::fs::read_to_string(run.snap_path(name))
                     .with_context(|| format!("reading snapshots/{name}"))?;
-                Some(snapshot::read_asc(&text).map_err(|e| anyhow!("snapshots/{name}: {e}"))?)
+                Some(read_asc(&text).map_err(|e| anyhow!("snapshots/{name}: {e}"))?)
             }
             None => None,
         };
         let mut label = format!("{}) t = {}", (b'a' + k as u8) as char, minutes(snap.t));
         if let Some(g) = &grid {
-            let burning = g.values.iter().filter(|v| **v == 1).count();
+            let burning = g.values.iter().filter(|v| **v == 1.0).count();
             let cells = if burning == 1 { "cell" } else { "cells" };
             label.push_str(&format!(", {burning} {cells} burning"));
         }
@@ -520,7 +501,7 @@ fn panel(
         let c = g.cell_m;
         let cells = (0..g.rows).flat_map(|iy| (0..g.cols).map(move |ix| (ix, iy)));
         chart.draw_series(cells.filter_map(|(ix, iy)| {
-            let color = match g.get(ix, iy) {
+            let color = match g.code(ix, iy) {
                 1 => BURNING,
                 2 => BURNT,
                 3 => SUPPRESSED,
@@ -532,7 +513,7 @@ fn panel(
         // A few burning cells are a few pixels: ring them so they are seen.
         let burning: Vec<(f64, f64)> = (0..g.rows)
             .flat_map(|iy| (0..g.cols).map(move |ix| (ix, iy)))
-            .filter(|&(ix, iy)| g.get(ix, iy) == 1)
+            .filter(|&(ix, iy)| g.code(ix, iy) == 1)
             .map(|(ix, iy)| (g.xll + (ix as f64 + 0.5) * c, g.yll + (iy as f64 + 0.5) * c))
             .collect();
         if burning.len() <= 40 {
@@ -717,13 +698,13 @@ fn burning_figure(run: &Run, path: &Path) -> Result<()> {
         .rev()
         .find_map(|s| s.asc.as_ref())
         .and_then(|n| std::fs::read_to_string(run.snap_path(n)).ok())
-        .and_then(|t| snapshot::read_asc(&t).ok())
+        .and_then(|t| read_asc(&t).ok())
     {
-        let count = |v: i32| g.values.iter().filter(|x| **x == v).count();
+        let count = |v: f32| g.values.iter().filter(|x| **x == v).count();
         note.push_str(&format!(
             "; {final_affected:.0} cells affected: {} burnt, {} suppressed",
-            count(2),
-            count(3)
+            count(2.0),
+            count(3.0)
         ));
     }
     let (head, body) = root.split_vertically(60);

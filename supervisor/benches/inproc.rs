@@ -6,6 +6,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 
 use firefleet_common::Scenario;
 use firefleet_supervisor::inproc;
+use firefleet_supervisor::plan::SwarmPlan;
 
 fn whole_run(c: &mut Criterion) {
     let mut group = c.benchmark_group("inproc_run_seed1");
@@ -16,11 +17,16 @@ fn whole_run(c: &mut Criterion) {
         "paper-track-static",
     ] {
         let sc = Scenario::preset(preset).expect("preset");
+        let plan = SwarmPlan::new(sc, "firefleet".into(), "paper");
         let dir =
             std::env::temp_dir().join(format!("firefleet-bench-{}-{preset}", std::process::id()));
-        std::fs::create_dir_all(&dir).expect("bench dir");
         group.bench_function(preset, |b| {
-            b.iter(|| inproc::run(&sc, &dir, |_, _| {}, || false).expect("run"));
+            b.iter(|| {
+                // Every run writes its files afresh (a run never overwrites another).
+                let _ = std::fs::remove_dir_all(&dir);
+                std::fs::create_dir_all(&dir).expect("bench dir");
+                inproc::run(&plan, &dir, &mut |_| {}, &|| false).expect("run")
+            });
         });
         let _ = std::fs::remove_dir_all(&dir);
     }

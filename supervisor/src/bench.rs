@@ -24,12 +24,13 @@ use anyhow::{Context, bail};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
+use firefleet_common::rundir::{LinkLatencies, Percentiles};
 use firefleet_common::{MAX_AGENTS, Scenario};
-use firefleet_world::latency::{LinkLatencies, Percentiles};
 
 use crate::floor::{self, LivePids};
-use crate::ipc_run::{self, IpcOptions};
-use crate::spawn::signal;
+use crate::ipc_run;
+use crate::plan::SwarmPlan;
+use crate::spawn::signal_pid as signal;
 
 /// `firefleet bench`.
 #[derive(clap::Args, Debug, Clone)]
@@ -357,18 +358,13 @@ fn swarm(
         Some(d) => d.join(name),
         None => scratch.join(name),
     };
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    firefleet_common::rundir::create_run_dir(Some(&dir), "bench", true)
+        .with_context(|| format!("creating {}", dir.display()))?;
     std::fs::write(dir.join("scenario.toml"), sc.to_toml())?;
-    let opts = IpcOptions {
-        exe: exe.to_path_buf(),
-        tick_deadline_ms: args.tick_deadline_ms,
-        realtime_factor: None,
-        fixtures: Vec::new(),
-        faults: Default::default(),
-        synthetic_cells: Some(cells),
-        progress: None,
-    };
-    let r = ipc_run::run(&sc, &dir, &opts)?;
+    let mut plan = SwarmPlan::new(sc, exe.to_path_buf(), firefleet_agent::laws::DEFAULT_LAW);
+    plan.tick_deadline_ms = args.tick_deadline_ms;
+    plan.synthetic_cells = Some(cells);
+    let r = ipc_run::run(&plan, &dir, None)?;
     if args.keep_runs.is_none() {
         let _ = std::fs::remove_dir_all(&dir);
     }
@@ -378,12 +374,14 @@ fn swarm(
             r.shm_left
         );
     }
-    let Some(outcome) = r.outcome else {
+    let outcome = r.outcome;
+    if !r.end.completed() {
         bail!(
-            "the swarm run ({agents} agents) ended early: {}",
-            r.end_reason
+            "the swarm run ({agents} agents) ended early: {:?}{}",
+            r.end,
+            r.died.map(|d| format!(" ({d})")).unwrap_or_default()
         );
-    };
+    }
     if outcome.ticks != args.ticks {
         bail!(
             "the swarm run ({agents} agents) ran {} ticks, not {}",

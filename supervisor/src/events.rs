@@ -14,7 +14,7 @@ pub struct EventLog {
 impl EventLog {
     pub fn create(path: &Path) -> std::io::Result<Self> {
         Ok(EventLog {
-            out: BufWriter::new(File::create(path)?),
+            out: BufWriter::new(firefleet_common::rundir::create_new_file(path)?),
             t0: Instant::now(),
         })
     }

@@ -21,10 +21,10 @@ use hdrhistogram::Histogram;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 
-use firefleet_common::ipc::{self as ffipc, RunLock};
+use firefleet_common::ipc::{self as ffipc, RunIpc, RunLock};
 use firefleet_world::process::SPARE_PORTS;
 
-use crate::spawn::{signal, spawn_child};
+use crate::spawn::spawn_child;
 
 /// Services of the floor (inside the run's own prefix and root, like firefleet's).
 pub const SVC_TICK: &str = "floor/world_to_agent/tick";
@@ -96,7 +96,7 @@ fn svc(name: &str) -> anyhow::Result<ServiceName> {
 /// hello, runs `ticks` lockstep ticks and writes their latencies.
 pub fn world_main(a: &FloorWorldArgs) -> anyhow::Result<()> {
     let n = a.agents;
-    let cfg = ffipc::config(&a.run_id, false)?;
+    let cfg = RunIpc::new(&ffipc::run_root_path(), &a.run_id).config(false)?;
     let node = NodeBuilder::new()
         .name(&NodeName::new("floor-world").map_err(e("node name"))?)
         .config(&cfg)
@@ -261,7 +261,7 @@ fn parent_alive(parent: u32) -> bool {
 
 /// The floor's agent role: wake, take the newest tick, answer, sleep again.
 pub fn agent_main(a: &FloorAgentArgs) -> anyhow::Result<()> {
-    let cfg = ffipc::config(&a.run_id, true)?;
+    let cfg = RunIpc::new(&ffipc::run_root_path(), &a.run_id).config(true)?;
     let node = NodeBuilder::new()
         .name(&NodeName::new(&format!("floor-agent-{}", a.id)).map_err(e("node name"))?)
         .config(&cfg)
@@ -365,22 +365,23 @@ pub fn run(
     scratch: &Path,
     pids: &LivePids,
 ) -> anyhow::Result<FloorResult> {
+    let root = ffipc::run_root()?;
     let run_id = ffipc::new_run_id();
-    let lock = RunLock::acquire(&run_id).context("taking the floor run's lock")?;
+    let lock = RunLock::acquire(&root, &run_id).context("taking the floor run's identity")?;
     let out = scratch.join(format!("floor-{run_id}.txt"));
     let mut children: Vec<Child> = Vec::new();
     let r = run_children(exe, &run_id, agents, ticks, &out, &mut children, pids);
     // Whatever happened: end and reap every child, then remove the run's files.
     if r.is_err() {
-        for c in &children {
-            signal(c.id() as i32, libc::SIGKILL);
+        for c in &mut children {
+            let _ = c.kill();
         }
     }
     let until = Instant::now() + Duration::from_secs(5);
     for c in &mut children {
         while matches!(c.try_wait(), Ok(None)) {
             if Instant::now() >= until {
-                signal(c.id() as i32, libc::SIGKILL);
+                let _ = c.kill();
                 let _ = c.wait();
                 break;
             }
@@ -389,7 +390,7 @@ pub fn run(
     }
     pids.lock().unwrap().clear();
     drop(lock);
-    ffipc::remove_run(&run_id);
+    ffipc::remove_run(&root, &run_id);
     r?;
     let text = std::fs::read_to_string(&out).with_context(|| format!("reading {}", out.display()));
     let _ = std::fs::remove_file(&out);

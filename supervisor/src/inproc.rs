@@ -1,41 +1,332 @@
-//! The whole loop in one process: fire, vehicles and every agent's control law.
+//! The whole swarm in one process: the same tick driver, slot table and fault timeline as
+//! the world process, with the laws called directly and the process table simulated.
 //!
-//! Each agent's command is computed from exactly the observation the world would broadcast,
-//! and goes through the same validation as an ipc command, so this run is the reference the
-//! multi-process run must match bit for bit.
+//! Each agent's command is computed from exactly the observation the world broadcasts, and
+//! goes through the same slot table (tokens, validation, deadline policy), so this run is
+//! the reference the multi-process run matches bit for bit — with a fault plan too: a killed
+//! agent's vehicle is flown by the failsafe from the same tick, a hung one misses the same
+//! tick, a restarted one rejoins at the same tick, with a fresh flight computer (its law's
+//! initial state), as a restarted process would.
 
 use std::path::Path;
 
-use firefleet_agent::command;
-use firefleet_common::{Control, Scenario};
-use firefleet_world::record::{Recorder, WorldOutcome};
+use firefleet_agent::FlightComputer;
+use firefleet_agent::controller::{Observation, law};
+use firefleet_common::agent_to_world::{AgentMessageKind, AgentToWorld};
+use firefleet_common::rundir::{EndReason, FaultRecord, Processes, WorldOutcome};
+use firefleet_common::supervisor_to_world::ExitKind;
+use firefleet_common::world_to_supervisor::{ProcessAction, WorldEvent};
+use firefleet_common::{Control, PROTOCOL_VERSION};
+use firefleet_world::driver::{self, Closed, Controllers, DriveOptions, Exit};
+use firefleet_world::faults::FaultTimeline;
+use firefleet_world::lockstep::{Deadlines, Heard, Lockstep, Probe, ProcState, Verdict};
+use firefleet_world::record::{self, Recorder};
 use firefleet_world::sim::World;
 
-/// Runs the scenario to its end (or until `stop()` says so), writing the per-tick logs into
-/// `out_dir`; `progress(tick, ticks)` is called once per tick.
-pub fn run(
-    sc: &Scenario,
-    out_dir: &Path,
-    mut progress: impl FnMut(u64, u64),
-    stop: impl Fn() -> bool,
-) -> anyhow::Result<WorldOutcome> {
-    let mut world = World::new(sc)?;
-    let mut rec = Recorder::create(out_dir)?;
-    rec.record(&world, 0)?;
-    let mut cmds: Vec<Option<Control>> = vec![None; sc.agents];
-    let mut rejected = 0u64;
-    let total = sc.ticks();
-    while !world.is_done() && !stop() {
-        for (id, slot) in cmds.iter_mut().enumerate() {
-            let u = command(sc, &world.observation(id));
-            *slot = world.validate(u).ok();
-            rejected += slot.is_none() as u64;
+use crate::machine::FaultLedger;
+use crate::plan::{AgentProgram, SwarmPlan};
+
+/// A simulated agent process.
+enum Proc {
+    Running(FlightComputer),
+    Stopped(FlightComputer),
+    Dead,
+}
+
+/// What an in-process run measured.
+#[derive(Clone, Debug, Default)]
+pub struct InprocResult {
+    pub outcome: WorldOutcome,
+    pub processes: Processes,
+    pub faults: Vec<FaultRecord>,
+}
+
+struct InprocControllers<'a> {
+    plan: &'a SwarmPlan,
+    procs: Vec<Proc>,
+    exits: Vec<Exit>,
+    ledger: FaultLedger,
+    processes: Processes,
+    stop: &'a dyn Fn() -> bool,
+    progress: &'a mut dyn FnMut(u64),
+    ages: Vec<u32>,
+    sim_s: f64,
+    /// Ticks count as nanoseconds of the simulated clock: every answer is instant, and a
+    /// stopped process never answers, so the deadline policy decides on the process state.
+    now_ns: u64,
+}
+
+/// The simulated process table's probe: a stopped agent is not running.
+struct SimProbe<'a>(&'a [Proc]);
+
+impl Probe for SimProbe<'_> {
+    fn state(&self, pid: u32) -> ProcState {
+        match self.0.get(pid as usize) {
+            Some(Proc::Running(_)) => ProcState::Runnable,
+            _ => ProcState::NotRunning,
         }
-        world.step(&cmds);
-        rec.record(&world, 0)?;
-        progress(world.tick(), total);
     }
-    rec.snapshot(&world)?;
-    rec.finish()?;
-    Ok(WorldOutcome::from_world(&world, 0, rejected))
+}
+
+fn flight(plan: &SwarmPlan, id: usize) -> FlightComputer {
+    let name = match &plan.programs[id] {
+        AgentProgram::BuiltIn { law } => law.as_str(),
+        // Refused when the plan was resolved: external programs need processes.
+        AgentProgram::External { .. } => unreachable!("external agents run over ipc only"),
+    };
+    FlightComputer::new(law(name).expect("law checked by the plan"), &plan.scenario)
+}
+
+/// The token of a simulated process: its id and incarnation, so a stale one never matches.
+fn token(id: usize, incarnation: u32) -> u64 {
+    ((incarnation as u64) << 32) | id as u64 | 1 << 63
+}
+
+impl InprocControllers<'_> {
+    fn hello(&mut self, lockstep: &mut Lockstep, id: usize, incarnation: u32) {
+        // The simulated pid is the id: the probe looks the process up by it.
+        lockstep.spawned(id, incarnation, id as u32, token(id, incarnation), true);
+        let h = lockstep.heard(&AgentToWorld {
+            agent_id: id as u32,
+            incarnation,
+            protocol_version: PROTOCOL_VERSION,
+            kind: AgentMessageKind::Hello.code(),
+            token: token(id, incarnation),
+            ..AgentToWorld::default()
+        });
+        debug_assert_eq!(h, Heard::Hello { id });
+    }
+
+    fn die(&mut self, lockstep: &mut Lockstep, id: usize, exit: ExitKind) {
+        self.procs[id] = Proc::Dead;
+        let incarnation = lockstep.incarnation(id);
+        lockstep.exited(id, incarnation);
+        match exit {
+            ExitKind::Code(0) => self.processes.exited_clean += 1,
+            ExitKind::Signal(_) => self.processes.killed += 1,
+            ExitKind::Code(_) => {}
+        }
+        self.exits.push(Exit {
+            id,
+            incarnation,
+            exit,
+        });
+    }
+}
+
+impl Controllers for InprocControllers<'_> {
+    type Error = anyhow::Error;
+
+    fn act(
+        &mut self,
+        _tick: u64,
+        sim_time_s: f64,
+        actions: &[ProcessAction],
+        lockstep: &mut Lockstep,
+    ) -> anyhow::Result<()> {
+        let now = std::time::Instant::now();
+        self.sim_s = sim_time_s;
+        for a in actions {
+            match *a {
+                ProcessAction::Kill { id, fault } | ProcessAction::Term { id, fault } => {
+                    self.ledger.injected(fault, None, sim_time_s, now);
+                    if matches!(self.procs[id], Proc::Dead) {
+                        continue;
+                    }
+                    // SIGKILL kills; SIGTERM makes a well-behaved agent exit cleanly.
+                    let exit = if matches!(a, ProcessAction::Kill { .. }) {
+                        ExitKind::Signal(libc::SIGKILL)
+                    } else {
+                        ExitKind::Code(0)
+                    };
+                    self.die(lockstep, id, exit);
+                    self.ledger.reaped_simulated(fault);
+                }
+                ProcessAction::Stop { id, fault } => {
+                    self.ledger.injected(fault, None, sim_time_s, now);
+                    if let Proc::Running(fc) = std::mem::replace(&mut self.procs[id], Proc::Dead) {
+                        self.procs[id] = Proc::Stopped(fc);
+                    }
+                }
+                ProcessAction::Cont { id, .. } => {
+                    if let Proc::Stopped(fc) = std::mem::replace(&mut self.procs[id], Proc::Dead) {
+                        self.procs[id] = Proc::Running(fc);
+                    }
+                    self.ledger.restarted(id, true, now);
+                }
+                ProcessAction::Restart { id, incarnation } => {
+                    self.procs[id] = Proc::Running(flight(self.plan, id));
+                    self.processes.spawned += 1;
+                    self.processes.restarted += 1;
+                    self.ledger.restarted(id, false, now);
+                    self.hello(lockstep, id, incarnation);
+                }
+                // The world is this process: a world fault is simulated as the restore from
+                // a checkpoint it would be, which leaves the run as it was.
+                ProcessAction::KillWorld { fault } | ProcessAction::TermWorld { fault } => {
+                    self.ledger.injected(fault, None, sim_time_s, now);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn attach(&mut self, _lockstep: &mut Lockstep) -> anyhow::Result<Vec<usize>> {
+        Ok(vec![]) // hellos are instant
+    }
+
+    fn exchange(&mut self, world: &World, lockstep: &mut Lockstep) -> anyhow::Result<Closed> {
+        let tick = world.tick();
+        self.now_ns += 1;
+        lockstep.begin_tick(tick, self.now_ns);
+        let n = world.vehicles().len();
+        self.ages.resize(n, 0);
+        let mut closed = Closed::default();
+        for id in 0..n {
+            let Proc::Running(fc) = &mut self.procs[id] else {
+                continue;
+            };
+            if lockstep.state(id) == firefleet_world::lockstep::SlotState::Down {
+                continue;
+            }
+            let obs = Observation {
+                id,
+                tick,
+                sim_time_s: world.sim_time_s(),
+                vehicles: world.vehicles(),
+                alive: world.alive(),
+                age_ticks: &self.ages,
+                front: world.front(),
+                burning: world.burning(),
+                cell_m: world.cell_m(),
+            };
+            let control: Control = fc.command(&obs);
+            let incarnation = lockstep.incarnation(id);
+            let h = lockstep.heard(&AgentToWorld {
+                agent_id: id as u32,
+                incarnation,
+                protocol_version: PROTOCOL_VERSION,
+                kind: AgentMessageKind::Command.code(),
+                token: token(id, incarnation),
+                tick,
+                control,
+                ..AgentToWorld::default()
+            });
+            if let Heard::Command { rejoined: true, .. } = h {
+                closed.rejoined.push(id);
+            }
+        }
+        if !lockstep.complete() {
+            // Whoever has not answered is stopped (a hang): past every deadline at once.
+            match lockstep.on_deadline(u64::MAX, &SimProbe(&self.procs)) {
+                Verdict::Close {
+                    misses,
+                    rejoin_failures,
+                } => {
+                    closed.misses = misses;
+                    closed.rejoin_failures = rejoin_failures;
+                }
+                Verdict::WaitUntil(_) => unreachable!("no deadline is later than u64::MAX"),
+            }
+        }
+        Ok(closed)
+    }
+
+    fn take_exits(&mut self) -> Vec<Exit> {
+        std::mem::take(&mut self.exits)
+    }
+
+    fn report(&mut self, event: WorldEvent) {
+        let now = std::time::Instant::now();
+        match event {
+            WorldEvent::Progress { tick, sim_time_s } => {
+                self.sim_s = sim_time_s;
+                (self.progress)(tick);
+            }
+            WorldEvent::FaultSkipped {
+                fault, sim_time_s, ..
+            } => self.ledger.skipped(fault, sim_time_s),
+            WorldEvent::DeadlineMiss { id, .. } => {
+                self.ledger.missed(id, now);
+            }
+            WorldEvent::Rejoin { id, tick, .. } => {
+                self.ledger.rejoined(id, tick, now);
+            }
+            WorldEvent::RejoinFailed { id, .. } => self.ledger.rejoin_failed(id),
+            _ => {}
+        }
+    }
+
+    fn stop_requested(&self) -> bool {
+        (self.stop)()
+    }
+}
+
+/// Runs the swarm to its end (or until `stop()` says so), writing the per-tick logs into
+/// `out_dir`; `progress(tick)` is called once per sim second.
+pub fn run(
+    plan: &SwarmPlan,
+    out_dir: &Path,
+    progress: &mut dyn FnMut(u64),
+    stop: &dyn Fn() -> bool,
+) -> anyhow::Result<InprocResult> {
+    let sc = &plan.scenario;
+    let mut world = World::new(sc)?;
+    let mut timeline = FaultTimeline::new(
+        plan.schedule.clone(),
+        plan.faults.restart_rules(sc.dt_s),
+        sc.agents,
+    );
+    let mut lockstep = Lockstep::new(
+        sc.agents,
+        Deadlines {
+            tick_ns: 1,
+            rejoin_ns: 1,
+        },
+        world.command_limit_mps2(),
+    );
+    let mut c = InprocControllers {
+        plan,
+        procs: (0..sc.agents)
+            .map(|id| Proc::Running(flight(plan, id)))
+            .collect(),
+        exits: Vec::new(),
+        ledger: FaultLedger::simulated(plan.schedule.clone()),
+        processes: Processes {
+            spawned: sc.agents as u64,
+            ..Processes::default()
+        },
+        stop,
+        progress,
+        ages: Vec::new(),
+        sim_s: 0.0,
+        now_ns: 0,
+    };
+    for id in 0..sc.agents {
+        c.hello(&mut lockstep, id, 0);
+    }
+    let mut recorder = Recorder::create(out_dir)?;
+    let end = driver::drive(
+        &mut world,
+        &mut timeline,
+        &mut lockstep,
+        &mut c,
+        &mut recorder,
+        DriveOptions {
+            realtime_factor: plan.realtime_factor,
+        },
+    )?;
+    recorder.finish()?;
+    // The run is over: every agent still flying exits cleanly, as its process would.
+    c.processes.exited_clean += c.procs.iter().filter(|p| !matches!(p, Proc::Dead)).count() as u64;
+    let end = if (c.stop)() && !end.completed() {
+        EndReason::Interrupted
+    } else {
+        end
+    };
+    Ok(InprocResult {
+        outcome: record::outcome(&world, &lockstep.counters, end),
+        processes: c.processes.clone(),
+        faults: c.ledger.records(),
+    })
 }

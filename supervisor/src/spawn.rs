@@ -1,5 +1,6 @@
 //! Starting child processes so that they can never outlive the supervisor, never inherit
-//! its iceoryx2 file descriptors, and never see the terminal's Ctrl-C directly.
+//! its iceoryx2 file descriptors (they are not close-on-exec), and never see the terminal's
+//! Ctrl-C directly; and signalling them by pidfd, never by a pid that may have been reused.
 
 use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, Stdio};
@@ -8,7 +9,7 @@ use std::process::{Child, Command, Stdio};
 /// * dies by SIGKILL when the supervisor dies (`PR_SET_PDEATHSIG`, checked against a race
 ///   with the supervisor dying before the call),
 /// * gets every inherited fd above stderr marked close-on-exec (iceoryx2's fds are not
-///   CLOEXEC, see IPC-NOTES),
+///   close-on-exec: `docs/design.md` §2, hazards),
 /// * starts with no blocked signals (the supervisor blocks SIGINT/SIGTERM to `sigwait` them),
 /// * runs in its own process group, so Ctrl-C reaches only the supervisor, which then stops
 ///   the run in order.
@@ -49,51 +50,51 @@ pub fn spawn_child(mut cmd: Command, stdout_piped: bool) -> std::io::Result<Chil
     cmd.spawn()
 }
 
-/// How a reaped child ended.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ExitKind {
-    Code(i32),
-    Signal(i32),
-}
+/// A child's pidfd: signals go to exactly that process, never to a pid the kernel has
+/// reused after the child was reaped (`pidfd_send_signal` answers ESRCH instead).
+pub struct Pidfd(std::os::fd::OwnedFd);
 
-impl ExitKind {
-    pub fn from_wait_status(status: libc::c_int) -> Self {
-        if libc::WIFSIGNALED(status) {
-            ExitKind::Signal(libc::WTERMSIG(status))
-        } else {
-            ExitKind::Code(libc::WEXITSTATUS(status))
+impl Pidfd {
+    pub fn open(pid: i32) -> std::io::Result<Self> {
+        use std::os::fd::FromRawFd;
+        // SAFETY: pidfd_open with a pid and no flags; the fd returned is ours to own.
+        let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, pid, 0) };
+        if fd < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        // SAFETY: a fresh fd from the kernel, owned by nobody else.
+        Ok(Pidfd(unsafe {
+            std::os::fd::OwnedFd::from_raw_fd(fd as i32)
+        }))
+    }
+
+    /// Sends `sig`; false if the process is gone.
+    pub fn signal(&self, sig: i32) -> bool {
+        use std::os::fd::AsRawFd;
+        // SAFETY: pidfd_send_signal on our own pidfd, no siginfo, no flags.
+        unsafe {
+            libc::syscall(
+                libc::SYS_pidfd_send_signal,
+                self.0.as_raw_fd(),
+                sig,
+                std::ptr::null::<libc::siginfo_t>(),
+                0,
+            ) == 0
         }
     }
-
-    pub fn is_clean(&self) -> bool {
-        *self == ExitKind::Code(0)
-    }
 }
 
-impl std::fmt::Display for ExitKind {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            ExitKind::Code(c) => write!(f, "exit {c}"),
-            ExitKind::Signal(s) => write!(f, "signal {s} ({})", signal_name(*s)),
-        }
-    }
+/// The state letter of `/proc/PID/stat` (`R`, `S`, `T`, `Z`, …), if the process exists.
+pub fn proc_state(pid: i32) -> Option<char> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    stat.rfind(')')
+        .and_then(|i| stat[i + 1..].split_whitespace().next())
+        .and_then(|s| s.chars().next())
 }
 
-pub fn signal_name(sig: i32) -> &'static str {
-    match sig {
-        libc::SIGKILL => "SIGKILL",
-        libc::SIGTERM => "SIGTERM",
-        libc::SIGINT => "SIGINT",
-        libc::SIGSEGV => "SIGSEGV",
-        libc::SIGABRT => "SIGABRT",
-        libc::SIGSTOP => "SIGSTOP",
-        libc::SIGCONT => "SIGCONT",
-        _ => "signal",
-    }
-}
-
-/// Sends `sig` to one process, by pid (never by name).
-pub fn signal(pid: i32, sig: i32) -> bool {
+/// Sends `sig` to `pid` by number. Only for the bench's Ctrl-C forwarding to its own live
+/// children; a run signals its children by [`Pidfd`].
+pub fn signal_pid(pid: i32, sig: i32) -> bool {
     // SAFETY: kill with a specific positive pid.
     pid > 0 && unsafe { libc::kill(pid, sig) } == 0
 }

@@ -1,19 +1,8 @@
 //! Latency histograms of the control loop, per link, in microseconds (HdrHistogram).
 
 use hdrhistogram::Histogram;
-use serde::{Deserialize, Serialize};
 
-/// Percentiles of one link.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Percentiles {
-    pub count: u64,
-    pub p50: f64,
-    pub p90: f64,
-    pub p99: f64,
-    #[serde(rename = "p99.9")]
-    pub p999: f64,
-    pub max: f64,
-}
+pub use firefleet_common::rundir::{LinkLatencies, Percentiles};
 
 /// One histogram per link of the loop.
 pub struct LinkHistograms {
@@ -75,34 +64,5 @@ pub fn percentiles(h: &Histogram<u64>) -> Percentiles {
         p99: h.value_at_quantile(0.99) as f64,
         p999: h.value_at_quantile(0.999) as f64,
         max: h.max() as f64,
-    }
-}
-
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct LinkLatencies {
-    pub tick: Percentiles,
-    pub world_to_agent: Percentiles,
-    pub agent_compute: Percentiles,
-    pub agent_to_world: Percentiles,
-}
-
-impl LinkLatencies {
-    /// The per-link percentile table written beside `summary.json`.
-    pub fn table(&self) -> String {
-        let mut s = String::from(
-            "link             count       p50_us     p90_us     p99_us   p99.9_us     max_us\n",
-        );
-        for (name, p) in [
-            ("tick", &self.tick),
-            ("world_to_agent", &self.world_to_agent),
-            ("agent_compute", &self.agent_compute),
-            ("agent_to_world", &self.agent_to_world),
-        ] {
-            s += &format!(
-                "{name:<14} {:>8} {:>10.0} {:>10.0} {:>10.0} {:>10.0} {:>10.0}\n",
-                p.count, p.p50, p.p90, p.p99, p.p999, p.max
-            );
-        }
-        s
     }
 }

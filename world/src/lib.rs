@@ -3,10 +3,13 @@
 //! Everything here except the world process's IPC loop is a pure core (no clock, no IPC),
 //! stepped by the in-process run and by the world process alike.
 
+pub mod driver;
+pub mod faults;
 pub mod fire;
 pub mod fit;
 pub mod geometry;
 pub mod latency;
+pub mod lockstep;
 pub mod process;
 pub mod record;
 pub mod sim;

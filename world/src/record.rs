@@ -1,102 +1,20 @@
-//! The per-tick logs of a run (`ticks.csv`, `trajectories.csv`) and the world's outcome.
+//! The per-tick logs of a run (`ticks.csv`, `trajectories.csv`, `snapshots/`) and the world's
+//! outcome, in the run directory's schema (`firefleet_common::rundir`).
 //!
-//! Whoever owns the `World` writes them — the world process in an ipc run, the run itself
-//! in-process — so both transports leave the same files. The outcome is written as
-//! `world.json`; the supervisor folds it into `summary.json`.
+//! The tick driver owns the one [`Recorder`] of a run, whichever transport it runs on, so both
+//! transports leave the same files.
 
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use serde::{Deserialize, Serialize};
+use firefleet_common::rundir::{
+    self, EndReason, Row, SnapshotRow, TickRow, TrajectoryRow, WorldOutcome, create_new_file,
+};
+use firefleet_common::scenario::{FireModel, Scenario, Task};
 
-use crate::sim::{Fire, TickRecord, World};
+use crate::sim::{Fire, World};
 use crate::snapshot;
-use firefleet_common::scenario::Task;
-
-/// What the world measured over a run (the physics half of `summary.json`).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct WorldOutcome {
-    pub ticks: u64,
-    pub sim_time_s: f64,
-    pub fire_out_time_s: Option<f64>,
-    pub burning_cells_final: usize,
-    pub affected_cells: usize,
-    pub front_distance_mean_m: Option<f64>,
-    pub front_gap_ratio_max: Option<f64>,
-    /// `None` only for a single UAV.
-    pub separation_min_m: Option<f64>,
-    pub trajectory_sha256: String,
-    pub deadline_misses: u64,
-    pub rejected_commands: u64,
-    /// True when the run reached its end (duration or fire out) rather than being stopped.
-    pub completed: bool,
-    /// Commands that came too late for their tick (after the world moved on).
-    #[serde(default)]
-    pub late_commands: u64,
-    /// Per-link latencies (ipc runs only).
-    #[serde(default)]
-    pub latency_us: Option<crate::latency::LinkLatencies>,
-}
-
-impl WorldOutcome {
-    pub fn from_world(w: &World, deadline_misses: u64, rejected_commands: u64) -> Self {
-        let last = w.last_record();
-        let front = if w.scenario().task == Task::Track {
-            last.front
-        } else {
-            None
-        };
-        WorldOutcome {
-            ticks: w.tick(),
-            sim_time_s: w.sim_time_s(),
-            fire_out_time_s: w.fire_out_time_s(),
-            burning_cells_final: last.burning_cells,
-            affected_cells: w.affected_cells(),
-            front_distance_mean_m: front.map(|f| f.distance_mean_m),
-            front_gap_ratio_max: front.map(|f| f.gap_ratio_max),
-            separation_min_m: Some(w.separation_min_m()).filter(|s| s.is_finite()),
-            trajectory_sha256: w.trajectory_sha256(),
-            deadline_misses,
-            rejected_commands,
-            completed: w.is_done(),
-            late_commands: 0,
-            latency_us: None,
-        }
-    }
-
-    pub fn write(&self, path: &Path) -> io::Result<()> {
-        let text = serde_json::to_string_pretty(self).map_err(io::Error::other)?;
-        std::fs::write(path, text)
-    }
-
-    pub fn read(path: &Path) -> io::Result<Self> {
-        let text = std::fs::read_to_string(path)?;
-        serde_json::from_str(&text).map_err(io::Error::other)
-    }
-}
-
-pub const TICKS_CSV: &str = "ticks.csv";
-pub const TRAJECTORIES_CSV: &str = "trajectories.csv";
-pub const WORLD_JSON: &str = "world.json";
-
-/// Streams one row per tick to `ticks.csv` and one row per vehicle per tick to
-/// `trajectories.csv`, buffered: the hot loop never waits on the disk for long.
-pub struct Recorder {
-    ticks: BufWriter<File>,
-    traj: BufWriter<File>,
-    snaps: Snapshots,
-}
-
-/// Fire snapshots (`snapshots/`): taken every `every_ticks`, at the start and at the end.
-struct Snapshots {
-    dir: PathBuf,
-    index: BufWriter<File>,
-    /// 0 until the first record (then chosen from the scenario, unless set).
-    every_ticks: u64,
-    every_s: Option<f64>,
-    last_tick: Option<u64>,
-}
 
 /// Snapshots a run takes when nobody says otherwise: about this many…
 pub const SNAPSHOTS_PER_RUN: f64 = 120.0;
@@ -105,9 +23,9 @@ pub const SNAPSHOT_CELL_BUDGET: f64 = 30.0e6;
 
 /// The default snapshot interval: the first round number of seconds (1, 2, 5, 10, 20, 30, 60, …)
 /// giving about [`SNAPSHOTS_PER_RUN`] snapshots over the run's duration.
-pub fn default_snapshot_every_s(sc: &firefleet_common::Scenario) -> f64 {
+pub fn default_snapshot_every_s(sc: &Scenario) -> f64 {
     let cells = (sc.grid_cols() * sc.grid_rows()) as f64;
-    let n = if sc.fire.model == firefleet_common::scenario::FireModel::Grid {
+    let n = if sc.fire.model == FireModel::Grid {
         (SNAPSHOT_CELL_BUDGET / cells.max(1.0)).clamp(6.0, SNAPSHOTS_PER_RUN)
     } else {
         SNAPSHOTS_PER_RUN
@@ -123,23 +41,80 @@ pub fn default_snapshot_every_s(sc: &firefleet_common::Scenario) -> f64 {
         .unwrap_or_else(|| want.ceil())
 }
 
+/// What the world measured over a run, for `summary.json`.
+pub fn outcome(w: &World, counters: &crate::lockstep::Counters, end: EndReason) -> WorldOutcome {
+    let last = w.last_record();
+    let track = w.scenario().task == Task::Track;
+    WorldOutcome {
+        ticks: w.tick(),
+        sim_time_s: w.sim_time_s(),
+        fire_out_time_s: w.fire_out_time_s(),
+        edge_reached_s: w.edge_reached_s(),
+        burning_cells_final: last.burning_cells,
+        affected_cells: w.affected_cells(),
+        front_distance_mean_m: last.front_distance_mean_m.filter(|_| track),
+        front_gap_ratio_max: last.front_gap_ratio.filter(|_| track),
+        separation_min_m: Some(w.separation_min_m()).filter(|s| s.is_finite()),
+        trajectory_sha256: w.trajectory_sha256(),
+        deadline_misses: counters.deadline_misses,
+        // Every message that did not fly: bad values, future ticks, duplicates, forgeries.
+        rejected_commands: counters.rejected + counters.refused,
+        late_commands: counters.late,
+        end,
+        latency_us: None,
+    }
+}
+
+/// How a run that stopped at `w` ended: its own end, or cut short.
+pub fn end_reason(w: &World) -> EndReason {
+    if w.fire_out_time_s().is_some() {
+        EndReason::FireOut
+    } else if w.is_done() {
+        EndReason::Duration
+    } else {
+        EndReason::Interrupted
+    }
+}
+
+/// Streams one row per tick to `ticks.csv` and one row per vehicle per tick to
+/// `trajectories.csv`, buffered: the hot loop never waits on the disk for long.
+pub struct Recorder {
+    ticks: BufWriter<File>,
+    traj: BufWriter<File>,
+    snaps: Snapshots,
+    line: String,
+}
+
+/// Fire snapshots (`snapshots/`): taken every `every_ticks`, at the start and at the end.
+struct Snapshots {
+    dir: PathBuf,
+    index: BufWriter<File>,
+    /// 0 until the first record (then chosen from the scenario, unless set).
+    every_ticks: u64,
+    every_s: Option<f64>,
+    last_tick: Option<u64>,
+}
+
+fn header(f: &mut BufWriter<File>, h: &str) -> io::Result<()> {
+    writeln!(f, "{h}")
+}
+
 impl Recorder {
     pub fn create(dir: &Path) -> io::Result<Self> {
-        let mut ticks = BufWriter::with_capacity(1 << 16, File::create(dir.join(TICKS_CSV))?);
-        let mut traj = BufWriter::with_capacity(1 << 16, File::create(dir.join(TRAJECTORIES_CSV))?);
-        writeln!(
-            ticks,
-            "tick,sim_time_s,burning_cells,affected_cells,psi,psi_u,psi_v,psi_kinetic,du_dt,\
-             separation_min_m,front_distance_mean_m,front_distance_max_m,front_gap_ratio,failsafe,deadline_misses"
-        )?;
-        writeln!(
-            traj,
-            "tick,sim_time_s,id,x_m,y_m,heading_rad,speed_mps,alive"
-        )?;
-        let snap_dir = dir.join(snapshot::SNAPSHOT_DIR);
-        std::fs::create_dir_all(&snap_dir)?;
-        let mut index = BufWriter::new(File::create(snap_dir.join(snapshot::INDEX_CSV))?);
-        writeln!(index, "tick,sim_time_s,asc,geojson")?;
+        let mut ticks =
+            BufWriter::with_capacity(1 << 16, create_new_file(&dir.join(rundir::TICKS_CSV))?);
+        let mut traj = BufWriter::with_capacity(
+            1 << 16,
+            create_new_file(&dir.join(rundir::TRAJECTORIES_CSV))?,
+        );
+        header(&mut ticks, TickRow::HEADER)?;
+        header(&mut traj, TrajectoryRow::HEADER)?;
+        let snap_dir = dir.join(rundir::SNAPSHOT_DIR);
+        std::fs::create_dir(&snap_dir)
+            .map_err(|e| io::Error::new(e.kind(), format!("{}: {e}", snap_dir.display())))?;
+        let mut index =
+            BufWriter::new(create_new_file(&snap_dir.join(rundir::SNAPSHOT_INDEX_CSV))?);
+        header(&mut index, SnapshotRow::HEADER)?;
         let snaps = Snapshots {
             dir: snap_dir,
             index,
@@ -147,7 +122,12 @@ impl Recorder {
             every_s: None,
             last_tick: None,
         };
-        Ok(Recorder { ticks, traj, snaps })
+        Ok(Recorder {
+            ticks,
+            traj,
+            snaps,
+            line: String::with_capacity(256),
+        })
     }
 
     /// Takes fire snapshots every `s` sim seconds instead of the default
@@ -169,61 +149,54 @@ impl Recorder {
         let t = w.sim_time_s();
         let asc = match w.fire() {
             Fire::Grid(g) => {
-                let name = snapshot::asc_name(t);
-                let mut f = BufWriter::new(File::create(self.snaps.dir.join(&name))?);
+                let name = rundir::asc_name(t);
+                let mut f = BufWriter::new(create_new_file(&self.snaps.dir.join(&name))?);
                 snapshot::write_grid_asc(&mut f, g)?;
                 f.flush()?;
                 name
             }
             _ => String::new(),
         };
-        let gj = snapshot::geojson_name(t);
-        std::fs::write(self.snaps.dir.join(&gj), snapshot::fire_geojson(w))?;
-        writeln!(self.snaps.index, "{},{:.3},{},{}", w.tick(), t, asc, gj)?;
+        let geojson = rundir::geojson_name(t);
+        rundir::write_new_file(
+            &self.snaps.dir.join(&geojson),
+            snapshot::fire_geojson(w).as_bytes(),
+        )?;
+        let row = SnapshotRow {
+            tick: w.tick(),
+            sim_time_s: t,
+            asc,
+            geojson,
+        };
+        self.line.clear();
+        row.write(&mut self.line);
+        writeln!(self.snaps.index, "{}", self.line)?;
         self.snaps.index.flush()
     }
 
     /// Records the world's current state; `deadline_misses` is this tick's count.
     pub fn record(&mut self, w: &World, deadline_misses: u64) -> io::Result<()> {
-        let r: &TickRecord = w.last_record();
-        let sep = if r.separation_min_m.is_finite() {
-            format!("{:.4}", r.separation_min_m)
-        } else {
-            String::new()
+        let row = TickRow {
+            deadline_misses,
+            ..*w.last_record()
         };
-        let (fd, fm, fg) = match r.front {
-            Some(f) => (
-                format!("{:.4}", f.distance_mean_m),
-                format!("{:.4}", f.distance_max_m),
-                format!("{:.4}", f.gap_ratio_max),
-            ),
-            None => (String::new(), String::new(), String::new()),
-        };
-        writeln!(
-            self.ticks,
-            "{},{:.3},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{},{},{},{},{},{}",
-            r.tick,
-            r.sim_time_s,
-            r.burning_cells,
-            r.affected_cells,
-            r.psi.psi(),
-            r.psi.u,
-            r.psi.v,
-            r.psi.kinetic,
-            r.du_dt,
-            sep,
-            fd,
-            fm,
-            fg,
-            r.failsafe,
-            deadline_misses
-        )?;
+        self.line.clear();
+        row.write(&mut self.line);
+        writeln!(self.ticks, "{}", self.line)?;
         for (id, (v, a)) in w.vehicles().iter().zip(w.alive()).enumerate() {
-            writeln!(
-                self.traj,
-                "{},{:.3},{},{:.4},{:.4},{:.4},{:.4},{}",
-                r.tick, r.sim_time_s, id, v.x_m, v.y_m, v.heading_rad, v.speed_mps, *a as u8
-            )?;
+            let t = TrajectoryRow {
+                tick: row.tick,
+                sim_time_s: row.sim_time_s,
+                id,
+                x_m: v.x_m,
+                y_m: v.y_m,
+                heading_rad: v.heading_rad,
+                speed_mps: v.speed_mps,
+                alive: *a,
+            };
+            self.line.clear();
+            t.write(&mut self.line);
+            writeln!(self.traj, "{}", self.line)?;
         }
         if self.snaps.every_ticks == 0 {
             let sc = w.scenario();
@@ -246,7 +219,6 @@ impl Recorder {
     }
 
     pub fn finish(mut self) -> io::Result<()> {
-        self.ticks.flush()?;
-        self.traj.flush()
+        self.flush()
     }
 }

@@ -1,13 +1,21 @@
 //! The world's pure core: fire, vehicles and time, stepped by commands.
 //!
-//! `World` never reads a clock and never does IPC: the in-process run and the world process
-//! drive the same `step`, which is why their trajectories agree bit for bit. One tick is:
-//! integrate every vehicle under its command (or the failsafe brake), advance sim time, let
-//! the live UAVs put out the cells beneath them, advance the fire when a fire step falls due,
-//! refit the front (track), and measure (Ψ, separation, front fit) and hash the new state.
+//! `World` never reads a clock and never does IPC: both transports drive the same
+//! [`World::step`], which is why their trajectories agree bit for bit. A step is named
+//! stages over the world's state, in this order (`docs/design.md` §3):
+//!
+//! 1. [`integrate`](World::integrate): every vehicle under its command (or the failsafe brake);
+//! 2. [`suppress`](World::suppress): the live UAVs put out the burning cells beneath them;
+//! 3. [`advance_fire`](World::advance_fire): the fire spreads, when a fire step falls due;
+//! 4. [`refit_front`](World::refit_front): the track task's ellipse is fitted again;
+//! 5. [`measure`](World::measure): Ψ and its parts, ∂U/∂t, separation, the front fit, the
+//!    edge contact; the new state is hashed.
+//!
+//! Invariants are checked at the step's entry and exit.
 
-use firefleet_agent::control::{self, Observation, PsiParts};
+use firefleet_common::potential::{psi_parts, task_potential};
 use firefleet_common::rng::SplitMix64;
+use firefleet_common::rundir::TickRow;
 use firefleet_common::scenario::{FireModel, Scenario, Task};
 use firefleet_common::{CellIndex, Control, FrontEllipse, VehicleState};
 use sha2::{Digest, Sha256};
@@ -15,7 +23,7 @@ use sha2::{Digest, Sha256};
 use crate::fire::envelope::EnvelopeFront;
 use crate::fire::grid::FireGrid;
 use crate::fire::spread::SpreadRates;
-use crate::geometry::{self, FrontFit};
+use crate::geometry;
 use crate::{fit, vehicle};
 
 /// Largest |u| a command may ask for when the scenario sets no acceleration limit: beyond
@@ -25,38 +33,12 @@ pub const ABS_MAX_ACCEL_MPS2: f64 = 1.0e6;
 /// Purpose tags for the run's random streams (see [`SplitMix64::fork`]).
 pub const RNG_START_POSITIONS: u64 = 1;
 
-/// Why the world refused a command.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
-pub enum Reject {
-    #[error("command is not finite")]
-    NotFinite,
-    #[error("command exceeds the acceleration limit")]
-    OutOfRange,
-}
-
 /// The fire, in whichever model the scenario asks for.
 #[derive(Debug)]
 pub enum Fire {
     Grid(Box<FireGrid>),
     Envelope(EnvelopeFront),
     Static(FrontEllipse),
-}
-
-/// What one tick measured; one row of `ticks.csv`.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct TickRecord {
-    pub tick: u64,
-    pub sim_time_s: f64,
-    pub burning_cells: usize,
-    pub affected_cells: usize,
-    pub psi: PsiParts,
-    /// ∂U/∂t by finite difference of U over the tick (positions held: the fire's part).
-    pub du_dt: f64,
-    pub separation_min_m: f64,
-    /// Track task only.
-    pub front: Option<FrontFit>,
-    /// Vehicles flown by the failsafe this tick (missing, late or rejected command).
-    pub failsafe: usize,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -81,9 +63,13 @@ pub struct World {
     front_poly: Vec<[f64; 2]>,
     fire_step_ticks: u64,
     fire_out_tick: Option<u64>,
+    /// Sim time the fire first touched the terrain edge (negative: during the pre-burn).
+    edge_reached_s: Option<f64>,
     separation_min_m: f64,
     hasher: Sha256,
-    last: TickRecord,
+    last: TickRow,
+    /// The alive mask the last measure used (∂U/∂t reuses its U only under the same mask).
+    last_alive: Vec<bool>,
     /// Per UAV: cells it may still put out this tick under `suppress_rate_cells_per_s`
     /// (fractional credit carries over, capped at one tick's worth plus one cell).
     suppress_credit: Vec<f64>,
@@ -94,6 +80,8 @@ impl World {
     /// sit at rest at seeded random positions.
     pub fn new(sc: &Scenario) -> Result<Self, WorldError> {
         let rates = SpreadRates::from_fire(&sc.fire);
+        let preburn_s = sc.fire.preburn_s;
+        let mut edge_reached_s = None;
         let fire = match sc.fire.model {
             FireModel::Grid => {
                 let mut g = FireGrid::new(
@@ -108,8 +96,8 @@ impl World {
                     g.ignite_at(p[0], p[1], 0.0);
                 }
                 let mut t = 0.0;
-                while t < sc.fire.preburn_s {
-                    t = (t + sc.fire.step_s).min(sc.fire.preburn_s);
+                while t < preburn_s {
+                    t = (t + sc.fire.step_s).min(preburn_s);
                     g.advance_to(t);
                 }
                 Fire::Grid(Box::new(g))
@@ -121,10 +109,13 @@ impl World {
                     sc.fire.vertex_spacing_m,
                 );
                 let mut t = 0.0;
-                while t < sc.fire.preburn_s {
-                    let dt = sc.fire.step_s.min(sc.fire.preburn_s - t);
+                while t < preburn_s {
+                    let dt = sc.fire.step_s.min(preburn_s - t);
                     f.step(&rates, dt);
                     t += dt;
+                    if edge_reached_s.is_none() && front_at_edge(f.vertices(), sc) {
+                        edge_reached_s = Some(t - preburn_s);
+                    }
                 }
                 Fire::Envelope(f)
             }
@@ -142,15 +133,16 @@ impl World {
             front: FrontEllipse::default(),
             front_poly: Vec::new(),
             fire_out_tick: None,
+            edge_reached_s,
             separation_min_m: f64::INFINITY,
             hasher: Sha256::new(),
-            last: TickRecord::default(),
+            last: TickRow::default(),
+            last_alive: vec![true; sc.agents],
             suppress_credit: vec![0.0; sc.agents],
         };
-        w.refresh_front();
+        w.refit_front();
         w.hash_state();
-        w.last = w.measure(0);
-        w.separation_min_m = w.last.separation_min_m;
+        w.measure(0, 0.0);
         Ok(w)
     }
 
@@ -175,6 +167,9 @@ impl World {
     pub fn fire(&self) -> &Fire {
         &self.fire
     }
+    pub fn cell_m(&self) -> f64 {
+        self.sc.terrain.cell_m
+    }
     /// Burning cells (suppress task), the slice broadcast to the agents.
     pub fn burning(&self) -> &[CellIndex] {
         match &self.fire {
@@ -183,11 +178,14 @@ impl World {
         }
     }
     /// The record of the last tick (or of the start).
-    pub fn last_record(&self) -> &TickRecord {
+    pub fn last_record(&self) -> &TickRow {
         &self.last
     }
     pub fn fire_out_time_s(&self) -> Option<f64> {
         self.fire_out_tick.map(|k| k as f64 * self.sc.dt_s)
+    }
+    pub fn edge_reached_s(&self) -> Option<f64> {
+        self.edge_reached_s
     }
     pub fn separation_min_m(&self) -> f64 {
         self.separation_min_m
@@ -196,6 +194,16 @@ impl World {
         match &self.fire {
             Fire::Grid(g) => g.affected_count(),
             _ => 0,
+        }
+    }
+
+    /// Largest |u| the world accepts from an agent (the scenario's limit, else
+    /// [`ABS_MAX_ACCEL_MPS2`]).
+    pub fn command_limit_mps2(&self) -> f64 {
+        if self.sc.vehicle.max_accel_mps2 > 0.0 {
+            self.sc.vehicle.max_accel_mps2 * (1.0 + 1e-9)
+        } else {
+            ABS_MAX_ACCEL_MPS2
         }
     }
 
@@ -210,44 +218,43 @@ impl World {
         self.tick >= self.sc.ticks() || self.fire_out_tick.is_some()
     }
 
-    /// What agent `id` observes now: exactly what the world broadcasts.
-    pub fn observation(&self, id: usize) -> Observation<'_> {
-        Observation {
-            id,
-            vehicles: &self.vehicles,
-            alive: &self.alive,
-            front: self.front,
-            burning: self.burning(),
-            cell_m: self.sc.terrain.cell_m,
-        }
-    }
-
-    /// Checks one agent's command before it may touch the dynamics.
-    pub fn validate(&self, u: Control) -> Result<Control, Reject> {
-        if !u.is_finite() {
-            return Err(Reject::NotFinite);
-        }
-        let limit = if self.sc.vehicle.max_accel_mps2 > 0.0 {
-            self.sc.vehicle.max_accel_mps2 * (1.0 + 1e-9)
-        } else {
-            ABS_MAX_ACCEL_MPS2
-        };
-        if u.ux_mps2.hypot(u.uy_mps2) > limit {
-            return Err(Reject::OutOfRange);
-        }
-        Ok(u)
-    }
-
     /// Advances one tick. `commands[i]` is agent i's validated command for this tick, or
     /// `None` (missing, late, rejected, dead): that vehicle gets the failsafe brake.
-    pub fn step(&mut self, commands: &[Option<Control>]) -> &TickRecord {
+    pub fn step(&mut self, commands: &[Option<Control>]) -> &TickRow {
         assert_eq!(
             commands.len(),
             self.vehicles.len(),
             "one command slot per vehicle"
         );
         assert!(!self.is_done(), "step after the run ended");
-        let u_before = self.last.psi.u;
+        self.check_invariants();
+        // U at the tick's start positions and fire, under the mask this tick flies with.
+        let u_total_before = self.last.psi_u;
+        let held = self.vehicles.clone();
+        let u_held_before = if self.alive == self.last_alive {
+            u_total_before
+        } else {
+            self.task_potential_at(&held)
+        };
+        let failsafe = self.integrate(commands);
+        self.tick += 1;
+        self.suppress();
+        self.advance_fire();
+        if self.tick.is_multiple_of(self.fire_step_ticks) {
+            self.refit_front();
+        }
+        self.hash_state();
+        let u_held_after = self.task_potential_at(&held);
+        let dt = self.sc.dt_s;
+        self.measure(failsafe, u_total_before);
+        self.last.du_dt = (u_held_after - u_held_before) / dt;
+        self.check_invariants();
+        &self.last
+    }
+
+    /// Stage 1: every vehicle under its command, or the failsafe brake. Returns how many
+    /// vehicles the failsafe flew.
+    fn integrate(&mut self, commands: &[Option<Control>]) -> usize {
         let mut failsafe = 0;
         for (v, cmd) in self.vehicles.iter_mut().zip(commands) {
             let u = match cmd {
@@ -259,31 +266,45 @@ impl World {
             };
             vehicle::step(v, u, &self.sc.vehicle, self.sc.dt_s);
         }
-        self.tick += 1;
-        let fire_t_s = self.sc.fire.preburn_s + self.sim_time_s();
+        failsafe
+    }
+
+    /// Stage 2: each live UAV puts out the burning cells within its suppression radius (at
+    /// most its suppressant flow allows).
+    fn suppress(&mut self) {
+        let Fire::Grid(g) = &mut self.fire else {
+            return;
+        };
         let radius_m = self.sc.vehicle.suppress_radius_m;
         let rate = self.sc.vehicle.suppress_rate_cells_per_s;
         let per_tick = rate * self.sc.dt_s;
+        for ((v, alive), credit) in self
+            .vehicles
+            .iter()
+            .zip(&self.alive)
+            .zip(&mut self.suppress_credit)
+        {
+            if !*alive || radius_m <= 0.0 {
+                continue;
+            }
+            if rate > 0.0 {
+                *credit = (*credit + per_tick).min(per_tick + 1.0);
+                let n = g.suppress_disc_limited(v.pos(), radius_m, credit.floor() as usize);
+                *credit -= n as f64;
+            } else {
+                g.suppress_disc(v.pos(), radius_m);
+            }
+        }
+    }
+
+    /// Stage 3: the fire spreads to the current fire time when a fire step falls due; the
+    /// first tick with nothing burning is the fire-out time.
+    fn advance_fire(&mut self) {
+        let due = self.tick.is_multiple_of(self.fire_step_ticks);
+        let fire_t_s = self.sc.fire.preburn_s + self.sim_time_s();
         match &mut self.fire {
             Fire::Grid(g) => {
-                for ((v, alive), credit) in self
-                    .vehicles
-                    .iter()
-                    .zip(&self.alive)
-                    .zip(&mut self.suppress_credit)
-                {
-                    if !*alive || radius_m <= 0.0 {
-                        continue;
-                    }
-                    if rate > 0.0 {
-                        *credit = (*credit + per_tick).min(per_tick + 1.0);
-                        let n = g.suppress_disc_limited(v.pos(), radius_m, credit.floor() as usize);
-                        *credit -= n as f64;
-                    } else {
-                        g.suppress_disc(v.pos(), radius_m);
-                    }
-                }
-                if self.tick.is_multiple_of(self.fire_step_ticks) {
+                if due {
                     g.advance_to(fire_t_s);
                 }
                 if g.is_out() && self.fire_out_tick.is_none() {
@@ -291,30 +312,17 @@ impl World {
                 }
             }
             Fire::Envelope(f) => {
-                if self.tick.is_multiple_of(self.fire_step_ticks) {
+                if due {
                     f.step(&self.rates, self.fire_step_ticks as f64 * self.sc.dt_s);
                 }
             }
             Fire::Static(_) => {}
         }
-        if self.tick.is_multiple_of(self.fire_step_ticks) {
-            self.refresh_front();
-        }
-        self.hash_state();
-        let mut rec = self.measure(failsafe);
-        rec.du_dt = (rec.psi.u - u_before) / self.sc.dt_s;
-        self.separation_min_m = self.separation_min_m.min(rec.separation_min_m);
-        self.last = rec;
-        &self.last
     }
 
-    /// Hex SHA-256 over every vehicle state of every tick so far.
-    pub fn trajectory_sha256(&self) -> String {
-        let digest = self.hasher.clone().finalize();
-        digest.iter().map(|b| format!("{b:02x}")).collect()
-    }
-
-    fn refresh_front(&mut self) {
+    /// Stage 4 (track task): the ellipse the agents steer by, and the front polyline the
+    /// measures use.
+    fn refit_front(&mut self) {
         if self.sc.task != Task::Track {
             return;
         }
@@ -340,6 +348,25 @@ impl World {
         }
     }
 
+    /// The task potential U over the live UAVs at `vehicles`, with the fire as it is now.
+    fn task_potential_at(&self, vehicles: &[VehicleState]) -> f64 {
+        task_potential(
+            self.sc.task,
+            &self.sc.control,
+            vehicles,
+            &self.alive,
+            self.front,
+            self.burning(),
+            self.sc.terrain.cell_m,
+        )
+    }
+
+    /// Hex SHA-256 over every vehicle state of every tick so far.
+    pub fn trajectory_sha256(&self) -> String {
+        let digest = self.hasher.clone().finalize();
+        digest.iter().map(|b| format!("{b:02x}")).collect()
+    }
+
     /// Canonical bytes: tick, then per vehicle its seven f64 fields and the alive flag, all
     /// little-endian, so the hash is the same on every run of the same trajectory.
     fn hash_state(&mut self) {
@@ -352,8 +379,10 @@ impl World {
         }
     }
 
-    fn measure(&self, failsafe: usize) -> TickRecord {
-        let psi = control::psi_parts(
+    /// Stage 5: what this tick measured, as its `ticks.csv` row. `u_before` is U at the
+    /// start of the tick (for the total derivative).
+    fn measure(&mut self, failsafe: usize, u_before: f64) {
+        let psi = psi_parts(
             self.sc.task,
             &self.sc.control,
             &self.vehicles,
@@ -378,18 +407,69 @@ impl World {
             Fire::Grid(g) => (g.burning_count(), g.affected_count()),
             _ => (0, 0),
         };
-        TickRecord {
+        let fire_at_edge = match &self.fire {
+            Fire::Grid(g) => g.edge_burning_count() > 0,
+            Fire::Envelope(f) => front_at_edge(f.vertices(), &self.sc),
+            Fire::Static(_) => front_at_edge(self.front_poly.iter().copied(), &self.sc),
+        };
+        if self.edge_reached_s.is_none() {
+            self.edge_reached_s = match &self.fire {
+                Fire::Grid(g) => g
+                    .edge_first_ignition_s()
+                    .map(|t| t - self.sc.fire.preburn_s),
+                _ => fire_at_edge.then(|| self.sim_time_s()),
+            };
+        }
+        let separation = separation_min_m(&self.vehicles);
+        self.separation_min_m = self.separation_min_m.min(separation);
+        let dt = self.sc.dt_s;
+        self.last = TickRow {
             tick: self.tick,
             sim_time_s: self.sim_time_s(),
             burning_cells,
             affected_cells,
-            psi,
+            psi: psi.psi(),
+            psi_u: psi.u,
+            psi_v: psi.v,
+            psi_kinetic: psi.kinetic,
             du_dt: 0.0,
-            separation_min_m: separation_min_m(&self.vehicles),
-            front,
+            du_dt_total: if self.tick == 0 {
+                0.0
+            } else {
+                (psi.u - u_before) / dt
+            },
+            separation_min_m: Some(separation).filter(|s| s.is_finite()),
+            front_distance_mean_m: front.map(|f| f.distance_mean_m),
+            front_distance_max_m: front.map(|f| f.distance_max_m),
+            front_gap_ratio: front.map(|f| f.gap_ratio_max),
             failsafe,
+            deadline_misses: 0,
+            fire_at_edge,
+        };
+        self.last_alive.clone_from(&self.alive);
+    }
+
+    /// Invariants at step entry and exit (TigerBeetle's style: assert what must hold).
+    fn check_invariants(&self) {
+        assert_eq!(self.vehicles.len(), self.sc.agents);
+        assert_eq!(self.alive.len(), self.sc.agents);
+        assert!(
+            self.vehicles
+                .iter()
+                .all(|v| v.fields().iter().all(|x| x.is_finite())),
+            "a vehicle state is not finite at tick {}",
+            self.tick
+        );
+        if let Fire::Grid(g) = &self.fire {
+            assert!(g.burning_count() <= g.affected_count());
         }
     }
+}
+
+/// The front touches the terrain edge: a vertex within one cell of it (or beyond).
+fn front_at_edge(mut vertices: impl Iterator<Item = [f64; 2]>, sc: &Scenario) -> bool {
+    let (w, h, c) = (sc.terrain.width_m, sc.terrain.height_m, sc.terrain.cell_m);
+    vertices.any(|p| p[0] < c || p[1] < c || p[0] > w - c || p[1] > h - c)
 }
 
 /// Smallest distance between any two vehicles (∞ for one vehicle).

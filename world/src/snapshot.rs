@@ -10,145 +10,21 @@ use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::io::{self, Write};
 
+use firefleet_common::rundir::write_asc;
+
 use crate::fire::grid::{CellState, FireGrid};
 use crate::geometry;
 use crate::sim::{Fire, World};
-
-/// Sub-directory of the run directory that holds the snapshots.
-pub const SNAPSHOT_DIR: &str = "snapshots";
-/// One row per snapshot: `tick,sim_time_s,asc,geojson` (file names in [`SNAPSHOT_DIR`];
-/// `asc` is empty when the fire is not a grid).
-pub const INDEX_CSV: &str = "index.csv";
-/// `NODATA_value` of the grids (no cell is ever written with it).
-pub const NODATA: i32 = -9999;
-
-/// Name of the cell grid taken at sim time `t_s` (`fire_t00060.0.asc`): zero-padded, so
-/// the names sort by time.
-pub fn asc_name(t_s: f64) -> String {
-    format!("fire_t{t_s:07.1}.asc")
-}
-
-/// Name of the perimeter taken at sim time `t_s` (`front_t00060.0.geojson`).
-pub fn geojson_name(t_s: f64) -> String {
-    format!("front_t{t_s:07.1}.geojson")
-}
 
 /// The value a cell has in the `.asc` grid: 0 unburnt, 1 burning, 2 burnt, 3 suppressed.
 pub fn cell_code(s: CellState) -> u8 {
     s as u8
 }
 
-/// Writes an ESRI ASCII grid of `cols × rows` square cells of side `cell_m`, lower-left
-/// corner at `(xll, yll)`. `value(ix, iy)` is the cell at column `ix` (along +x) and row `iy`
-/// (along +y); the file lists rows from north (the largest `iy`) to south, as the format
-/// requires.
-pub fn write_asc(
-    out: &mut impl Write,
-    cols: usize,
-    rows: usize,
-    cell_m: f64,
-    (xll, yll): (f64, f64),
-    value: impl Fn(usize, usize) -> u8,
-) -> io::Result<()> {
-    writeln!(out, "ncols        {cols}")?;
-    writeln!(out, "nrows        {rows}")?;
-    writeln!(out, "xllcorner    {xll}")?;
-    writeln!(out, "yllcorner    {yll}")?;
-    writeln!(out, "cellsize     {cell_m}")?;
-    writeln!(out, "NODATA_value {NODATA}")?;
-    let mut line = String::with_capacity(2 * cols + 1);
-    for iy in (0..rows).rev() {
-        line.clear();
-        for ix in 0..cols {
-            if ix > 0 {
-                line.push(' ');
-            }
-            let v = value(ix, iy);
-            if v < 10 {
-                line.push((b'0' + v) as char);
-            } else {
-                let _ = write!(line, "{v}");
-            }
-        }
-        line.push('\n');
-        out.write_all(line.as_bytes())?;
-    }
-    Ok(())
-}
-
 /// The fire grid's cells as an ESRI ASCII grid (codes of [`cell_code`]).
 pub fn write_grid_asc(out: &mut impl Write, g: &FireGrid) -> io::Result<()> {
     write_asc(out, g.cols(), g.rows(), g.cell_m(), (0.0, 0.0), |ix, iy| {
         cell_code(g.state(ix as u32, iy as u32))
-    })
-}
-
-/// An ESRI ASCII grid read back: `values[iy * cols + ix]`, row `iy = 0` the southernmost.
-#[derive(Clone, Debug, PartialEq)]
-pub struct AscGrid {
-    pub cols: usize,
-    pub rows: usize,
-    pub xll: f64,
-    pub yll: f64,
-    pub cell_m: f64,
-    pub values: Vec<i32>,
-}
-
-impl AscGrid {
-    pub fn get(&self, ix: usize, iy: usize) -> i32 {
-        self.values[iy * self.cols + ix]
-    }
-}
-
-/// Parses an ESRI ASCII grid (corner-registered, the six-line header in any order and case).
-pub fn read_asc(text: &str) -> Result<AscGrid, String> {
-    let mut header: HashMap<String, f64> = HashMap::new();
-    let mut lines = text.lines().peekable();
-    while let Some(line) = lines.peek() {
-        let mut it = line.split_whitespace();
-        let Some(key) = it.next() else {
-            lines.next();
-            continue;
-        };
-        if !key.starts_with(|c: char| c.is_ascii_alphabetic()) {
-            break;
-        }
-        let v: f64 = it
-            .next()
-            .and_then(|v| v.parse().ok())
-            .ok_or_else(|| format!("header line `{line}` has no number"))?;
-        header.insert(key.to_ascii_lowercase(), v);
-        lines.next();
-    }
-    let get = |k: &str| {
-        header
-            .get(k)
-            .copied()
-            .ok_or(format!("no `{k}` in the header"))
-    };
-    let (cols, rows) = (get("ncols")? as usize, get("nrows")? as usize);
-    let (xll, yll, cell_m) = (get("xllcorner")?, get("yllcorner")?, get("cellsize")?);
-    let mut values = vec![0i32; cols * rows];
-    let mut n = 0usize;
-    for tok in lines.flat_map(str::split_whitespace) {
-        if n >= cols * rows {
-            return Err(format!("more than {cols}×{rows} values"));
-        }
-        let v: f64 = tok.parse().map_err(|_| format!("bad value `{tok}`"))?;
-        let (row_from_north, ix) = (n / cols, n % cols);
-        values[(rows - 1 - row_from_north) * cols + ix] = v as i32;
-        n += 1;
-    }
-    if n != cols * rows {
-        return Err(format!("{n} values for a {cols}×{rows} grid"));
-    }
-    Ok(AscGrid {
-        cols,
-        rows,
-        xll,
-        yll,
-        cell_m,
-        values,
     })
 }
 
@@ -427,6 +303,7 @@ pub fn fire_geojson(w: &World) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use firefleet_common::rundir::read_asc;
 
     fn asc_of(cols: usize, rows: usize, v: impl Fn(usize, usize) -> u8) -> String {
         let mut out = Vec::new();
@@ -467,9 +344,9 @@ mod tests {
         assert_eq!(body, ["6 7 8", "3 4 5", "0 1 2"]);
         let g = read_asc(&text).unwrap();
         assert_eq!((g.cols, g.rows, g.cell_m), (3, 3, 2.5));
-        assert_eq!(g.get(0, 0), 0);
-        assert_eq!(g.get(2, 0), 2);
-        assert_eq!(g.get(0, 2), 6);
+        assert_eq!(g.code(0, 0), 0);
+        assert_eq!(g.code(2, 0), 2);
+        assert_eq!(g.code(0, 2), 6);
     }
 
     #[test]
@@ -478,7 +355,7 @@ mod tests {
         let g = read_asc(&text).unwrap();
         for iy in 0..3 {
             for ix in 0..4 {
-                assert_eq!(g.get(ix, iy), ((ix + iy) % 4) as i32);
+                assert_eq!(g.code(ix, iy), ((ix + iy) % 4) as i32);
             }
         }
         assert!(read_asc("ncols 2\nnrows 2\nxllcorner 0\nyllcorner 0\ncellsize 1\n0 0 0").is_err());
@@ -542,7 +419,5 @@ mod tests {
         assert_eq!(num(2.0), "2");
         assert_eq!(num(-0.0001), "0");
         assert_eq!(num(f64::NAN), "null");
-        assert_eq!(asc_name(60.0), "fire_t00060.0.asc");
-        assert_eq!(geojson_name(2.5), "front_t00002.5.geojson");
     }
 }

@@ -54,7 +54,7 @@ pub fn spawn(model: &Vehicle, x_m: f64, y_m: f64, heading_rad: f64) -> VehicleSt
     }
 }
 
-/// The failsafe command for a vehicle whose agent is dead, hung or late (DESIGN §2): pure
+/// The failsafe command for a vehicle whose agent is dead, hung or late (`docs/design.md` §2): pure
 /// damping `u = −c·p`, which brings it to rest without reference to anyone else.
 pub fn failsafe(v: &VehicleState, c_damping: f64) -> Control {
     Control {

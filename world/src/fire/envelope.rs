@@ -1,5 +1,5 @@
 //! Richards' (1990) elliptical envelope model on vertex polygons — the front model inside
-//! FARSITE — with the paper's misprints corrected (DESIGN §3).
+//! FARSITE — with the paper's misprints corrected (`docs/design.md` §3).
 //!
 //! Each front vertex moves to the point of its own Huygens wavelet (the unit-time ellipse of
 //! [`SpreadRates`]) whose outward normal matches the front's, so under uniform conditions a

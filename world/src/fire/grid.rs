@@ -1,4 +1,4 @@
-//! The fire as a grid of cells, each burning cell a Huygens point source (DESIGN §3).
+//! The fire as a grid of cells, each burning cell a Huygens point source (`docs/design.md` §3).
 //!
 //! A cell that ignites at `t0` ignites each neighbour at distance ρ in direction ψ (from θ)
 //! at `t0 + ρ/r(ψ)` if it still burns then, so the burnt shape of a point ignition follows
@@ -99,6 +99,11 @@ pub struct FireGrid {
     affected: usize,
     burnt: usize,
     suppressed: usize,
+    /// Burning cells in the grid's outermost ring of cells, and when the first cell there
+    /// ignited (fire time): the terrain edge is a firebreak nobody asked for, so its contact
+    /// with the fire is measured.
+    edge_burning: usize,
+    edge_first_ignition_s: Option<f64>,
 }
 
 impl FireGrid {
@@ -157,6 +162,8 @@ impl FireGrid {
             affected: 0,
             burnt: 0,
             suppressed: 0,
+            edge_burning: 0,
+            edge_first_ignition_s: None,
         }
     }
 
@@ -341,6 +348,22 @@ impl FireGrid {
         self.residence_s
     }
 
+    /// Cells burning now in the outermost ring of the grid (the terrain edge).
+    pub fn edge_burning_count(&self) -> usize {
+        self.edge_burning
+    }
+
+    /// Fire time at which a cell of the outermost ring first ignited, s.
+    pub fn edge_first_ignition_s(&self) -> Option<f64> {
+        self.edge_first_ignition_s
+    }
+
+    fn on_edge(&self, idx: u32) -> bool {
+        let i = idx as usize;
+        let (ix, iy) = (i % self.cols, i / self.cols);
+        ix == 0 || iy == 0 || ix + 1 == self.cols || iy + 1 == self.rows
+    }
+
     /// No cell burns now. (A scheduled future ignition point may still light one.)
     pub fn is_out(&self) -> bool {
         self.burning.is_empty()
@@ -378,6 +401,10 @@ impl FireGrid {
             iy: iy as u32,
         });
         self.affected += 1;
+        if self.on_edge(idx) {
+            self.edge_burning += 1;
+            self.edge_first_ignition_s.get_or_insert(t_s);
+        }
         let burnout_s = t_s + self.residence_s;
         self.burnouts.push_back((burnout_s, idx));
         for nb in &self.neighbours {
@@ -406,6 +433,9 @@ impl FireGrid {
             self.burning_pos[m] = pos;
         }
         self.burning_pos[idx as usize] = NOT_BURNING;
+        if self.on_edge(idx) {
+            self.edge_burning -= 1;
+        }
     }
 }
 

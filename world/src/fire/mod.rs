@@ -1,6 +1,6 @@
 //! Fire dynamics: how a wildfire front grows under uniform fuel and wind.
 //!
-//! Two representations of one physical model (DESIGN §3), chosen per task:
+//! Two representations of one physical model (`docs/design.md` §3), chosen per task:
 //! - [`grid::FireGrid`]: cells, each burning cell a Huygens point source; what the suppress
 //!   task needs, because UAVs put out individual cells.
 //! - [`envelope::EnvelopeFront`]: Richards' (1990) elliptical envelope on a vertex polygon

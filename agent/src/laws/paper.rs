@@ -1,69 +1,50 @@
-//! The decentralized control laws (paper eqs. 12–17, 28, 31, signs as DESIGN §3 corrects
-//! them), as pure functions of what one agent observes.
+//! The paper's decentralized gradient laws (Kumar, Cohen & HomChaudhuri 2011, eqs. 12–17,
+//! 28, 31, with the signs `docs/design.md` §3 corrects), as a [`Controller`].
 //!
-//! `u_i = −∇_{q_i}U − ∇_{q_i}V − c·p_i`:
-//! * **Track** (task 1): `U = k_h·Σ_i h(q_i)`, `h = (Q − 1)²` with `Q` the ellipse's
-//!   quadratic form, so UAVs are pulled onto the fitted front; `V_ij = a/r^k` spreads them
-//!   along it. No valid front: brake only.
-//! * **Suppress** (task 2): `U = Σ_cells Σ_i b(ln r + d/r)`, so every burning cell *attracts*
-//!   beyond `d` (eq. 31 as printed pushes away); `V_ij = a(ln r + d0/r)`, attraction beyond
-//!   `d0` and repulsion inside it, which keeps the swarm together yet spread over the fire.
+//! `u_i = −∇_{q_i}U − ∇_{q_i}V − c·p_i`, with the potentials of
+//! [`firefleet_common::potential`]:
+//! * **Track** (task 1): the shape function pulls the UAV onto the fitted front, `V = a/r^k`
+//!   spreads the UAVs along it. No valid front: brake only (never chase a stale one).
+//! * **Suppress** (task 2): every burning cell pulls with `b(1/r − d/r²)` toward itself;
+//!   `V = a(ln r + d0/r)` keeps the swarm together yet spread over the fire.
 //!
-//! **Dead vehicles** (alive mask false) no longer take part in coverage or spreading — the
-//! swarm must close the gap they leave — but their airframes are still there, braking under
-//! the world's failsafe, so they still repel within `dead_repulsion_m = R`. The potential is
-//! the task's repulsive form shifted to vanish at its cut-off, so it is continuous (the force
-//! steps at the cut-off, by at most `a·k/R^(k+1)`):
-//! * track: `V_dead(r) = a(r^−k − R^−k)` for `r < R`;
-//! * suppress: `V_dead(r) = a[(ln r + d0/r) − (ln R' + d0/R')]` for `r < R' = min(R, d0)`, the
-//!   part of the task's potential that repels (it is C¹ at `d0`).
-//!
-//! [`psi_parts`] evaluates the same potentials (paper eq. 19) so the world can check that Ψ
-//! falls as the analysis says; control and Ψ share one implementation of each potential and
-//! its derivative, so they cannot drift apart.
-//!
-//! Every `1/r` is guarded: distances below [`R_MIN_M`] count as `R_MIN_M`, and two vehicles at
-//! exactly the same point push apart along a direction fixed by their ids (deterministic,
-//! opposite for the two). Iteration is in index order and nothing is allocated, so a given
-//! observation always gives bit-identical output.
+//! The law uses the last-heard states as they are and ignores their ages (the paper assumes
+//! perfect communication).
 
+use firefleet_common::potential::{
+    R_MIN_M, ShapeEllipse, away_from, ln_plus_inverse, pair_potential,
+};
 use firefleet_common::scenario::{Gains, Task};
-use firefleet_common::{CellIndex, Control, FrontEllipse, VehicleState};
+use firefleet_common::{Control, Scenario};
 
-/// Shortest distance any potential is evaluated at: keeps every `1/r^n` finite.
-pub const R_MIN_M: f64 = 1e-3;
+use crate::controller::{Controller, LawInfo, Observation};
 
-/// What one agent sees in one world broadcast: everything its control law may use.
-#[derive(Clone, Copy, Debug)]
-pub struct Observation<'a> {
-    /// This agent's id: its index in `vehicles` and `alive`.
-    pub id: usize,
-    /// All N vehicles' controlled points; index = agent id.
-    pub vehicles: &'a [VehicleState],
-    /// Alive mask, same length as `vehicles`.
-    pub alive: &'a [bool],
-    /// Task 1: the fitted front (ignored by task 2).
-    pub front: FrontEllipse,
-    /// Task 2: the burning cells (ignored by task 1).
-    pub burning: &'a [CellIndex],
-    /// Side of a grid cell, to place the burning cells.
-    pub cell_m: f64,
+pub const INFO: LawInfo = LawInfo {
+    name: "paper",
+    description: "the paper's gradient law: pulled by every burning cell (or onto the fitted front), kept apart by a pair potential",
+    recommended: false,
+    make: |sc| Box::new(PaperLaw::new(sc)),
+};
+
+/// The paper's law for the scenario's task and gains.
+#[derive(Clone, Debug)]
+pub struct PaperLaw {
+    task: Task,
+    gains: Gains,
 }
 
-/// The parts of the Lyapunov-like function Ψ = U + V + ½·pᵀp (paper eq. 19).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct PsiParts {
-    /// Task potential U over the alive UAVs.
-    pub u: f64,
-    /// Interaction potential: each alive pair once, plus each alive–dead pair's repulsion.
-    pub v: f64,
-    /// ½·Σ|p_i|² over the alive UAVs.
-    pub kinetic: f64,
+impl PaperLaw {
+    pub fn new(sc: &Scenario) -> Self {
+        PaperLaw {
+            task: sc.task,
+            gains: sc.control.clone(),
+        }
+    }
 }
 
-impl PsiParts {
-    pub fn psi(&self) -> f64 {
-        self.u + self.v + self.kinetic
+impl Controller for PaperLaw {
+    fn control(&mut self, obs: &Observation) -> Control {
+        control(self.task, &self.gains, obs)
     }
 }
 
@@ -82,8 +63,8 @@ pub fn control(task: Task, gains: &Gains, obs: &Observation) -> Control {
     let q = me.pos();
     match task {
         Task::Track => {
-            let Some(ellipse) = Ellipse::new(&obs.front) else {
-                // No front known: hold still rather than chase a stale one (DESIGN §2).
+            let Some(ellipse) = ShapeEllipse::new(&obs.front) else {
+                // No front known: hold still rather than chase a stale one.
                 return Control {
                     ux_mps2: ux,
                     uy_mps2: uy,
@@ -128,160 +109,14 @@ pub fn control(task: Task, gains: &Gains, obs: &Observation) -> Control {
     }
 }
 
-/// Ψ's parts for the whole swarm (the world computes this each tick for the log).
-///
-/// Uses exactly the potentials whose gradients [`control`] descends, so along the continuous
-/// closed loop with every agent alive, dΨ/dt = −c·Σ|p|² ≤ 0 for a static fire.
-pub fn psi_parts(
-    task: Task,
-    gains: &Gains,
-    vehicles: &[VehicleState],
-    alive: &[bool],
-    front: FrontEllipse,
-    burning: &[CellIndex],
-    cell_m: f64,
-) -> PsiParts {
-    assert_eq!(vehicles.len(), alive.len(), "alive mask length");
-    let mut parts = PsiParts::default();
-    let ellipse = Ellipse::new(&front);
-    for (i, (vi, &alive_i)) in vehicles.iter().zip(alive).enumerate() {
-        if !alive_i {
-            continue;
-        }
-        let q = vi.pos();
-        parts.kinetic += 0.5 * (vi.vx_mps * vi.vx_mps + vi.vy_mps * vi.vy_mps);
-        match task {
-            Task::Track => {
-                if let Some(el) = &ellipse {
-                    parts.u += gains.track_k_h * el.h_and_grad(q).0;
-                }
-            }
-            Task::Suppress => {
-                for cell in burning {
-                    let qc = cell.centre_m(cell_m);
-                    let r = (qc[0] - q[0]).hypot(qc[1] - q[1]);
-                    parts.u +=
-                        ln_plus_inverse(gains.suppress_b, gains.suppress_d_m, r.max(R_MIN_M)).0;
-                }
-            }
-        }
-        for (j, (vj, &alive_j)) in vehicles.iter().zip(alive).enumerate() {
-            // Alive pairs once (j > i); alive–dead pairs from the alive side.
-            if j == i || (alive_j && j < i) {
-                continue;
-            }
-            let (_, r) = away_from(i, q, j, vj.pos());
-            if let Some((v, _)) = pair_potential(task, gains, alive_j, r) {
-                parts.v += v;
-            }
-        }
-    }
-    parts
-}
-
-/// `g(r) = s·(ln r + d/r)` and its derivative `s·(1/r − d/r²)`: the suppress task's cell
-/// potential (s = b) and its inter-UAV potential (s = a, d = d0). Minimal at r = d.
-fn ln_plus_inverse(s: f64, d: f64, r: f64) -> (f64, f64) {
-    (s * (r.ln() + d / r), s * (1.0 / r - d / (r * r)))
-}
-
-/// The interaction potential between a UAV and vehicle j at distance `r`, and its derivative
-/// in r; `None` where it is zero (a dead vehicle beyond its repulsion radius).
-fn pair_potential(task: Task, gains: &Gains, alive_j: bool, r: f64) -> Option<(f64, f64)> {
-    let r = r.max(R_MIN_M);
-    match task {
-        Task::Track => {
-            let (a, k) = (gains.track_a, gains.track_k);
-            let rk = r.powf(-k);
-            let dv = -a * k * rk / r;
-            if alive_j {
-                Some((a * rk, dv))
-            } else {
-                let cut_m = gains.dead_repulsion_m;
-                (r < cut_m).then(|| (a * (rk - cut_m.powf(-k)), dv))
-            }
-        }
-        Task::Suppress => {
-            let (a, d0) = (gains.suppress_a, gains.suppress_d0_m);
-            let (v, dv) = ln_plus_inverse(a, d0, r);
-            if alive_j {
-                Some((v, dv))
-            } else {
-                let cut_m = gains.dead_repulsion_m.min(d0);
-                (r < cut_m).then(|| (v - ln_plus_inverse(a, d0, cut_m).0, dv))
-            }
-        }
-    }
-}
-
-/// Unit vector from vehicle j toward vehicle i, and their distance. Vehicles at exactly the
-/// same point get a direction fixed by their ids, opposite for the two, so they separate
-/// deterministically instead of producing NaN.
-fn away_from(i: usize, qi: [f64; 2], j: usize, qj: [f64; 2]) -> ([f64; 2], f64) {
-    let (dx, dy) = (qi[0] - qj[0], qi[1] - qj[1]);
-    let r = dx.hypot(dy);
-    if r > 0.0 {
-        return ([dx / r, dy / r], r);
-    }
-    let (lo, hi) = (i.min(j), i.max(j));
-    // Golden-angle spread so different pairs pick different directions.
-    let phi = 2.399_963_229_728_653 * (lo as f64 * 7.0 + hi as f64);
-    let (s, c) = phi.sin_cos();
-    let sign = if i == lo { 1.0 } else { -1.0 };
-    ([sign * c, sign * s], 0.0)
-}
-
-/// A valid fitted front in the form the shape function needs.
-struct Ellipse {
-    xc_m: f64,
-    yc_m: f64,
-    /// 1/e² and 1/f².
-    inv_e2: f64,
-    inv_f2: f64,
-    cos_a: f64,
-    sin_a: f64,
-}
-
-impl Ellipse {
-    /// `None` if the fit failed or is degenerate (no usable front).
-    fn new(f: &FrontEllipse) -> Option<Self> {
-        let ok = f.valid != 0
-            && [f.xc_m, f.yc_m, f.e_m, f.f_m, f.alpha_rad]
-                .iter()
-                .all(|x| x.is_finite())
-            && f.e_m > 0.0
-            && f.f_m > 0.0;
-        let (sin_a, cos_a) = f.alpha_rad.sin_cos();
-        ok.then(|| Ellipse {
-            xc_m: f.xc_m,
-            yc_m: f.yc_m,
-            inv_e2: 1.0 / (f.e_m * f.e_m),
-            inv_f2: 1.0 / (f.f_m * f.f_m),
-            cos_a,
-            sin_a,
-        })
-    }
-
-    /// `h = (Q − 1)²` at q and its gradient
-    /// `2(Q−1)·[(2u/e²)(cosα, sinα) + (2v/f²)(−sinα, cosα)]` (DESIGN §3).
-    fn h_and_grad(&self, q: [f64; 2]) -> (f64, [f64; 2]) {
-        let (dx, dy) = (q[0] - self.xc_m, q[1] - self.yc_m);
-        let (ca, sa) = (self.cos_a, self.sin_a);
-        let u = ca * dx + sa * dy;
-        let v = -sa * dx + ca * dy;
-        let qm1 = u * u * self.inv_e2 + v * v * self.inv_f2 - 1.0;
-        let (gu, gv) = (2.0 * u * self.inv_e2, 2.0 * v * self.inv_f2);
-        let s = 2.0 * qm1;
-        (
-            qm1 * qm1,
-            [s * (gu * ca - gv * sa), s * (gu * sa + gv * ca)],
-        )
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use firefleet_common::potential::psi_parts;
+    use firefleet_common::{CellIndex, FrontEllipse, VehicleState};
+
+    /// The paper's law ignores ages; any slice will do.
+    const NO_AGE: &[u32] = &[0; 64];
 
     /// Knuth's MMIX LCG: a tiny deterministic generator for test configurations.
     struct Lcg(u64);
@@ -382,6 +217,9 @@ mod tests {
                         front,
                         burning,
                         cell_m: 1.0,
+                        tick: 0,
+                        sim_time_s: 0.0,
+                        age_ticks: NO_AGE,
                     },
                 )
             })
@@ -547,6 +385,9 @@ mod tests {
                 front: FrontEllipse::default(),
                 burning: &cell,
                 cell_m: 1.0,
+                tick: 0,
+                sim_time_s: 0.0,
+                age_ticks: NO_AGE,
             },
         );
         let to_fire = [30.5 - 10.0, 50.5 - 20.0];
@@ -567,6 +408,9 @@ mod tests {
             front,
             burning: &[],
             cell_m: 1.0,
+            tick: 0,
+            sim_time_s: 0.0,
+            age_ticks: NO_AGE,
         };
         // Off the centre a little: pushed outward, toward the front.
         let inside = [at(52.0, 50.0)];

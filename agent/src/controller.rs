@@ -1,0 +1,89 @@
+//! What a control law is: a function from what one UAV observes to the command it sends.
+//!
+//! Every law — the paper's, a new one, or a researcher's own — implements [`Controller`]. It
+//! sees only an [`Observation`]: its own state, the others' states as it last heard them with
+//! the age of each, the alive mask, and the fire information its task needs. Never anything
+//! global. The in-process run and the agent process build the observation from the same data
+//! (the world's broadcast), so a law flies the same in both.
+//!
+//! Adding a law is one file in `laws/` plus one line in [`crate::laws::LAWS`].
+
+use firefleet_common::{CellIndex, Control, FrontEllipse, Scenario, VehicleState};
+
+/// What one agent sees in one world broadcast: everything its control law may use.
+#[derive(Clone, Copy, Debug)]
+pub struct Observation<'a> {
+    /// This agent's id: its index in `vehicles` and `alive`.
+    pub id: usize,
+    /// The tick this observation belongs to (the command answers it).
+    pub tick: u64,
+    pub sim_time_s: f64,
+    /// All N vehicles' controlled points; index = agent id. Its own entry is its own state
+    /// (on-board sensing); the others are what it last heard of them.
+    pub vehicles: &'a [VehicleState],
+    /// Alive mask, same length as `vehicles`: false = flown by the world's failsafe.
+    pub alive: &'a [bool],
+    /// Per vehicle: ticks since this agent last heard it (0 = heard this tick; its own is 0).
+    pub age_ticks: &'a [u32],
+    /// Task 1: the fitted front (ignored by task 2).
+    pub front: FrontEllipse,
+    /// Task 2: the burning cells (ignored by task 1).
+    pub burning: &'a [CellIndex],
+    /// Side of a grid cell, to place the burning cells.
+    pub cell_m: f64,
+}
+
+impl Observation<'_> {
+    /// This agent's own state.
+    pub fn me(&self) -> &VehicleState {
+        &self.vehicles[self.id]
+    }
+}
+
+/// A decentralized control law. `control` is called once per tick with what this agent
+/// observes and returns the commanded acceleration of its controlled point (u_i).
+///
+/// A law may keep state between ticks (`&mut self`); a restarted agent gets a fresh one from
+/// its [`LawInfo::make`], which is part of the replay (the in-process transport does the same).
+pub trait Controller: Send {
+    fn control(&mut self, obs: &Observation) -> Control;
+}
+
+/// A built-in law: its name (`--controller NAME`), what it does, and how to make one.
+#[derive(Clone, Copy)]
+pub struct LawInfo {
+    pub name: &'static str,
+    pub description: &'static str,
+    /// The law firefleet recommends for harder problems than the paper's.
+    pub recommended: bool,
+    pub make: fn(&Scenario) -> Box<dyn Controller>,
+}
+
+impl std::fmt::Debug for LawInfo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LawInfo").field("name", &self.name).finish()
+    }
+}
+
+/// A law name that is not built in.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown controller `{name}` (known: {known})")]
+pub struct UnknownLaw {
+    pub name: String,
+    pub known: String,
+}
+
+/// The built-in law called `name`.
+pub fn law(name: &str) -> Result<&'static LawInfo, UnknownLaw> {
+    crate::laws::LAWS
+        .iter()
+        .find(|l| l.name == name)
+        .ok_or_else(|| UnknownLaw {
+            name: name.to_string(),
+            known: crate::laws::LAWS
+                .iter()
+                .map(|l| l.name)
+                .collect::<Vec<_>>()
+                .join(", "),
+        })
+}

@@ -1,0 +1,12 @@
+//! The built-in control laws. Adding one: a file here implementing
+//! [`crate::controller::Controller`] with a `pub const INFO: LawInfo`, and one line in [`LAWS`].
+
+pub mod paper;
+
+use crate::controller::LawInfo;
+
+/// Every built-in law, the default first.
+pub const LAWS: &[LawInfo] = &[paper::INFO];
+
+/// The law a run uses when neither `--controller` nor the scenario names one.
+pub const DEFAULT_LAW: &str = "paper";

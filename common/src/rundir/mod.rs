@@ -1,0 +1,88 @@
+//! The run directory: its file names, the typed rows of its tables, its summary, and how one
+//! is created. Whoever writes a file and whoever reads it back (the world, the supervisor,
+//! `firefleet plot`, the tests) use these types, so the schema exists once.
+//!
+//! A run directory is also *untrusted input* when `firefleet plot DIR` reads it: every reader
+//! here bounds what it allocates (ids, grid sizes, line counts) and confines file names to the
+//! directory, and says which file and line is wrong.
+//!
+//! | file | what |
+//! | --- | --- |
+//! | [`SUMMARY_JSON`] | [`Summary`]: the run's outcome, the contract scripts read |
+//! | [`SCENARIO_TOML`] | the resolved scenario, runnable with `--scenario` |
+//! | [`TICKS_CSV`] | one [`TickRow`] per tick (and t = 0) |
+//! | [`TRAJECTORIES_CSV`] | one [`TrajectoryRow`] per UAV per tick |
+//! | [`EVENTS_JSONL`] | process and fault events, one JSON object a line |
+//! | [`LATENCY_TXT`] | per-link latency percentiles |
+//! | [`SNAPSHOT_DIR`]`/` | fire snapshots and their index ([`SnapshotRow`]) |
+
+mod asc;
+mod create;
+pub mod rows;
+mod summary;
+
+pub use asc::{AscError, AscGrid, NODATA, read_asc, write_asc};
+pub use create::{
+    RunDirError, create_new_file, create_run_dir, utc_stamp, write_new_file, write_replace,
+};
+pub use rows::{ReadError, Row, SnapshotRow, TickRow, TrajectoryRow, read_rows};
+pub use summary::{
+    CommStats, EndReason, FaultRecord, LinkLatencies, Percentiles, Processes, Summary, TickLatency,
+    WorldOutcome,
+};
+
+pub const SUMMARY_JSON: &str = "summary.json";
+pub const SCENARIO_TOML: &str = "scenario.toml";
+pub const TICKS_CSV: &str = "ticks.csv";
+pub const TRAJECTORIES_CSV: &str = "trajectories.csv";
+pub const EVENTS_JSONL: &str = "events.jsonl";
+pub const LATENCY_TXT: &str = "latency.txt";
+/// Sub-directory of the run directory that holds the fire snapshots.
+pub const SNAPSHOT_DIR: &str = "snapshots";
+/// One [`SnapshotRow`] per snapshot, in [`SNAPSHOT_DIR`].
+pub const SNAPSHOT_INDEX_CSV: &str = "index.csv";
+
+/// Name of the cell grid taken at sim time `t_s` (`fire_t00060.0.asc`): zero-padded, so the
+/// names sort by time.
+pub fn asc_name(t_s: f64) -> String {
+    format!("fire_t{t_s:07.1}.asc")
+}
+
+/// Name of the perimeter taken at sim time `t_s` (`front_t00060.0.geojson`).
+pub fn geojson_name(t_s: f64) -> String {
+    format!("front_t{t_s:07.1}.geojson")
+}
+
+/// A file name read from a run directory's own files (the snapshot index) is used only if it
+/// is a plain name inside the directory: no separator, no `..`, not absolute, not empty.
+pub fn confined_name(name: &str) -> Option<&str> {
+    let plain = !name.is_empty()
+        && name != "."
+        && name != ".."
+        && !name.contains('/')
+        && !name.contains('\\')
+        && !name.contains('\0');
+    plain.then_some(name)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_plain_names_are_confined() {
+        assert_eq!(
+            confined_name("fire_t00001.0.asc"),
+            Some("fire_t00001.0.asc")
+        );
+        for bad in ["", ".", "..", "../x", "/etc/passwd", "a/b", "a\\b"] {
+            assert_eq!(confined_name(bad), None, "{bad}");
+        }
+    }
+
+    #[test]
+    fn snapshot_names_sort_by_time() {
+        assert_eq!(asc_name(60.0), "fire_t00060.0.asc");
+        assert!(geojson_name(9.5) < geojson_name(10.0));
+    }
+}

@@ -1,0 +1,388 @@
+//! Typed rows of the run directory's CSV tables: one struct per table, one header, one
+//! writer and one parser, so the world that writes a row and the plot that reads it back
+//! cannot disagree about a column.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use crate::limits::MAX_AGENTS;
+
+/// A table row: its header, how it is written, how it is read back.
+pub trait Row: Sized {
+    /// The header line (no newline).
+    const HEADER: &'static str;
+    /// Appends the row (no newline) to `out`.
+    fn write(&self, out: &mut String);
+    /// Parses one line, given the header's column positions.
+    fn parse(cols: &Columns, fields: &[&str]) -> Result<Self, String>;
+}
+
+/// Column name → position, from a file's header line.
+pub struct Columns(Vec<String>);
+
+impl Columns {
+    fn get<'a>(&self, fields: &[&'a str], name: &str) -> Option<&'a str> {
+        self.0
+            .iter()
+            .position(|c| c == name)
+            .and_then(|i| fields.get(i).copied())
+    }
+
+    fn req<'a>(&self, fields: &[&'a str], name: &str) -> Result<&'a str, String> {
+        self.get(fields, name)
+            .ok_or_else(|| format!("no column `{name}`"))
+    }
+
+    fn num<T: std::str::FromStr>(&self, fields: &[&str], name: &str) -> Result<T, String> {
+        let s = self.req(fields, name)?;
+        s.parse()
+            .map_err(|_| format!("`{name}`: `{s}` is not a number"))
+    }
+
+    /// An optional float: empty means none; a column an older file lacks too.
+    fn opt(&self, fields: &[&str], name: &str) -> Result<Option<f64>, String> {
+        match self.get(fields, name) {
+            None | Some("") => Ok(None),
+            Some(s) => s
+                .parse()
+                .map(Some)
+                .map_err(|_| format!("`{name}`: `{s}` is not a number")),
+        }
+    }
+}
+
+/// Why a table could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: line {line}: {message}")]
+    Bad {
+        path: PathBuf,
+        line: usize,
+        message: String,
+    },
+}
+
+/// Reads a whole table. A last line cut short (a process killed mid-write) is dropped; any
+/// other bad line is an error naming the file and line.
+pub fn read_rows<R: Row>(path: &Path) -> Result<Vec<R>, ReadError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ReadError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    let bad = |line: usize, message: String| ReadError::Bad {
+        path: path.to_owned(),
+        line,
+        message,
+    };
+    let mut lines = text.lines();
+    let header = lines.next().ok_or_else(|| bad(1, "empty file".into()))?;
+    let cols = Columns(header.split(',').map(str::to_string).collect());
+    let complete = text.ends_with('\n');
+    let n_lines = text.lines().count();
+    let mut out = Vec::new();
+    for (i, line) in lines.enumerate() {
+        let lineno = i + 2;
+        let fields: Vec<&str> = line.split(',').collect();
+        let cut_short = !complete && lineno == n_lines;
+        if fields.len() != cols.0.len() {
+            if cut_short {
+                break;
+            }
+            return Err(bad(
+                lineno,
+                format!("{} fields, the header has {}", fields.len(), cols.0.len()),
+            ));
+        }
+        match R::parse(&cols, &fields) {
+            Ok(r) => out.push(r),
+            Err(_) if cut_short => break,
+            Err(m) => return Err(bad(lineno, m)),
+        }
+    }
+    Ok(out)
+}
+
+fn opt4(out: &mut String, v: Option<f64>) {
+    if let Some(v) = v.filter(|v| v.is_finite()) {
+        let _ = write!(out, "{v:.4}");
+    }
+}
+
+/// One row of `ticks.csv`: what the world measured after a tick (tick 0: the start).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TickRow {
+    pub tick: u64,
+    pub sim_time_s: f64,
+    pub burning_cells: usize,
+    /// Cells that ever burnt (burning, burnt or put out while burning).
+    pub affected_cells: usize,
+    pub psi: f64,
+    pub psi_u: f64,
+    pub psi_v: f64,
+    pub psi_kinetic: f64,
+    /// ∂U/∂t: U at the tick's start positions, after the fire moved, minus U before, over dt
+    /// (positions held; exactly 0 on a static fire).
+    pub du_dt: f64,
+    /// dU/dt along the trajectory: (U(q_{k+1}, t_{k+1}) − U(q_k, t_k))/dt.
+    pub du_dt_total: f64,
+    /// Smallest distance between two UAVs (`None` for one UAV).
+    pub separation_min_m: Option<f64>,
+    /// Track task: mean and largest distance of the UAVs to the front, largest gap over the
+    /// even gap.
+    pub front_distance_mean_m: Option<f64>,
+    pub front_distance_max_m: Option<f64>,
+    pub front_gap_ratio: Option<f64>,
+    /// Vehicles flown by the failsafe this tick.
+    pub failsafe: usize,
+    pub deadline_misses: u64,
+    /// The fire touches the terrain edge (a burning or burnt cell in the outermost ring).
+    pub fire_at_edge: bool,
+}
+
+impl Row for TickRow {
+    const HEADER: &'static str = "tick,sim_time_s,burning_cells,affected_cells,psi,psi_u,psi_v,psi_kinetic,du_dt,\
+separation_min_m,front_distance_mean_m,front_distance_max_m,front_gap_ratio,failsafe,deadline_misses,\
+du_dt_total,fire_at_edge";
+
+    fn write(&self, out: &mut String) {
+        let _ = write!(
+            out,
+            "{},{:.3},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},",
+            self.tick,
+            self.sim_time_s,
+            self.burning_cells,
+            self.affected_cells,
+            self.psi,
+            self.psi_u,
+            self.psi_v,
+            self.psi_kinetic,
+            self.du_dt
+        );
+        opt4(out, self.separation_min_m);
+        out.push(',');
+        opt4(out, self.front_distance_mean_m);
+        out.push(',');
+        opt4(out, self.front_distance_max_m);
+        out.push(',');
+        opt4(out, self.front_gap_ratio);
+        let _ = write!(
+            out,
+            ",{},{},{:.6},{}",
+            self.failsafe, self.deadline_misses, self.du_dt_total, self.fire_at_edge as u8
+        );
+    }
+
+    fn parse(c: &Columns, f: &[&str]) -> Result<Self, String> {
+        Ok(TickRow {
+            tick: c.num(f, "tick")?,
+            sim_time_s: c.num(f, "sim_time_s")?,
+            burning_cells: c.num(f, "burning_cells")?,
+            affected_cells: c.num(f, "affected_cells")?,
+            psi: c.num(f, "psi")?,
+            psi_u: c.num(f, "psi_u")?,
+            psi_v: c.num(f, "psi_v")?,
+            psi_kinetic: c.num(f, "psi_kinetic")?,
+            du_dt: c.num(f, "du_dt")?,
+            du_dt_total: c.opt(f, "du_dt_total")?.unwrap_or(0.0),
+            separation_min_m: c.opt(f, "separation_min_m")?,
+            front_distance_mean_m: c.opt(f, "front_distance_mean_m")?,
+            front_distance_max_m: c.opt(f, "front_distance_max_m")?,
+            front_gap_ratio: c.opt(f, "front_gap_ratio")?,
+            failsafe: c.num(f, "failsafe")?,
+            deadline_misses: c.num(f, "deadline_misses")?,
+            fire_at_edge: c.get(f, "fire_at_edge") == Some("1"),
+        })
+    }
+}
+
+/// One row of `trajectories.csv`: one UAV after one tick.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TrajectoryRow {
+    pub tick: u64,
+    pub sim_time_s: f64,
+    pub id: usize,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_rad: f64,
+    pub speed_mps: f64,
+    /// Flown by its agent (true) or by the failsafe.
+    pub alive: bool,
+}
+
+impl Row for TrajectoryRow {
+    const HEADER: &'static str = "tick,sim_time_s,id,x_m,y_m,heading_rad,speed_mps,alive";
+
+    fn write(&self, out: &mut String) {
+        let _ = write!(
+            out,
+            "{},{:.3},{},{:.4},{:.4},{:.4},{:.4},{}",
+            self.tick,
+            self.sim_time_s,
+            self.id,
+            self.x_m,
+            self.y_m,
+            self.heading_rad,
+            self.speed_mps,
+            self.alive as u8
+        );
+    }
+
+    fn parse(c: &Columns, f: &[&str]) -> Result<Self, String> {
+        let id: usize = c.num(f, "id")?;
+        if id >= MAX_AGENTS {
+            return Err(format!("`id`: {id} is not below {MAX_AGENTS}"));
+        }
+        let r = TrajectoryRow {
+            tick: c.num(f, "tick")?,
+            sim_time_s: c.num(f, "sim_time_s")?,
+            id,
+            x_m: c.num(f, "x_m")?,
+            y_m: c.num(f, "y_m")?,
+            heading_rad: c.num(f, "heading_rad")?,
+            speed_mps: c.num(f, "speed_mps")?,
+            alive: c.req(f, "alive")? == "1",
+        };
+        if ![r.sim_time_s, r.x_m, r.y_m, r.heading_rad, r.speed_mps]
+            .iter()
+            .all(|v| v.is_finite())
+        {
+            return Err("a value is not finite".into());
+        }
+        Ok(r)
+    }
+}
+
+/// One row of `snapshots/index.csv`: which files hold the fire at one tick (`asc` empty when
+/// the fire is not a grid). Names are plain file names inside `snapshots/`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SnapshotRow {
+    pub tick: u64,
+    pub sim_time_s: f64,
+    pub asc: String,
+    pub geojson: String,
+}
+
+impl Row for SnapshotRow {
+    const HEADER: &'static str = "tick,sim_time_s,asc,geojson";
+
+    fn write(&self, out: &mut String) {
+        let _ = write!(
+            out,
+            "{},{:.3},{},{}",
+            self.tick, self.sim_time_s, self.asc, self.geojson
+        );
+    }
+
+    fn parse(c: &Columns, f: &[&str]) -> Result<Self, String> {
+        let name = |col: &str| -> Result<String, String> {
+            let s = c.req(f, col)?;
+            if s.is_empty() {
+                return Ok(String::new());
+            }
+            super::confined_name(s)
+                .map(str::to_string)
+                .ok_or_else(|| format!("`{col}`: `{s}` is not a plain file name"))
+        };
+        Ok(SnapshotRow {
+            tick: c.num(f, "tick")?,
+            sim_time_s: c.num(f, "sim_time_s")?,
+            asc: name("asc")?,
+            geojson: name("geojson")?,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn round_trip<R: Row + PartialEq + std::fmt::Debug>(r: &R) -> R {
+        let mut line = String::new();
+        r.write(&mut line);
+        let cols = Columns(R::HEADER.split(',').map(str::to_string).collect());
+        let fields: Vec<&str> = line.split(',').collect();
+        assert_eq!(fields.len(), cols.0.len(), "{line}");
+        R::parse(&cols, &fields).unwrap()
+    }
+
+    #[test]
+    fn rows_round_trip_through_their_header() {
+        let t = TickRow {
+            tick: 7,
+            sim_time_s: 0.7,
+            burning_cells: 12,
+            affected_cells: 40,
+            psi: 1.5,
+            du_dt: -0.25,
+            separation_min_m: Some(3.25),
+            front_gap_ratio: Some(1.125),
+            failsafe: 2,
+            deadline_misses: 1,
+            fire_at_edge: true,
+            ..TickRow::default()
+        };
+        assert_eq!(round_trip(&t), t);
+        let r = TrajectoryRow {
+            tick: 3,
+            sim_time_s: 0.3,
+            id: 9,
+            x_m: 1.5,
+            y_m: -2.25,
+            heading_rad: 0.5,
+            speed_mps: 4.0,
+            alive: true,
+        };
+        assert_eq!(round_trip(&r), r);
+        let s = SnapshotRow {
+            tick: 10,
+            sim_time_s: 1.0,
+            asc: "fire_t00001.0.asc".into(),
+            geojson: "front_t00001.0.geojson".into(),
+        };
+        assert_eq!(round_trip(&s), s);
+    }
+
+    #[test]
+    fn crafted_rows_are_refused_with_file_and_line() {
+        let dir = std::env::temp_dir().join(format!("ff-rows-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("t.csv");
+        std::fs::write(
+            &p,
+            format!(
+                "{}\n0,0.0,100000000000000000,1,2,0,0,1\n",
+                TrajectoryRow::HEADER
+            ),
+        )
+        .unwrap();
+        let e = read_rows::<TrajectoryRow>(&p).unwrap_err().to_string();
+        assert!(e.contains("line 2") && e.contains("id"), "{e}");
+        std::fs::write(
+            &p,
+            format!(
+                "{}\n0,0.0,../../etc/passwd,x.geojson\n",
+                SnapshotRow::HEADER
+            ),
+        )
+        .unwrap();
+        let e = read_rows::<SnapshotRow>(&p).unwrap_err().to_string();
+        assert!(e.contains("plain file name"), "{e}");
+        // A last line cut short by a kill is dropped, not an error.
+        std::fs::write(
+            &p,
+            format!(
+                "{}\n0,0.0,1,1.0,2.0,0.0,0.0,1\n1,0.1,1,1.",
+                TrajectoryRow::HEADER
+            ),
+        )
+        .unwrap();
+        assert_eq!(read_rows::<TrajectoryRow>(&p).unwrap().len(), 1);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

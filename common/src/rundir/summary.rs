@@ -1,0 +1,251 @@
+//! `summary.json`: the contract a run leaves for its user and for scripts, written by the
+//! run and read back by `firefleet plot`, `firefleet eval` and the tests.
+
+use std::collections::BTreeMap;
+use std::io;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+/// Why a run ended.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EndReason {
+    /// Suppress task: no cell burns any more.
+    FireOut,
+    /// The scenario's duration was flown.
+    #[default]
+    Duration,
+    /// Ctrl-C, SIGTERM or SIGHUP (or the supervisor's stop).
+    Interrupted,
+    /// The world process died and could not be brought back.
+    WorldDied,
+}
+
+impl EndReason {
+    /// The run reached its end (fire out or duration), rather than being cut short.
+    pub fn completed(self) -> bool {
+        matches!(self, EndReason::FireOut | EndReason::Duration)
+    }
+}
+
+/// Percentiles of one link, µs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Percentiles {
+    pub count: u64,
+    pub p50: f64,
+    pub p90: f64,
+    pub p99: f64,
+    #[serde(rename = "p99.9")]
+    pub p999: f64,
+    pub max: f64,
+}
+
+/// Every link of the control loop (ipc runs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LinkLatencies {
+    /// World publish → last command of that tick in (the whole lockstep tick).
+    pub tick: Percentiles,
+    /// World publish → agent took the broadcast.
+    pub world_to_agent: Percentiles,
+    /// Agent took the broadcast → agent sent its command (its control computation).
+    pub agent_compute: Percentiles,
+    /// Agent sent → world received.
+    pub agent_to_world: Percentiles,
+}
+
+impl LinkLatencies {
+    /// The per-link percentile table written as `latency.txt`.
+    pub fn table(&self) -> String {
+        let mut s = String::from(
+            "link             count       p50_us     p90_us     p99_us   p99.9_us     max_us\n",
+        );
+        for (name, p) in [
+            ("tick", &self.tick),
+            ("world_to_agent", &self.world_to_agent),
+            ("agent_compute", &self.agent_compute),
+            ("agent_to_world", &self.agent_to_world),
+        ] {
+            s += &format!(
+                "{name:<14} {:>8} {:>10.0} {:>10.0} {:>10.0} {:>10.0} {:>10.0}\n",
+                p.count, p.p50, p.p90, p.p99, p.p999, p.max
+            );
+        }
+        s
+    }
+}
+
+/// Tick latency percentiles in microseconds and every link in full (`tick_*` stay for the
+/// scripts that read them).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TickLatency {
+    pub tick_p50: f64,
+    pub tick_p99: f64,
+    pub tick_max: f64,
+    #[serde(flatten)]
+    pub links: LinkLatencies,
+}
+
+impl From<&LinkLatencies> for TickLatency {
+    fn from(l: &LinkLatencies) -> Self {
+        TickLatency {
+            tick_p50: l.tick.p50,
+            tick_p99: l.tick.p99,
+            tick_max: l.tick.max,
+            links: *l,
+        }
+    }
+}
+
+/// Process bookkeeping of a run (in-process: what the simulated processes did).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Processes {
+    pub spawned: u64,
+    pub exited_clean: u64,
+    pub killed: u64,
+    pub restarted: u64,
+}
+
+/// One injected fault and what was seen of it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FaultRecord {
+    /// `kill`, `term` or `hang`.
+    pub action: String,
+    /// `agent:ID` (a random target is resolved) or `world`.
+    pub target: String,
+    pub pid: Option<i32>,
+    /// Planned sim time.
+    pub at_s: f64,
+    /// Sim time and tick it landed (before that tick's broadcast).
+    pub injected_sim_s: f64,
+    pub injected_tick: u64,
+    /// The target was not running (down or restarting) at that sim time: nothing was done.
+    pub skipped: bool,
+    pub detected: bool,
+    /// Injection → the supervisor knew (reaped for kill/term, a missed deadline for hang), ms.
+    pub detect_ms: Option<f64>,
+    /// How it was detected: `reaped` or `missed-deadline`.
+    pub detected_by: Option<String>,
+    pub restarted: bool,
+    /// Tick at which the restarted (or resumed) agent flew again.
+    pub rejoin_tick: Option<u64>,
+    /// Restart (hang: SIGCONT) → the agent's first accepted command, ms of wall time.
+    pub rejoin_ms: Option<f64>,
+    /// The agent did not answer at its planned rejoin tick within the rejoin timeout: from
+    /// there on the run is not the planned experiment.
+    pub rejoin_failed: bool,
+}
+
+/// What the world measured over a run (the physics half of `summary.json`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct WorldOutcome {
+    pub ticks: u64,
+    pub sim_time_s: f64,
+    pub fire_out_time_s: Option<f64>,
+    /// First sim time at which the fire touched the terrain edge (None: never).
+    pub edge_reached_s: Option<f64>,
+    pub burning_cells_final: usize,
+    pub affected_cells: usize,
+    pub front_distance_mean_m: Option<f64>,
+    pub front_gap_ratio_max: Option<f64>,
+    /// `None` only for a single UAV.
+    pub separation_min_m: Option<f64>,
+    pub trajectory_sha256: String,
+    pub deadline_misses: u64,
+    pub rejected_commands: u64,
+    /// Commands that came too late for their tick (after the world moved on).
+    pub late_commands: u64,
+    pub end: EndReason,
+    /// Per-link latencies (ipc runs only).
+    pub latency_us: Option<LinkLatencies>,
+}
+
+/// Communication-fault counts (see the comm model); all zero with a perfect radio.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CommStats {
+    pub dropped: u64,
+    pub delayed: u64,
+    pub partitioned_ticks: u64,
+    pub age_mean_ticks: f64,
+    pub age_max_ticks: u64,
+}
+
+/// The whole of `summary.json`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub preset: Option<String>,
+    pub task: String,
+    pub agents: usize,
+    pub seed: u64,
+    /// `ipc` or `inproc`.
+    pub transport: String,
+    pub ticks: u64,
+    pub dt_s: f64,
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+    pub fire_out_time_s: Option<f64>,
+    pub edge_reached_s: Option<f64>,
+    pub burning_cells_final: usize,
+    pub affected_cells: usize,
+    pub front_distance_mean_m: Option<f64>,
+    pub front_gap_ratio_max: Option<f64>,
+    pub separation_min_m: Option<f64>,
+    pub trajectory_sha256: String,
+    /// Control law (or external program) label → number of agents flying it.
+    pub controllers: BTreeMap<String, usize>,
+    pub processes: Processes,
+    pub deadline_misses: u64,
+    pub rejected_commands: u64,
+    pub late_commands: u64,
+    pub latency_us: Option<TickLatency>,
+    /// True when the run reached its end (duration or fire out).
+    pub completed: bool,
+    pub end_reason: EndReason,
+    /// The iceoryx2 run id (ipc): its shared memory is `/dev/shm/ff_<run_id>_*` while it runs.
+    pub run_id: Option<String>,
+    /// Injected faults and what was seen of them.
+    pub faults: Vec<FaultRecord>,
+    /// The one command that replays this run (same scenario, seed, plan and transport).
+    pub replay: String,
+}
+
+impl Summary {
+    pub fn write(&self, dir: &Path) -> io::Result<()> {
+        let text = serde_json::to_string_pretty(self).map_err(io::Error::other)?;
+        super::create::write_replace(&dir.join(super::SUMMARY_JSON), (text + "\n").as_bytes())
+    }
+
+    pub fn read(dir: &Path) -> io::Result<Self> {
+        let p = dir.join(super::SUMMARY_JSON);
+        let text = std::fs::read_to_string(&p)?;
+        serde_json::from_str(&text).map_err(|e| {
+            io::Error::new(io::ErrorKind::InvalidData, format!("{}: {e}", p.display()))
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_summary_reads_back_what_was_written() {
+        let dir = std::env::temp_dir().join(format!("ff-summary-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut s = Summary {
+            task: "suppress".into(),
+            agents: 3,
+            end_reason: EndReason::FireOut,
+            completed: true,
+            fire_out_time_s: Some(12.5),
+            ..Summary::default()
+        };
+        s.controllers.insert("paper".into(), 3);
+        s.write(&dir).unwrap();
+        let text = std::fs::read_to_string(dir.join("summary.json")).unwrap();
+        assert!(text.contains("\"end_reason\": \"fire-out\""), "{text}");
+        assert_eq!(Summary::read(&dir).unwrap(), s);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

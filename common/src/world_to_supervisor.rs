@@ -1,0 +1,130 @@
+//! World → supervisor: what the world tells the process that watches it.
+//!
+//! One JSON object per line on the world's stdout (a pipe only the supervisor reads).
+//! A pipe keeps order and ends with EOF after the last line, which is what lets the
+//! supervisor tell a world that finished (it said [`WorldEvent::Done`], then exited) from one
+//! that died: it decides only once it has both reaped the world and read its output to EOF.
+
+use serde::{Deserialize, Serialize};
+
+use crate::rundir::WorldOutcome;
+
+/// A process action the world asks the supervisor for, before a tick (the fault timeline
+/// runs in sim time in the world; the supervisor owns the processes). `fault` indexes the
+/// run's expanded fault schedule.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "do", rename_all = "kebab-case")]
+pub enum ProcessAction {
+    /// SIGKILL agent `id`.
+    Kill { id: usize, fault: usize },
+    /// SIGTERM agent `id` (SIGKILL after a grace if it does not exit).
+    Term { id: usize, fault: usize },
+    /// SIGSTOP agent `id`: a hang begins.
+    Stop { id: usize, fault: usize },
+    /// SIGCONT agent `id`: the hang ends.
+    Cont { id: usize, fault: usize },
+    /// Start agent `id` again as `incarnation` (restart policy).
+    Restart { id: usize, incarnation: u32 },
+    /// SIGKILL the world itself (the asker).
+    KillWorld { fault: usize },
+    /// SIGTERM the world itself.
+    TermWorld { fault: usize },
+}
+
+/// Everything the world reports. An unknown or misspelt event does not parse: the
+/// supervisor logs it as a protocol error, never guesses.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "kebab-case")]
+pub enum WorldEvent {
+    /// The world created its services; agents may attach.
+    Ready,
+    /// Every agent said hello; tick 0 follows.
+    Started { agents: usize },
+    /// Once per sim second.
+    Progress { tick: u64, sim_time_s: f64 },
+    /// The world holds before `tick` until the supervisor has done `actions` and said
+    /// `Resume`.
+    Act {
+        tick: u64,
+        sim_time_s: f64,
+        actions: Vec<ProcessAction>,
+    },
+    /// A planned fault found its target not running (down or restarting): nothing was done.
+    FaultSkipped {
+        fault: usize,
+        id: usize,
+        tick: u64,
+        sim_time_s: f64,
+    },
+    /// Agent `id` did not answer `tick` in time; its vehicle is flown by the failsafe.
+    DeadlineMiss {
+        id: usize,
+        tick: u64,
+        sim_time_s: f64,
+    },
+    /// Agent `id` flies again from `tick` on.
+    Rejoin {
+        id: usize,
+        tick: u64,
+        incarnation: u32,
+    },
+    /// Agent `id` did not answer at its planned rejoin `tick` within the rejoin timeout.
+    RejoinFailed {
+        id: usize,
+        tick: u64,
+        incarnation: u32,
+    },
+    /// Agent `id` died more often than the restart policy allows: it stays down.
+    RestartLimit {
+        id: usize,
+        tick: u64,
+        max_restarts: u32,
+    },
+    /// A message claiming to be agent `id` was refused (wrong token, protocol version, …).
+    AgentRejected { id: usize, why: String },
+    /// The run is over: agents exiting from now on are the run ending, not failures.
+    Ending { tick: u64, sim_time_s: f64 },
+    /// The world wrote its files; this is what it measured. It exits next.
+    Done { outcome: Box<WorldOutcome> },
+}
+
+impl WorldEvent {
+    /// The line written to the pipe (no newline).
+    pub fn to_line(&self) -> String {
+        serde_json::to_string(self).expect("a world event always serialises")
+    }
+
+    pub fn from_line(line: &str) -> Result<Self, serde_json::Error> {
+        serde_json::from_str(line)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn events_round_trip_and_a_misspelt_one_is_an_error() {
+        for e in [
+            WorldEvent::Ready,
+            WorldEvent::Act {
+                tick: 20,
+                sim_time_s: 2.0,
+                actions: vec![
+                    ProcessAction::Kill { id: 3, fault: 0 },
+                    ProcessAction::Restart {
+                        id: 1,
+                        incarnation: 2,
+                    },
+                ],
+            },
+            WorldEvent::Done {
+                outcome: Box::default(),
+            },
+        ] {
+            assert_eq!(WorldEvent::from_line(&e.to_line()).unwrap(), e);
+        }
+        assert!(WorldEvent::from_line(r#"{"event":"redy"}"#).is_err());
+        assert!(WorldEvent::from_line("done completed").is_err());
+    }
+}

@@ -1,0 +1,378 @@
+//! `firefleet run`: resolve every flag into a plan (nothing is created or printed before it
+//! is valid), make the run directory, fly the swarm on the chosen transport, write the
+//! summary and the pictures.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::Ordering;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+
+use firefleet_common::presets;
+use firefleet_common::rundir::{self, Summary};
+use firefleet_common::scenario::Scenario;
+use firefleet_supervisor::plan::{
+    AgentProgram, SwarmPlan, check_realtime_factor, check_tick_deadline_ms,
+};
+use firefleet_supervisor::summary::{RunRecord, summary};
+use firefleet_supervisor::{inproc, ipc_run, signals};
+use firefleet_world::faults::FaultPlan;
+
+use crate::cli::{RunArgs, Transport};
+use crate::out;
+
+/// A run, resolved.
+pub struct RunPlan {
+    pub swarm: SwarmPlan,
+    pub transport: Transport,
+    /// The fault plan file's text, copied into the run directory (the replay reads it).
+    pub faults_text: Option<String>,
+    pub out: Option<PathBuf>,
+    pub force: bool,
+    pub quiet: bool,
+    pub no_plots: bool,
+}
+
+/// The scenario a run uses: file or preset, then the command-line overrides, validated.
+pub fn resolve_scenario(args: &RunArgs) -> anyhow::Result<Scenario> {
+    let mut sc = match (&args.scenario, &args.preset) {
+        (Some(file), _) => Scenario::from_file(file)?,
+        (None, Some(name)) => Scenario::preset(name)?,
+        (None, None) => Scenario::preset(presets::DEFAULT_PRESET)?,
+    };
+    if let Some(n) = args.agents {
+        sc.agents = n;
+    }
+    if let Some(s) = args.seed {
+        sc.seed = s;
+    }
+    if let Some(d) = args.duration {
+        sc.duration_s = d;
+    }
+    if let Err((key, msg)) = sc.validate() {
+        let flag = match key.as_str() {
+            "agents" if args.agents.is_some() => "--agents",
+            "duration_s" if args.duration.is_some() => "--duration",
+            _ => "",
+        };
+        if flag.is_empty() {
+            bail!("`{key}`: {msg}");
+        }
+        bail!("{flag}: {msg}");
+    }
+    Ok(sc)
+}
+
+/// Every flag, checked and resolved. Creates nothing.
+pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
+    let sc = resolve_scenario(args)?;
+    let ipc = args.transport == Transport::Ipc;
+    let realtime_factor = args
+        .realtime_factor
+        .map(check_realtime_factor)
+        .transpose()
+        .map_err(|m| anyhow::anyhow!("--realtime-factor: {m}"))?;
+    let tick_deadline_ms = check_tick_deadline_ms(args.tick_deadline_ms)
+        .map_err(|m| anyhow::anyhow!("--tick-deadline-ms: {m}"))?;
+    if !(args.rejoin_timeout_s.is_finite() && (0.1..=3600.0).contains(&args.rejoin_timeout_s)) {
+        bail!(
+            "--rejoin-timeout-s: must be in [0.1, 3600] s, found {}",
+            args.rejoin_timeout_s
+        );
+    }
+    let (faults, faults_text) = match &args.faults {
+        Some(p) => {
+            let plan = FaultPlan::from_file(p)?;
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            (plan, Some(text))
+        }
+        None => (FaultPlan::default(), None),
+    };
+    let schedule = faults.schedule(sc.agents, sc.seed, sc.dt_s).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: {e}",
+            args.faults.as_deref().unwrap_or(Path::new("")).display()
+        )
+    })?;
+    for (id, _) in &args.agent_fixture {
+        if *id >= sc.agents {
+            bail!(
+                "--agent-fixture: agent {id} does not exist ({} agents)",
+                sc.agents
+            );
+        }
+    }
+    if !ipc && !args.agent_fixture.is_empty() {
+        bail!("--agent-fixture needs the ipc transport (fixtures are misbehaving processes)");
+    }
+    let programs = match &args.agent_cmd {
+        Some(cmd) => {
+            if !ipc {
+                bail!("--agent-cmd needs the ipc transport (an external program is a process)");
+            }
+            if cmd.trim().is_empty() {
+                bail!("--agent-cmd: empty command");
+            }
+            let label = match &args.agent_label {
+                Some(n) => format!("external:{n}"),
+                None => "external".to_string(),
+            };
+            vec![
+                AgentProgram::External {
+                    command: cmd.clone(),
+                    label
+                };
+                sc.agents
+            ]
+        }
+        None => {
+            let name = args
+                .controller
+                .clone()
+                .unwrap_or_else(|| firefleet_agent::laws::DEFAULT_LAW.to_string());
+            firefleet_agent::controller::law(&name)
+                .map_err(|e| anyhow::anyhow!("--controller: {e}"))?;
+            vec![AgentProgram::BuiltIn { law: name }; sc.agents]
+        }
+    };
+    if ipc {
+        // Before anything is created: a run that cannot open its connections fails up front.
+        ipc_run::ensure_fd_limit(sc.agents)?;
+        firefleet_common::ipc::run_root()?;
+    }
+    let mut swarm = SwarmPlan::new(
+        sc,
+        std::env::current_exe().context("locating the firefleet executable")?,
+        firefleet_agent::laws::DEFAULT_LAW,
+    );
+    swarm.tick_deadline_ms = tick_deadline_ms;
+    swarm.rejoin_timeout_s = args.rejoin_timeout_s;
+    swarm.realtime_factor = realtime_factor;
+    swarm.faults = faults;
+    swarm.schedule = schedule;
+    swarm.programs = programs;
+    swarm.fixtures = args.agent_fixture.clone();
+    Ok(RunPlan {
+        swarm,
+        transport: args.transport,
+        faults_text,
+        out: args.out.clone(),
+        force: args.force,
+        quiet: args.quiet,
+        no_plots: args.no_plots,
+    })
+}
+
+/// The one command that replays a run from its own directory.
+fn replay_command(plan: &RunPlan, dir: &Path) -> String {
+    let q = |p: &Path| shell_quote(&p.display().to_string());
+    let mut s = format!(
+        "firefleet run --scenario {} --transport {}",
+        q(&dir.join(rundir::SCENARIO_TOML)),
+        plan.transport.as_str()
+    );
+    if plan.faults_text.is_some() {
+        s += &format!(" --faults {}", q(&dir.join(FAULTS_TOML)));
+    }
+    match plan.swarm.programs.first() {
+        Some(AgentProgram::External { command, .. }) => {
+            s += &format!(" --agent-cmd {}", shell_quote(command));
+        }
+        Some(AgentProgram::BuiltIn { law }) if law != firefleet_agent::laws::DEFAULT_LAW => {
+            s += &format!(" --controller {law}");
+        }
+        _ => {}
+    }
+    if let Some(f) = plan.swarm.realtime_factor {
+        s += &format!(" --realtime-factor {f}");
+    }
+    s += &format!(" --out {}", q(&dir.with_extension("replay")));
+    s
+}
+
+fn shell_quote(s: &str) -> String {
+    if !s.is_empty()
+        && s.bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"/._-:=,+".contains(&b))
+    {
+        s.to_string()
+    } else {
+        format!("'{}'", s.replace('\'', "'\\''"))
+    }
+}
+
+/// The fault plan as the run used it, beside its scenario.
+pub const FAULTS_TOML: &str = "faults.toml";
+
+pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
+    let plan = resolve(args)?;
+    let sc = &plan.swarm.scenario;
+    let label = format!(
+        "{}-s{}",
+        sc.preset.as_deref().unwrap_or("scenario"),
+        sc.seed
+    );
+    let dir = rundir::create_run_dir(plan.out.as_deref(), &label, plan.force)?;
+    rundir::write_new_file(&dir.join(rundir::SCENARIO_TOML), sc.to_toml().as_bytes())
+        .context("writing scenario.toml")?;
+    if let Some(text) = &plan.faults_text {
+        rundir::write_new_file(&dir.join(FAULTS_TOML), text.as_bytes())
+            .context("writing faults.toml")?;
+    }
+    let transport = plan.transport.as_str();
+    out!(
+        "firefleet: {} ({}), {} agents, seed {}, transport {} -> {}",
+        sc.preset.as_deref().unwrap_or("scenario"),
+        sc.task.as_str(),
+        sc.agents,
+        sc.seed,
+        transport,
+        dir.display()
+    );
+    let replay = replay_command(&plan, &dir);
+    let t0 = Instant::now();
+    let bar = progress_bar(plan.quiet, sc.ticks());
+    let s: Summary = match plan.transport {
+        Transport::Inproc => {
+            let stop = signals::install_stop_flag();
+            let r = inproc::run(
+                &plan.swarm,
+                &dir,
+                &mut |k| {
+                    if let Some(b) = &bar {
+                        b.set_position(k);
+                    }
+                },
+                &|| stop.load(Ordering::Relaxed),
+            );
+            if let Some(b) = &bar {
+                b.finish_and_clear();
+            }
+            let r = r?;
+            summary(RunRecord {
+                plan: &plan.swarm,
+                transport,
+                outcome: &r.outcome,
+                wall_time_s: t0.elapsed().as_secs_f64(),
+                processes: r.processes,
+                faults: r.faults,
+                run_id: None,
+                replay,
+            })
+        }
+        Transport::Ipc => {
+            let r = ipc_run::run(&plan.swarm, &dir, bar.as_ref());
+            if let Some(b) = &bar {
+                b.finish_and_clear();
+            }
+            let r = r?;
+            if let Some(l) = &r.outcome.latency_us {
+                rundir::write_new_file(&dir.join(rundir::LATENCY_TXT), l.table().as_bytes())
+                    .context("writing latency.txt")?;
+            }
+            if let Some(why) = &r.died {
+                eprintln!(
+                    "firefleet: error: {why} at sim time {:.1} s; summary.json holds what was measured up to tick {}",
+                    r.outcome.sim_time_s, r.outcome.ticks
+                );
+            }
+            if !r.shm_left.is_empty() {
+                eprintln!(
+                    "firefleet: warning: shared memory left behind: {:?}",
+                    r.shm_left
+                );
+            }
+            let mut outcome = r.outcome.clone();
+            outcome.end = r.end;
+            summary(RunRecord {
+                plan: &plan.swarm,
+                transport,
+                outcome: &outcome,
+                wall_time_s: t0.elapsed().as_secs_f64(),
+                processes: r.processes,
+                faults: r.faults,
+                run_id: Some(r.run_id),
+                replay,
+            })
+        }
+    };
+    s.write(&dir).context("writing summary.json")?;
+    report(&s, &dir);
+    if !plan.no_plots {
+        let t1 = Instant::now();
+        match firefleet_plot::render(&dir) {
+            Ok(pngs) if !plan.quiet => out!(
+                "firefleet: {} pictures in {:.2} s: {}",
+                pngs.len(),
+                t1.elapsed().as_secs_f64(),
+                list_paths(&pngs)
+            ),
+            Ok(_) => {}
+            Err(e) => eprintln!("firefleet: warning: rendering the pictures: {e:#}"),
+        }
+    }
+    let surprising = !s.completed || s.faults.iter().any(|f| f.rejoin_failed);
+    if surprising && !s.faults.is_empty() {
+        eprintln!("firefleet: replay it with: {}", s.replay);
+    }
+    Ok(if s.completed {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+pub fn list_paths(paths: &[PathBuf]) -> String {
+    let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+    names.join(", ")
+}
+
+/// A progress bar over the run's ticks, on a terminal only and not with `--quiet`.
+fn progress_bar(quiet: bool, ticks: u64) -> Option<indicatif::ProgressBar> {
+    use std::io::IsTerminal;
+    if quiet || !std::io::stdout().is_terminal() {
+        return None;
+    }
+    let bar = indicatif::ProgressBar::with_draw_target(
+        Some(ticks),
+        indicatif::ProgressDrawTarget::stdout(),
+    );
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{elapsed_precise} [{bar:40}] tick {pos}/{len} ({percent}%), {eta} left",
+    ) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    Some(bar)
+}
+
+fn report(s: &Summary, dir: &Path) {
+    let done = match s.fire_out_time_s {
+        Some(t) => format!("fire out at {t:.1} s"),
+        None if s.task == "suppress" => {
+            format!("fire not out ({} cells burning)", s.burning_cells_final)
+        }
+        None => match (s.front_distance_mean_m, s.front_gap_ratio_max) {
+            (Some(d), Some(g)) => format!("front distance {d:.2} m, gap ratio {g:.2}"),
+            _ => "no front".into(),
+        },
+    };
+    let reason = serde_json::to_value(s.end_reason)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_default();
+    out!(
+        "firefleet: {} after {:.1} sim-s ({} ticks) in {:.2} s wall; {}; min separation {}; hash {}; summary {}",
+        reason,
+        s.sim_time_s,
+        s.ticks,
+        s.wall_time_s,
+        done,
+        s.separation_min_m
+            .map(|d| format!("{d:.2} m"))
+            .unwrap_or_else(|| "-".into()),
+        &s.trajectory_sha256.get(..12).unwrap_or("-"),
+        dir.join(rundir::SUMMARY_JSON).display()
+    );
+}

@@ -1,0 +1,113 @@
+//! What a run does, resolved once (ripgrep's `LowArgs` → `HiArgs` is the model): the CLI
+//! parses flags into values, [`SwarmPlan`] and the run options hold the result, and nothing
+//! downstream re-checks a flag. Every value is validated here, before anything is created
+//! or printed.
+
+use std::path::PathBuf;
+
+use firefleet_agent::fixture::Fixture;
+use firefleet_common::Scenario;
+use firefleet_world::faults::{Fault, FaultPlan};
+
+/// Who flies one UAV.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum AgentProgram {
+    /// A built-in law (`firefleet agent` with that controller).
+    BuiltIn { law: String },
+    /// An external program, started once per UAV through `/bin/sh -c 'exec COMMAND'`, that
+    /// speaks `docs/protocol.md`.
+    External { command: String, label: String },
+}
+
+impl AgentProgram {
+    /// The label in `summary.json` `controllers`.
+    pub fn label(&self) -> String {
+        match self {
+            AgentProgram::BuiltIn { law } => law.clone(),
+            AgentProgram::External { label, .. } => label.clone(),
+        }
+    }
+}
+
+/// A swarm run, whichever transport flies it.
+#[derive(Clone, Debug)]
+pub struct SwarmPlan {
+    pub scenario: Scenario,
+    /// The firefleet executable children are started from (normally the running one).
+    pub exe: PathBuf,
+    /// Per-tick deadline for the agents' commands (ipc).
+    pub tick_deadline_ms: u64,
+    /// How long a planned rejoin may take (ipc) before it is reported as failed.
+    pub rejoin_timeout_s: f64,
+    /// Sim seconds per wall second; `None`: as fast as the lockstep allows.
+    pub realtime_factor: Option<f64>,
+    pub faults: FaultPlan,
+    /// The plan expanded with the run's seed (validated against the swarm size).
+    pub schedule: Vec<Fault>,
+    /// Per agent id.
+    pub programs: Vec<AgentProgram>,
+    /// Test fixtures: agent id → misbehaviour (ipc only).
+    pub fixtures: Vec<(usize, Fixture)>,
+    /// (bench) The world broadcasts this many synthetic burning cells instead of its fire.
+    pub synthetic_cells: Option<usize>,
+}
+
+impl SwarmPlan {
+    /// A plan for `scenario` with every agent flying `law`, no faults, default limits.
+    pub fn new(scenario: Scenario, exe: PathBuf, law: &str) -> Self {
+        let programs = vec![
+            AgentProgram::BuiltIn {
+                law: law.to_string()
+            };
+            scenario.agents
+        ];
+        SwarmPlan {
+            scenario,
+            exe,
+            tick_deadline_ms: DEFAULT_TICK_DEADLINE_MS,
+            rejoin_timeout_s: DEFAULT_REJOIN_TIMEOUT_S,
+            realtime_factor: None,
+            faults: FaultPlan::default(),
+            schedule: Vec::new(),
+            programs,
+            fixtures: Vec::new(),
+            synthetic_cells: None,
+        }
+    }
+
+    /// `controllers` of `summary.json`: label → number of agents.
+    pub fn controllers(&self) -> std::collections::BTreeMap<String, usize> {
+        let mut m = std::collections::BTreeMap::new();
+        for p in &self.programs {
+            *m.entry(p.label()).or_insert(0) += 1;
+        }
+        m
+    }
+}
+
+pub const DEFAULT_TICK_DEADLINE_MS: u64 = 200;
+pub const DEFAULT_REJOIN_TIMEOUT_S: f64 = 30.0;
+
+/// Bounds of the run's own flags (each keeps the run finite; the error says the range).
+pub const MAX_TICK_DEADLINE_MS: u64 = 600_000;
+pub const MIN_REALTIME_FACTOR: f64 = 1e-3;
+pub const MAX_REALTIME_FACTOR: f64 = 1e6;
+
+/// Checks a realtime factor: finite, within [`MIN_REALTIME_FACTOR`]..=[`MAX_REALTIME_FACTOR`].
+pub fn check_realtime_factor(f: f64) -> Result<f64, String> {
+    if f.is_finite() && (MIN_REALTIME_FACTOR..=MAX_REALTIME_FACTOR).contains(&f) {
+        Ok(f)
+    } else {
+        Err(format!(
+            "must be a number in [{MIN_REALTIME_FACTOR}, {MAX_REALTIME_FACTOR}] sim-seconds per wall-second, found {f}"
+        ))
+    }
+}
+
+pub fn check_tick_deadline_ms(ms: u64) -> Result<u64, String> {
+    if (1..=MAX_TICK_DEADLINE_MS).contains(&ms) {
+        Ok(ms)
+    } else {
+        Err(format!("must be 1..={MAX_TICK_DEADLINE_MS} ms, found {ms}"))
+    }
+}

@@ -1,0 +1,198 @@
+//! The one tick driver, for both transports (`docs/design.md` §2, "One tick").
+//!
+//! Each tick: the fault timeline's steps due now (process actions, performed by the
+//! transport, then the restart policy on what died); the alive mask from the slot table; the
+//! exchange (broadcast the world, collect one command per agent under the deadline policy);
+//! the world's step; the record. Pacing, progress and flushing are here too, so the
+//! in-process run and the world process cannot drift apart in what a tick is.
+//!
+//! The transport is a [`Controllers`]: the world process implements it over iceoryx2 (its
+//! supervisor performs the process actions), the in-process run by calling the laws directly
+//! and simulating the process table. Both feed the same [`Lockstep`], so they decide alike.
+
+use std::time::{Duration, Instant};
+
+use firefleet_common::rundir::EndReason;
+use firefleet_common::supervisor_to_world::ExitKind;
+use firefleet_common::world_to_supervisor::{ProcessAction, WorldEvent};
+
+use crate::faults::{Action, AfterExit, FaultTimeline, Step};
+use crate::lockstep::Lockstep;
+use crate::record::{self, Recorder};
+use crate::sim::World;
+
+/// An agent process that ended, as the transport learnt it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Exit {
+    pub id: usize,
+    pub incarnation: u32,
+    pub exit: ExitKind,
+}
+
+/// How one exchange ended.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Closed {
+    /// Members that missed the tick (flown by the failsafe from it on).
+    pub misses: Vec<usize>,
+    /// Held slots that did not answer at their planned rejoin tick.
+    pub rejoin_failures: Vec<usize>,
+    /// Slots that fly again from this tick.
+    pub rejoined: Vec<usize>,
+}
+
+/// The world's side of a transport to the agents.
+pub trait Controllers {
+    type Error: From<std::io::Error>;
+
+    /// Performs the process actions due before `tick` and returns once they are done; what it
+    /// learns (spawns, exits) goes into `lockstep` and [`Controllers::take_exits`].
+    fn act(
+        &mut self,
+        tick: u64,
+        sim_time_s: f64,
+        actions: &[ProcessAction],
+        lockstep: &mut Lockstep,
+    ) -> Result<(), Self::Error>;
+
+    /// Before a broadcast: waits (bounded) for the hello of every held slot, so a restarted
+    /// agent is subscribed when its planned tick goes out. Returns the slots that gave up.
+    fn attach(&mut self, lockstep: &mut Lockstep) -> Result<Vec<usize>, Self::Error>;
+
+    /// Broadcasts the world's tick and collects the agents' commands into `lockstep` until
+    /// the deadline policy closes the tick.
+    fn exchange(&mut self, world: &World, lockstep: &mut Lockstep) -> Result<Closed, Self::Error>;
+
+    /// Agent exits learnt since the last call (kills the transport performed, processes
+    /// that died on their own).
+    fn take_exits(&mut self) -> Vec<Exit>;
+
+    /// Tells whoever watches the run (the supervisor, or the in-process run's log).
+    fn report(&mut self, event: WorldEvent);
+
+    /// A stop was requested (Ctrl-C, the supervisor's stop).
+    fn stop_requested(&self) -> bool;
+}
+
+/// Options of the loop.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct DriveOptions {
+    /// Sim seconds per wall second; `None`: as fast as the lockstep allows.
+    pub realtime_factor: Option<f64>,
+}
+
+/// Runs the world to its end (or a stop), recording every tick. Returns how it ended.
+pub fn drive<C: Controllers>(
+    world: &mut World,
+    timeline: &mut FaultTimeline,
+    lockstep: &mut Lockstep,
+    controllers: &mut C,
+    recorder: &mut Recorder,
+    opts: DriveOptions,
+) -> Result<EndReason, C::Error> {
+    recorder.record(world, 0)?;
+    let wall0 = Instant::now();
+    let mut next_progress_s = 0.0;
+    while !world.is_done() && !controllers.stop_requested() {
+        let k = world.tick();
+        let t = world.sim_time_s();
+        if let Some(f) = opts.realtime_factor {
+            let due = Duration::from_secs_f64((t / f).min(1e9));
+            if let Some(wait) = due.checked_sub(wall0.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+        if t >= next_progress_s {
+            recorder.flush()?;
+            controllers.report(WorldEvent::Progress {
+                tick: k,
+                sim_time_s: t,
+            });
+            next_progress_s = t.floor() + 1.0;
+        }
+        let steps = timeline.due(k);
+        if !steps.is_empty() {
+            // Before each fault: a world killed by it loses nothing recorded so far.
+            recorder.flush()?;
+            let mut actions = Vec::new();
+            for s in steps {
+                match s {
+                    Step::Act(a) => {
+                        if let ProcessAction::Cont { id, .. } = a {
+                            lockstep.hold(id);
+                        }
+                        actions.push(a);
+                    }
+                    Step::Skip { fault, id } => controllers.report(WorldEvent::FaultSkipped {
+                        fault,
+                        id,
+                        tick: k,
+                        sim_time_s: t,
+                    }),
+                    Step::WorldFault { fault, action } => actions.push(match action {
+                        Action::Term => ProcessAction::TermWorld { fault },
+                        Action::Kill | Action::Hang => ProcessAction::KillWorld { fault },
+                    }),
+                }
+            }
+            if !actions.is_empty() {
+                controllers.act(k, t, &actions, lockstep)?;
+            }
+        }
+        for e in controllers.take_exits() {
+            if let AfterExit::RestartLimit = timeline.on_exit(e.id, e.incarnation, e.exit, k) {
+                controllers.report(WorldEvent::RestartLimit {
+                    id: e.id,
+                    tick: k,
+                    max_restarts: timeline.rules().max_restarts,
+                });
+            }
+        }
+        if controllers.stop_requested() {
+            break;
+        }
+        for id in controllers.attach(lockstep)? {
+            controllers.report(WorldEvent::RejoinFailed {
+                id,
+                tick: k,
+                incarnation: lockstep.incarnation(id),
+            });
+        }
+        for id in 0..lockstep.len() {
+            world.set_alive(id, lockstep.is_member(id));
+        }
+        let closed = controllers.exchange(world, lockstep)?;
+        if controllers.stop_requested() {
+            break;
+        }
+        for &id in &closed.misses {
+            controllers.report(WorldEvent::DeadlineMiss {
+                id,
+                tick: k,
+                sim_time_s: t,
+            });
+        }
+        for &id in &closed.rejoin_failures {
+            controllers.report(WorldEvent::RejoinFailed {
+                id,
+                tick: k,
+                incarnation: lockstep.incarnation(id),
+            });
+        }
+        for &id in &closed.rejoined {
+            controllers.report(WorldEvent::Rejoin {
+                id,
+                tick: k,
+                incarnation: lockstep.incarnation(id),
+            });
+        }
+        for id in 0..lockstep.len() {
+            world.set_alive(id, lockstep.is_member(id));
+        }
+        let commands = lockstep.end_tick();
+        world.step(&commands);
+        recorder.record(world, closed.misses.len() as u64)?;
+    }
+    recorder.snapshot(world)?;
+    recorder.flush()?;
+    Ok(record::end_reason(world))
+}
