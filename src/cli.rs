@@ -253,6 +253,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Cmd::Check { file } => {
             let sc = Scenario::from_file(&file)?;
+            crate::run::check_laws(&sc)
+                .map_err(|e| anyhow::anyhow!("{}: {e:#}", file.display()))?;
             out!(
                 "{}: ok ({} task, {} agents, {} s, seed {})",
                 file.display(),

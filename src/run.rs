@@ -25,6 +25,10 @@ use crate::out;
 /// A run, resolved.
 pub struct RunPlan {
     pub swarm: SwarmPlan,
+    /// The flags that override the scenario's controllers, for the replay command.
+    pub controller: Option<String>,
+    pub agent_cmd: Option<String>,
+    pub agent_label: Option<String>,
     pub transport: Transport,
     /// The fault plan file's text, copied into the run directory (the replay reads it).
     pub faults_text: Option<String>,
@@ -107,36 +111,16 @@ pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if !ipc && !args.agent_fixture.is_empty() {
         bail!("--agent-fixture needs the ipc transport (fixtures are misbehaving processes)");
     }
-    let programs = match &args.agent_cmd {
-        Some(cmd) => {
-            if !ipc {
-                bail!("--agent-cmd needs the ipc transport (an external program is a process)");
-            }
-            if cmd.trim().is_empty() {
-                bail!("--agent-cmd: empty command");
-            }
-            let label = match &args.agent_label {
-                Some(n) => format!("external:{n}"),
-                None => "external".to_string(),
-            };
-            vec![
-                AgentProgram::External {
-                    command: cmd.clone(),
-                    label
-                };
-                sc.agents
-            ]
-        }
-        None => {
-            let name = args
-                .controller
-                .clone()
-                .unwrap_or_else(|| firefleet_agent::laws::DEFAULT_LAW.to_string());
-            firefleet_agent::controller::law(&name)
-                .map_err(|e| anyhow::anyhow!("--controller: {e}"))?;
-            vec![AgentProgram::BuiltIn { law: name }; sc.agents]
-        }
-    };
+    let programs = programs(args, &sc)?;
+    if !ipc
+        && let Some(AgentProgram::External { .. }) = programs
+            .iter()
+            .find(|p| matches!(p, AgentProgram::External { .. }))
+    {
+        bail!(
+            "external agent programs (--agent-cmd, or `command` in [[control.agents]]) need the ipc transport: a program is a process"
+        );
+    }
     if ipc {
         // Before anything is created: a run that cannot open its connections fails up front.
         ipc_run::ensure_fd_limit(sc.agents)?;
@@ -156,6 +140,9 @@ pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
     swarm.fixtures = args.agent_fixture.clone();
     Ok(RunPlan {
         swarm,
+        controller: args.controller.clone(),
+        agent_cmd: args.agent_cmd.clone(),
+        agent_label: args.agent_label.clone(),
         transport: args.transport,
         faults_text,
         out: args.out.clone(),
@@ -163,6 +150,62 @@ pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
         quiet: args.quiet,
         no_plots: args.no_plots,
     })
+}
+
+/// The built-in laws a scenario names exist (what `firefleet check` adds to the scenario's
+/// own validation, which cannot see the agent crate's registry).
+pub fn check_laws(sc: &Scenario) -> anyhow::Result<()> {
+    firefleet_agent::controller::law(&sc.control.controller)
+        .map_err(|e| anyhow::anyhow!("`control.controller`: {e}"))?;
+    for (i, o) in sc.control.agents.iter().enumerate() {
+        if let Some(l) = &o.controller {
+            firefleet_agent::controller::law(l)
+                .map_err(|e| anyhow::anyhow!("`control.agents[{i}].controller`: {e}"))?;
+        }
+    }
+    Ok(())
+}
+
+/// Who flies each agent: `--agent-cmd` (everyone), else the scenario's `[[control.agents]]`
+/// overrides over `--controller` or `control.controller`. Every law name is checked.
+fn programs(args: &RunArgs, sc: &Scenario) -> anyhow::Result<Vec<AgentProgram>> {
+    let external = |command: &str, label: Option<&str>| AgentProgram::External {
+        command: command.to_string(),
+        label: match label {
+            Some(n) => format!("external:{n}"),
+            None => "external".to_string(),
+        },
+    };
+    if let Some(cmd) = &args.agent_cmd {
+        if cmd.trim().is_empty() {
+            bail!("--agent-cmd: empty command");
+        }
+        return Ok(vec![external(cmd, args.agent_label.as_deref()); sc.agents]);
+    }
+    let default = args.controller.as_deref().unwrap_or(&sc.control.controller);
+    let check = |name: &str, key: &str| -> anyhow::Result<AgentProgram> {
+        firefleet_agent::controller::law(name).map_err(|e| anyhow::anyhow!("{key}: {e}"))?;
+        Ok(AgentProgram::BuiltIn {
+            law: name.to_string(),
+        })
+    };
+    let key = if args.controller.is_some() {
+        "--controller".to_string()
+    } else {
+        "`control.controller`".to_string()
+    };
+    let mut out = vec![check(default, &key)?; sc.agents];
+    for (i, o) in sc.control.agents.iter().enumerate() {
+        let p = match (&o.controller, &o.command) {
+            (Some(law), _) => check(law, &format!("`control.agents[{i}].controller`"))?,
+            (None, Some(cmd)) => external(cmd, o.label.as_deref()),
+            (None, None) => unreachable!("validated by the scenario"),
+        };
+        for &id in &o.ids {
+            out[id] = p.clone();
+        }
+    }
+    Ok(out)
 }
 
 /// The one command that replays a run from its own directory.
@@ -176,14 +219,15 @@ fn replay_command(plan: &RunPlan, dir: &Path) -> String {
     if plan.faults_text.is_some() {
         s += &format!(" --faults {}", q(&dir.join(FAULTS_TOML)));
     }
-    match plan.swarm.programs.first() {
-        Some(AgentProgram::External { command, .. }) => {
-            s += &format!(" --agent-cmd {}", shell_quote(command));
+    // The scenario file holds the laws and programs per agent; only the flags that
+    // override it for everyone are repeated.
+    if let Some(cmd) = &plan.agent_cmd {
+        s += &format!(" --agent-cmd {}", shell_quote(cmd));
+        if let Some(l) = &plan.agent_label {
+            s += &format!(" --agent-label {}", shell_quote(l));
         }
-        Some(AgentProgram::BuiltIn { law }) if law != firefleet_agent::laws::DEFAULT_LAW => {
-            s += &format!(" --controller {law}");
-        }
-        _ => {}
+    } else if let Some(law) = &plan.controller {
+        s += &format!(" --controller {law}");
     }
     if let Some(f) = plan.swarm.realtime_factor {
         s += &format!(" --realtime-factor {f}");

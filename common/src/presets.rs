@@ -104,6 +104,8 @@ fn paper_gains() -> Gains {
         suppress_a: 2.0,
         suppress_d0_m: 40.0,
         dead_repulsion_m: 3.0,
+        controller: "paper".into(),
+        agents: Vec::new(),
     }
 }
 

@@ -170,6 +170,29 @@ pub struct Gains {
     /// Both tasks: vehicles whose agent is dead still repel within this distance (collision
     /// avoidance), but no longer count for coverage.
     pub dead_repulsion_m: f64,
+    /// The built-in law every agent flies (`firefleet controllers` lists them), unless
+    /// `agents` gives some of them another law or another program.
+    pub controller: String,
+    /// Heterogeneous swarms: these agents fly another built-in law, or an external program.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub agents: Vec<AgentOverride>,
+}
+
+/// `[[control.agents]]`: who flies agents `ids` instead of `control.controller`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentOverride {
+    pub ids: Vec<usize>,
+    /// A built-in law.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller: Option<String>,
+    /// An external program (started once per agent, `sh -c 'exec COMMAND'`, speaking
+    /// `docs/protocol.md`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<String>,
+    /// Its label in `summary.json` `controllers` (`external:LABEL`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label: Option<String>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -523,6 +546,59 @@ impl Scenario {
         ] {
             if x < 0.0 {
                 return bad(key, format!("must be >= 0, found {x}"));
+            }
+        }
+        if g.controller.is_empty() || g.controller.len() > 64 {
+            return bad(
+                "control.controller",
+                "must name a built-in law (1..=64 characters; see `firefleet controllers`)".into(),
+            );
+        }
+        let mut taken = vec![false; self.agents];
+        if g.agents.len() > MAX_AGENTS {
+            return bad(
+                "control.agents",
+                format!("at most {MAX_AGENTS} entries, found {}", g.agents.len()),
+            );
+        }
+        for (i, o) in g.agents.iter().enumerate() {
+            let key = |k: &str| format!("control.agents[{i}].{k}");
+            if o.ids.is_empty() {
+                return bad(&key("ids"), "must list at least one agent id".into());
+            }
+            for &id in &o.ids {
+                if id >= self.agents {
+                    return bad(
+                        &key("ids"),
+                        format!(
+                            "agent {id} does not exist ({} agents: 0..{})",
+                            self.agents,
+                            self.agents - 1
+                        ),
+                    );
+                }
+                if std::mem::replace(&mut taken[id], true) {
+                    return bad(&key("ids"), format!("agent {id} is given twice"));
+                }
+            }
+            match (&o.controller, &o.command) {
+                (Some(_), None) | (None, Some(_)) => {}
+                _ => {
+                    return bad(
+                        &format!("control.agents[{i}]"),
+                        "give exactly one of `controller` (a built-in law) or `command` (a program)"
+                            .into(),
+                    );
+                }
+            }
+            if o.command
+                .as_ref()
+                .is_some_and(|c| c.trim().is_empty() || c.len() > 4096)
+            {
+                return bad(
+                    &key("command"),
+                    "must be a command line of 1..=4096 characters".into(),
+                );
             }
         }
         if !(g.track_k > 0.0 && g.track_k <= 4.0) {

@@ -80,6 +80,9 @@ pub enum WorldEvent {
         tick: u64,
         max_restarts: u32,
     },
+    /// Agent `id`'s process did not say hello within the attach timeout at start-up: the run
+    /// goes on without it (it joins when it answers a tick).
+    NeverAttached { id: usize },
     /// A message claiming to be agent `id` was refused (wrong token, protocol version, …).
     AgentRejected { id: usize, why: String },
     /// The run is over: agents exiting from now on are the run ending, not failures.

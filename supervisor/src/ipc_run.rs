@@ -208,7 +208,7 @@ impl Executor<'_> {
                     tick_deadline_ms: self.plan.tick_deadline_ms,
                     rejoin_timeout_s: self.plan.rejoin_timeout_s,
                     realtime_factor: self.plan.realtime_factor,
-                    startup_timeout_s: STARTUP_TIMEOUT.as_secs_f64(),
+                    startup_timeout_s: self.plan.rejoin_timeout_s,
                     faults: self.plan.faults.clone(),
                     synthetic_cells: self.plan.synthetic_cells,
                 };
@@ -375,7 +375,12 @@ pub fn run(
         progress,
         sim_s: 0.0,
     };
-    let mut machine = Machine::new(sc.agents, plan.schedule.clone(), Instant::now());
+    let mut machine = Machine::new(
+        sc.agents,
+        plan.schedule.clone(),
+        Instant::now(),
+        STARTUP_TIMEOUT + Duration::from_secs_f64(plan.rejoin_timeout_s),
+    );
     let fate = supervise(&mut machine, &mut ex, &rx);
     // Whatever happened: no child outlives the run; clean up only once all are reaped.
     let all_reaped = end_all(

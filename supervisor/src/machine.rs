@@ -31,7 +31,8 @@ pub const TERM_GRACE: Duration = Duration::from_secs(2);
 pub const REAP_TIMEOUT: Duration = Duration::from_secs(5);
 /// After the world was reaped, how long its pipe may take to reach EOF.
 pub const EOF_GRACE: Duration = Duration::from_secs(5);
-/// How long the world may take to create its services, and the agents to say hello.
+/// How long the world may take to create its services (the agents' attach timeout comes on
+/// top: the world waits that long for their hellos).
 pub const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
 
 /// Who a process is.
@@ -372,10 +373,18 @@ pub struct Machine {
     pub processes: Processes,
     sim_s: f64,
     stop_signals: u32,
+    /// Agents whose refusals were already told to the user (once each).
+    warned: Vec<bool>,
+    startup_timeout: Duration,
 }
 
 impl Machine {
-    pub fn new(agents: usize, schedule: Vec<Fault>, now: Instant) -> Self {
+    pub fn new(
+        agents: usize,
+        schedule: Vec<Fault>,
+        now: Instant,
+        startup_timeout: Duration,
+    ) -> Self {
         Machine {
             agents: vec![
                 AgentProc {
@@ -389,13 +398,15 @@ impl Machine {
             world_eof: false,
             world_done: None,
             world_eof_by: None,
-            startup_by: now + STARTUP_TIMEOUT,
+            startup_by: now + startup_timeout,
             phase: Phase::Starting,
             pending: None,
             ledger: FaultLedger::new(schedule),
             processes: Processes::default(),
             sim_s: 0.0,
             stop_signals: 0,
+            warned: vec![false; agents],
+            startup_timeout,
         }
     }
 
@@ -603,10 +614,28 @@ impl Machine {
                     "agent {id} died more than {max_restarts} times within the restart window; leaving it down"
                 )));
             }
-            WorldEvent::AgentRejected { id, why } => out.push(Action::Log {
-                event: "agent-rejected",
-                fields: json!({ "id": id, "why": why }),
-            }),
+            WorldEvent::AgentRejected { id, why } => {
+                if let Some(w) = self.warned.get_mut(id)
+                    && !std::mem::replace(w, true)
+                {
+                    out.push(Action::Warn(format!(
+                        "a message for agent {id} was refused: {why} (logged in events.jsonl)"
+                    )));
+                }
+                out.push(Action::Log {
+                    event: "agent-rejected",
+                    fields: json!({ "id": id, "why": why }),
+                });
+            }
+            WorldEvent::NeverAttached { id } => {
+                out.push(Action::Warn(format!(
+                    "agent {id} started but never attached (no hello within the attach timeout); the run goes on without it, its vehicle flown by the failsafe"
+                )));
+                out.push(Action::Log {
+                    event: "agent-never-attached",
+                    fields: json!({ "id": id }),
+                });
+            }
             WorldEvent::Ending { sim_time_s, .. } => {
                 self.sim_s = sim_time_s;
                 if self.phase != Phase::Stopping {
@@ -849,7 +878,7 @@ impl Machine {
         if self.phase == Phase::Starting && now >= self.startup_by && self.world_exit.is_none() {
             out.push(Action::Finish(Fate::WorldDied {
                 exit: None,
-                why: format!("start-up did not finish within {STARTUP_TIMEOUT:?}"),
+                why: format!("start-up did not finish within {:?}", self.startup_timeout),
             }));
             self.phase = Phase::Finished;
             return;
@@ -942,7 +971,7 @@ mod tests {
     /// A machine whose world (pid 100) and `n` agents (pids 200+id) are running.
     fn running(n: usize, schedule: Vec<Fault>) -> (Machine, Instant) {
         let now = t0();
-        let mut m = Machine::new(n, schedule, now);
+        let mut m = Machine::new(n, schedule, now, STARTUP_TIMEOUT);
         assert_eq!(m.start(), vec![Action::Spawn(Role::World)]);
         m.on_event(
             Event::Spawned {
@@ -1299,7 +1328,7 @@ mod tests {
     #[test]
     fn a_world_that_never_gets_ready_fails_the_start_up() {
         let now = t0();
-        let mut m = Machine::new(1, vec![], now);
+        let mut m = Machine::new(1, vec![], now, STARTUP_TIMEOUT);
         m.start();
         m.on_event(
             Event::Spawned {

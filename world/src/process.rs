@@ -70,7 +70,8 @@ pub struct WorldConfig {
     pub rejoin_timeout_s: f64,
     /// Sim seconds per wall second; `None`: as fast as lockstep allows.
     pub realtime_factor: Option<f64>,
-    /// How long to wait for every agent's hello.
+    /// How long to wait for every agent's hello at start-up; the run goes on without those
+    /// that did not attach by then.
     pub startup_timeout_s: f64,
     /// The fault plan (validated); the world expands it and runs its timeline.
     pub faults: FaultPlan,
@@ -89,7 +90,9 @@ pub enum WorldProcessError {
     Ipc(String),
     #[error("writing the run's files: {0}")]
     Io(#[from] std::io::Error),
-    #[error("{attached} of {agents} agents attached within {timeout_s} s")]
+    #[error(
+        "the supervisor reported only some of {agents} agent processes within {timeout_s} s ({attached} attached)"
+    )]
     Startup {
         attached: usize,
         agents: usize,
@@ -481,11 +484,20 @@ impl IpcControllers<'_> {
                 return Ok(());
             }
             if Instant::now() >= until {
-                return Err(WorldProcessError::Startup {
-                    attached: (0..agents).filter(|&i| lockstep.is_member(i)).count(),
-                    agents,
-                    timeout_s: timeout.as_secs_f64(),
-                });
+                if !reported.iter().all(|r| *r) {
+                    return Err(WorldProcessError::Startup {
+                        attached: (0..agents).filter(|&i| lockstep.is_member(i)).count(),
+                        agents,
+                        timeout_s: timeout.as_secs_f64(),
+                    });
+                }
+                // Started but silent (a program that never attaches): go on without them.
+                for id in 0..agents {
+                    if lockstep.state(id) == crate::lockstep::SlotState::Spawned {
+                        report_line(&WorldEvent::NeverAttached { id });
+                    }
+                }
+                return Ok(());
             }
             self.wait_until(until)?;
         }

@@ -144,6 +144,8 @@ mod tests {
             suppress_a: 0.5,
             suppress_d0_m: 15.0,
             dead_repulsion_m: 3.0,
+            controller: "paper".into(),
+            agents: vec![],
         }
     }
 
