@@ -1,33 +1,28 @@
-//! The paper's four experiments, built in (`docs/presets.md`).
+//! The paper's four experiments, built in. The paper states neither gains, nor spread rates,
+//! nor speeds; `docs/presets.md` has the sweeps that chose the values here, what they give
+//! over seeds 1–30, and where the law is weak.
 //!
-//! The paper states neither gains nor spread rates. The values here were chosen by measuring
-//! over seeds 1–5 (docs/presets.md has the sweeps, the results and the law's weak points):
-//!
-//! * Fire: head rate 0.4 m/s, length-to-breadth from a 2.9 m/s wind (Anderson: LB ≈ 1.87, so
-//!   the flank rate is ≈ 0.116 m/s and the back rate ≈ 0.034 m/s), residence 240 s, 300 s of
-//!   free burning before the UAVs start in the suppress presets (see [`SUPPRESS_PREBURN_S`]),
-//!   the fire stepped once a second. UAVs put out every burning cell within 10 m at once, as
-//!   the paper assumes (`suppress_rate_cells_per_s = 0`). The grid fire uses a
-//!   neighbourhood of radius 5 cells. After 180 s of free burning, radius 3 (16 spread
-//!   directions) burns 2305 cells, 10 % short of the analytic ellipse's 2564 m²; radius 5
-//!   burns 2527 cells (−1.4 %).
-//! * Suppress: b = 3, d = 0.5 m, a = 2, d0 = 40 m, c = 1.5, speed limit 5 m/s. The cell
-//!   potential b·ln r is 2-D gravity. Inside a ring of burning cells its pull cancels, and
-//!   the part of the fire under the swarm is put out within seconds, so what burns on is a ring
-//!   that does not pull the UAVs out to it. With d0 = 15 m the swarm bunched up and the ring
-//!   escaped: 3 (a = 0.5) or 4 (a = 2) seeds of 5 burnt 92–99 % of the terrain in the double
-//!   fire. A repulsion range d0 = 40 m with a = 2 spreads the swarm onto the ring. b/a = 1.5
-//!   keeps the pull of the last few cells ahead of the swarm's cohesion: at a = 16, 1–10 cells
-//!   stayed alight for minutes, the local minimum the paper warns of.
-//! * Track: k_h = 1000, a = 200 (k = 1, the paper's), c = 1.5. h = (Q − 1)² is dimensionless,
-//!   so its pull falls with the ellipse size as 1/e², and k_h must be large. The repulsion a/r
-//!   must be strong enough to even the UAVs out along the front within the 5 min: a = 1 left
-//!   gaps 1.8–6 times the even one, and UAVs came within 0.06 m of each other while
-//!   converging. It must also leave them on the front: the outward offset grows with a/k_h
-//!   (≈ 0.1 m here). k_h = 5000 is too stiff for 0.1 s steps: front distance 0.3–0.5 m,
-//!   closest approach 0.77 m.
-//! * Vehicles: the paper's unicycle with point-P feedback linearisation, P 0.5 m ahead of
-//!   the centre, M = 1 kg, J = 1 kg·m², 5 m/s speed limit on P.
+//! * **Suppress** (Figs. 7–10): the paper's model where it states it — 100×100 m, 1 m cells,
+//!   10 UAVs at random over the terrain, a 10 m suppression disc that puts out at once what is
+//!   beneath it — and a fire and a swarm chosen so that the paper's experiment comes out *as
+//!   the paper ran it*: when the UAVs start, every hot spot is a 15 m ring well inside the
+//!   terrain (no fire within 10 cells of the edge; the two of the double experiment are two
+//!   separate fires), and the fires go out in 4–5 and about 10 minutes (medians over seeds
+//!   1–5: 279 s and 539 s). That timeline forces a slow swarm: a windless fire at 0.0042 m/s
+//!   (60 min of free burning makes the 15 m rings) and UAVs limited to 0.0667 m/s. Faster UAVs
+//!   put a fire of this size out in seconds, and a fire fast enough to last the paper's minutes
+//!   runs to the edge first, where the edge does the UAVs' work. With the speed limit binding,
+//!   the gains hardly matter (b = 3, d = 0.5 m, a = 2, d0 = 40 m, c = 1.5, as before).
+//! * **Track** (Figs. 5–6): k_h = 1000, a = 200 (k = 1, the paper's), c = 1.5. h = (Q − 1)² is
+//!   dimensionless, so its pull falls with the ellipse size as 1/e², and k_h must be large; the
+//!   repulsion a/r must even the UAVs out along the front within the 5 min yet leave them on it
+//!   (the outward offset grows with a/k_h, ≈ 0.1 m here). The growing front: the envelope model
+//!   at a 0.2 m/s head rate and a 2.9 m/s wind (Anderson LB ≈ 1.87), 120 s of free burning.
+//! * **Vehicles**: the paper's unicycle with point-P feedback linearisation, P 0.5 m ahead of
+//!   the centre, M = 1 kg, J = 1 kg·m²; the speed limit of P is 5 m/s for track and 0.0667 m/s
+//!   for suppress (above).
+//! * The grid fire uses a neighbourhood of radius 5 cells: the burnt area of a free fire stays
+//!   within 1.4 % of the analytic ellipse (radius 3: −10 %).
 
 use crate::scenario::{
     EllipseSpec, Fire, FireModel, Gains, Scenario, Start, Task, Terrain, Vehicle, VehicleModel,
@@ -53,10 +48,17 @@ pub const PRESETS: [(&str, &str); 4] = [
     ),
 ];
 
-/// Free burning before the UAVs start, suppress presets. 300 s (not the 180 s first tried): with
-/// 180 s the swarm puts either fire out in under a minute, far from the paper's "just before
-/// 5 min" and "about 10 min"; 300 s gives 77–225 s and 109–332 s over seeds 1–5.
-pub const SUPPRESS_PREBURN_S: f64 = 300.0;
+/// Free burning before the UAVs start, suppress presets: 15 m / 0.0042 m/s, so that each hot
+/// spot is a ring of 15 m radius when the UAVs start (a smaller "dot" is put out in the first
+/// tick by a UAV that happens to start on it: 6 of 10 seeds of the double experiment).
+pub const SUPPRESS_PREBURN_S: f64 = 3571.0;
+
+/// Head rate of the suppress presets' (windless) fire: 0.25 m/min.
+pub const SUPPRESS_HEAD_RATE_MPS: f64 = 0.0042;
+
+/// Speed limit of the suppress presets' UAVs: 4 m/min. It sets the timeline (fire-out times
+/// scale as its inverse, with the fire's rates scaled alike).
+pub const SUPPRESS_MAX_SPEED_MPS: f64 = 0.0667;
 
 /// The default run (`firefleet run` with no flags).
 pub const DEFAULT_PRESET: &str = "paper-suppress-single";
@@ -140,9 +142,23 @@ fn square(side_m: f64) -> Terrain {
     }
 }
 
+/// The suppress presets' fire: windless (circles keep both hot spots inside the terrain and
+/// apart), slow, burning 768 s a cell (a cell must burn longer than one cell at the head rate,
+/// 238 s, to spread at all; 768 s gives a burning ring about 3 cells deep at the start).
+fn suppress_fire(ignitions: Vec<[f64; 2]>) -> Fire {
+    Fire {
+        wind_speed_mps: 0.0,
+        head_rate_mps: SUPPRESS_HEAD_RATE_MPS,
+        residence_s: 768.0,
+        preburn_s: SUPPRESS_PREBURN_S,
+        ..paper_fire(FireModel::Grid, ignitions)
+    }
+}
+
 fn suppress_single() -> Scenario {
-    let mut fire = paper_fire(FireModel::Grid, vec![[40.0, 40.0]]);
-    fire.preburn_s = SUPPRESS_PREBURN_S;
+    // (60, 50): over seeds 1–30 no point of a 5×5 grid around the centre was easier or harder
+    // (30-seed medians 252–317 s); this one balances seeds 1–5 against 6–10.
+    let fire = suppress_fire(vec![[60.0, 50.0]]);
     Scenario {
         preset: Some("paper-suppress-single".into()),
         task: Task::Suppress,
@@ -152,7 +168,10 @@ fn suppress_single() -> Scenario {
         dt_s: 0.1,
         terrain: square(100.0),
         fire,
-        vehicle: paper_vehicle(),
+        vehicle: Vehicle {
+            max_speed_mps: SUPPRESS_MAX_SPEED_MPS,
+            ..paper_vehicle()
+        },
         control: paper_gains(),
         start: Start {
             region_m: [0.0, 0.0, 100.0, 100.0],
@@ -165,10 +184,7 @@ fn suppress_double() -> Scenario {
     Scenario {
         preset: Some("paper-suppress-double".into()),
         duration_s: 1200.0,
-        fire: Fire {
-            preburn_s: SUPPRESS_PREBURN_S,
-            ..paper_fire(FireModel::Grid, vec![[25.0, 25.0], [75.0, 75.0]])
-        },
+        fire: suppress_fire(vec![[25.0, 25.0], [75.0, 75.0]]),
         ..suppress_single()
     }
 }
@@ -179,6 +195,7 @@ fn track_static() -> Scenario {
         task: Task::Track,
         duration_s: 300.0,
         fire: paper_fire(FireModel::StaticEllipse, vec![]),
+        vehicle: paper_vehicle(),
         ..suppress_single()
     }
 }
@@ -197,6 +214,7 @@ fn track_growing() -> Scenario {
             region_m: [20.0, 20.0, 120.0, 120.0],
             min_separation_m: 3.0,
         },
+        vehicle: paper_vehicle(),
         ..suppress_single()
     }
 }

@@ -330,3 +330,104 @@ pub fn run(
         faults: c.ledger.records(),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use firefleet_common::Scenario;
+
+    /// One in-process run of `preset` with `seed`, in a fresh directory.
+    fn run_preset(preset: &str, seed: u64) -> WorldOutcome {
+        let mut sc = Scenario::preset(preset).unwrap();
+        sc.seed = seed;
+        let plan = SwarmPlan::new(sc, "firefleet".into(), "paper");
+        let dir =
+            std::env::temp_dir().join(format!("ff-inproc-{}-{preset}-{seed}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let r = run(&plan, &dir, &mut |_| {}, &|| false).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        r.outcome
+    }
+
+    fn median(mut v: Vec<f64>) -> f64 {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    }
+
+    /// The paper's four experiments come out over seeds 1–5 (`docs/presets.md`): the single
+    /// hot spot out in 240–300 s (median; ≥ 4 of 5 by 420 s), the double in 480–720 s (≥ 4 of
+    /// 5 by 900 s), the static ellipse tracked within 0.5 m with gaps within 1.5× the even gap,
+    /// the growing front within 1 m; no two UAVs closer than 1 m; the fire never reaches the
+    /// terrain edge. Reproduce one with `firefleet run --preset NAME --seed S --transport inproc`.
+    #[test]
+    fn the_four_presets_give_the_papers_results_over_seeds_1_to_5() {
+        let presets = [
+            "paper-suppress-single",
+            "paper-suppress-double",
+            "paper-track-static",
+            "paper-track-growing",
+        ];
+        let jobs: Vec<(&str, u64)> = presets
+            .iter()
+            .flat_map(|p| (1..=5).map(move |s| (*p, s)))
+            .collect();
+        // Two threads: the machine has two cores.
+        let results: Vec<(&str, u64, WorldOutcome)> = std::thread::scope(|scope| {
+            let (a, b) = jobs.split_at(jobs.len() / 2);
+            let h: Vec<_> = [a, b]
+                .into_iter()
+                .map(|part| {
+                    scope.spawn(move || {
+                        part.iter()
+                            .map(|&(p, s)| (p, s, run_preset(p, s)))
+                            .collect::<Vec<_>>()
+                    })
+                })
+                .collect();
+            h.into_iter().flat_map(|t| t.join().unwrap()).collect()
+        });
+        let of = |p: &'static str| results.iter().filter(move |r| r.0 == p);
+        for (p, lo, hi, cap) in [
+            ("paper-suppress-single", 240.0, 300.0, 420.0),
+            ("paper-suppress-double", 480.0, 720.0, 900.0),
+        ] {
+            let outs: Vec<f64> = of(p)
+                .map(|r| r.2.fire_out_time_s.unwrap_or(f64::INFINITY))
+                .collect();
+            let m = median(outs.clone());
+            assert!(
+                (lo..=hi).contains(&m),
+                "{p}: median fire-out {m} s ({outs:?})"
+            );
+            assert!(
+                outs.iter().filter(|t| **t > cap).count() <= 1,
+                "{p}: more than one seed past {cap} s ({outs:?})"
+            );
+        }
+        for r in of("paper-track-static") {
+            let (d, g) = (
+                r.2.front_distance_mean_m.unwrap(),
+                r.2.front_gap_ratio_max.unwrap(),
+            );
+            assert!(
+                d <= 0.5 && g <= 1.5,
+                "static seed {}: distance {d} m, gap {g}",
+                r.1
+            );
+        }
+        for r in of("paper-track-growing") {
+            let d = r.2.front_distance_mean_m.unwrap();
+            assert!(d <= 1.0, "growing seed {}: distance {d} m", r.1);
+        }
+        for (p, s, o) in &results {
+            let sep = o.separation_min_m.unwrap();
+            assert!(sep >= 1.0, "{p} seed {s}: UAVs {sep} m apart");
+            assert_eq!(
+                o.edge_reached_s, None,
+                "{p} seed {s}: the fire reached the edge"
+            );
+            assert!(o.end.completed(), "{p} seed {s}: {:?}", o.end);
+        }
+    }
+}

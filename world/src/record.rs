@@ -41,15 +41,21 @@ pub fn default_snapshot_every_s(sc: &Scenario) -> f64 {
         .unwrap_or_else(|| want.ceil())
 }
 
+/// A sim time as `summary.json` shows it: to the microsecond, so that tick × dt reads as
+/// 315.4, not 315.40000000000003.
+fn us(t_s: f64) -> f64 {
+    (t_s * 1e6).round() / 1e6
+}
+
 /// What the world measured over a run, for `summary.json`.
 pub fn outcome(w: &World, counters: &crate::lockstep::Counters, end: EndReason) -> WorldOutcome {
     let last = w.last_record();
     let track = w.scenario().task == Task::Track;
     WorldOutcome {
         ticks: w.tick(),
-        sim_time_s: w.sim_time_s(),
-        fire_out_time_s: w.fire_out_time_s(),
-        edge_reached_s: w.edge_reached_s(),
+        sim_time_s: us(w.sim_time_s()),
+        fire_out_time_s: w.fire_out_time_s().map(us),
+        edge_reached_s: w.edge_reached_s().map(us),
         burning_cells_final: last.burning_cells,
         affected_cells: w.affected_cells(),
         front_distance_mean_m: last.front_distance_mean_m.filter(|_| track),

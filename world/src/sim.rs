@@ -510,3 +510,102 @@ fn start_positions(sc: &Scenario) -> Result<Vec<VehicleState>, WorldError> {
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fire::grid::CellState;
+
+    fn preset(name: &str, seed: u64) -> Scenario {
+        let mut sc = Scenario::preset(name).unwrap();
+        sc.seed = seed;
+        sc
+    }
+
+    /// 8-connected groups of burning or burnt cells, and the smallest distance (in cells) of
+    /// any of them to the outermost ring.
+    fn fires(g: &FireGrid) -> (usize, usize) {
+        let (c, r) = (g.cols(), g.rows());
+        let on = |ix: usize, iy: usize| {
+            matches!(
+                g.state(ix as u32, iy as u32),
+                CellState::Burning | CellState::Burnt
+            )
+        };
+        let mut seen = vec![false; c * r];
+        let (mut groups, mut edge) = (0, usize::MAX);
+        for start in 0..c * r {
+            if seen[start] || !on(start % c, start / c) {
+                continue;
+            }
+            groups += 1;
+            let mut stack = vec![start];
+            seen[start] = true;
+            while let Some(i) = stack.pop() {
+                let (x, y) = (i % c, i / c);
+                edge = edge.min(x.min(y).min(c - 1 - x).min(r - 1 - y));
+                for dy in -1i64..=1 {
+                    for dx in -1i64..=1 {
+                        let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+                        if nx < 0 || ny < 0 || nx >= c as i64 || ny >= r as i64 {
+                            continue;
+                        }
+                        let j = ny as usize * c + nx as usize;
+                        if !seen[j] && on(nx as usize, ny as usize) {
+                            seen[j] = true;
+                            stack.push(j);
+                        }
+                    }
+                }
+            }
+        }
+        (groups, edge)
+    }
+
+    /// The paper's suppress experiments as the paper ran them: when the UAVs start, no fire is
+    /// within 2 cells of the terrain edge, and the double experiment is still two fires.
+    #[test]
+    fn the_suppress_presets_start_with_fires_inside_the_terrain_and_apart() {
+        for (name, want_groups) in [("paper-suppress-single", 1), ("paper-suppress-double", 2)] {
+            let w = World::new(&preset(name, 1)).unwrap();
+            let Fire::Grid(g) = w.fire() else {
+                panic!("{name}: not a grid fire")
+            };
+            let (groups, edge) = fires(g);
+            assert_eq!(groups, want_groups, "{name}: fires at the start");
+            assert!(
+                edge > 2,
+                "{name}: fire {edge} cells from the edge at the start"
+            );
+            assert!(w.edge_reached_s().is_none(), "{name}");
+            assert!(!w.last_record().fire_at_edge);
+            assert!(g.burning_count() > 100, "{name}: a real fire, not a dot");
+        }
+    }
+
+    /// ∂U/∂t is the partial derivative (positions held): on the static ellipse exactly 0 at
+    /// every tick, while the total derivative along the trajectory is not.
+    #[test]
+    fn du_dt_is_exactly_zero_on_the_static_ellipse() {
+        let sc = preset("paper-track-static", 2);
+        let mut w = World::new(&sc).unwrap();
+        let mut total_moved = false;
+        for k in 0..200 {
+            // Some motion: every vehicle accelerates toward the ellipse's centre.
+            let cmds: Vec<Option<Control>> = w
+                .vehicles()
+                .iter()
+                .map(|v| {
+                    Some(Control {
+                        ux_mps2: (50.0 - v.x_m) * 0.1,
+                        uy_mps2: (50.0 - v.y_m) * 0.1 + (k as f64).sin(),
+                    })
+                })
+                .collect();
+            let r = *w.step(&cmds);
+            assert_eq!(r.du_dt, 0.0, "tick {}", r.tick);
+            total_moved |= r.du_dt_total != 0.0;
+        }
+        assert!(total_moved, "the total derivative sees the motion");
+    }
+}

@@ -562,6 +562,29 @@ mod tests {
         }
     }
 
+    /// At the presets' neighbourhood radius (5) the burnt area of a point ignition is within
+    /// 2 % of the analytic Huygens ellipse π·a·T·b·T, for the track presets' windy rates and
+    /// the suppress presets' windless ones (scaled so the fire is ~100 cells across).
+    #[test]
+    fn the_preset_neighbourhood_keeps_the_fire_on_the_analytic_ellipse() {
+        for (head_mps, wind_mps, theta_deg, t) in
+            [(0.4, 2.9, 45.0, 180.0), (0.0042, 0.0, 0.0, 9000.0)]
+        {
+            let rates = SpreadRates::new(head_mps, wind_mps, f64::to_radians(theta_deg));
+            let mut g = FireGrid::new(300, 300, 1.0, rates, 1.0e9, 5);
+            g.ignite_at(150.5, 150.5, 0.0);
+            g.advance_to(t);
+            let r = *g.rates();
+            let analytic = std::f64::consts::PI * r.a() * t * r.b() * t;
+            let rel = g.affected_count() as f64 / analytic - 1.0;
+            println!(
+                "R {head_mps} m/s, wind {wind_mps} m/s: {} cells vs {analytic:.0} m² ({rel:+.4})",
+                g.affected_count()
+            );
+            assert!(rel.abs() < 0.02, "area off the ellipse by {rel}");
+        }
+    }
+
     /// Cells burn out exactly residence_s after igniting: at T every cell that ignited
     /// before T − residence is burnt, every later one still burns, and the counts add up.
     #[test]

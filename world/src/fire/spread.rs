@@ -116,6 +116,29 @@ impl SpreadRates {
 mod tests {
     use super::*;
 
+    /// The whole chain at a mid wind, against values computed by hand (to 5 digits) so that a
+    /// wrong head-to-back ratio, a swapped a/b or a lost factor cannot pass:
+    /// U = 4 m/s: 0.2566·4 = 1.0264, e^1.0264 = 2.79099, ·0.936 = 2.61237; −0.1548·4 = −0.6192,
+    /// e^−0.6192 = 0.53838, ·0.461 = 0.24819; LB = 2.61237 + 0.24819 − 0.397 = 2.46356.
+    /// √(LB² − 1) = 2.25148, HB = 4.71504/0.21208 = 22.232. R = 0.5 m/s: R_b = R/HB = 0.022490,
+    /// b = (R + R_b)/2 = 0.261245, c = (R − R_b)/2 = 0.238755, a = b/LB = 0.106043.
+    #[test]
+    fn the_spread_rate_chain_matches_hand_computed_values() {
+        let close = |x: f64, want: f64| (x - want).abs() <= 2e-5 * want.abs().max(1e-3);
+        let lb = length_to_breadth(4.0);
+        assert!(close(lb, 2.46356), "LB {lb}");
+        assert!(close(head_to_back(lb), 22.232), "HB {}", head_to_back(lb));
+        let r = SpreadRates::new(0.5, 4.0, 0.0);
+        assert!(close(r.back_mps, 0.022490), "R_b {}", r.back_mps);
+        assert!(close(r.b(), 0.261245), "b {}", r.b());
+        assert!(close(r.c(), 0.238755), "c {}", r.c());
+        assert!(close(r.a(), 0.106043), "a {}", r.a());
+        assert!(close(r.flank_mps, 0.106043));
+        // Head and back rates are what the Huygens wavelet reaches straight ahead and behind.
+        assert!(close(r.rate_in_direction(0.0), 0.5));
+        assert!(close(r.rate_in_direction(std::f64::consts::PI), 0.022490));
+    }
+
     /// LB(0) = 1 (no wind: a circle), LB grows with wind and is clamped at 8 m/s.
     #[test]
     fn length_to_breadth_is_one_without_wind_and_capped() {
