@@ -143,6 +143,15 @@ pub struct RunArgs {
     /// Label of --agent-cmd agents in summary.json `controllers` (`external:NAME`).
     #[arg(long, value_name = "NAME", requires = "agent_cmd")]
     pub agent_label: Option<String>,
+    /// Checkpoint the run every S sim seconds (and before each fault), so that a dead world is
+    /// restored (with a fault plan's restart policy) and an interrupted run can be resumed
+    /// (--resume); 0 turns checkpoints off.
+    #[arg(long, value_name = "S", default_value_t = firefleet_supervisor::plan::DEFAULT_CHECKPOINT_EVERY_S)]
+    pub checkpoint_every_s: f64,
+    /// Continue the interrupted run in DIR (Ctrl-C, a killed supervisor) from its last
+    /// checkpoint, into the same directory, with the flags it was started with.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["preset", "scenario", "agents", "seed", "duration", "out", "force", "faults", "controller", "agent_cmd", "transport"])]
+    pub resume: Option<PathBuf>,
     /// (testing) Make agent ID misbehave: ID=KIND, KIND one of nan, wrong-tick, silent,
     /// crash-at-start, hang-after-init, ignore-term, flood, forge-others, forge-stop.
     /// Repeatable.

@@ -68,8 +68,112 @@ pub fn resolve_scenario(args: &RunArgs) -> anyhow::Result<Scenario> {
     Ok(sc)
 }
 
+/// What a run was started with beyond its scenario and fault plan (`run.json` in its
+/// directory): what `--resume` needs to continue it exactly.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct RunFile {
+    pub transport: String,
+    pub programs: Vec<AgentProgram>,
+    pub tick_deadline_ms: u64,
+    pub rejoin_timeout_s: f64,
+    pub realtime_factor: Option<f64>,
+    pub checkpoint_every_s: Option<f64>,
+    pub fixtures: Vec<(usize, firefleet_agent::fixture::Fixture)>,
+    pub controller: Option<String>,
+    pub agent_cmd: Option<String>,
+    pub agent_label: Option<String>,
+}
+
+pub const RUN_JSON: &str = "run.json";
+
+/// `--resume DIR`: the plan of the run in DIR, from its own files.
+fn resolve_resume(args: &RunArgs, dir: &Path) -> anyhow::Result<RunPlan> {
+    let read = |name: &str| {
+        std::fs::read_to_string(dir.join(name))
+            .with_context(|| format!("{}: cannot resume: no {name}", dir.display()))
+    };
+    let rf: RunFile = serde_json::from_str(&read(RUN_JSON)?)
+        .with_context(|| format!("{}: {RUN_JSON}", dir.display()))?;
+    if let Ok(s) = Summary::read(dir)
+        && s.completed
+    {
+        bail!(
+            "{}: the run completed; there is nothing to resume",
+            dir.display()
+        );
+    }
+    if !dir
+        .join(firefleet_world::checkpoint::CHECKPOINT_FILE)
+        .exists()
+    {
+        bail!(
+            "{}: no checkpoint to resume from (was it run with --checkpoint-every-s 0?)",
+            dir.display()
+        );
+    }
+    let sc = Scenario::from_file(&dir.join(rundir::SCENARIO_TOML))?;
+    let faults_text = dir
+        .join(FAULTS_TOML)
+        .exists()
+        .then(|| read(FAULTS_TOML))
+        .transpose()?;
+    let faults = match &faults_text {
+        Some(_) => FaultPlan::from_file(&dir.join(FAULTS_TOML))?,
+        None => FaultPlan::default(),
+    };
+    let schedule = faults
+        .schedule(sc.agents, sc.seed, sc.dt_s)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", dir.join(FAULTS_TOML).display()))?;
+    let transport = match rf.transport.as_str() {
+        "ipc" => Transport::Ipc,
+        "inproc" => Transport::Inproc,
+        t => bail!("{}: {RUN_JSON}: unknown transport `{t}`", dir.display()),
+    };
+    if rf.programs.len() != sc.agents {
+        bail!(
+            "{}: {RUN_JSON} names {} agents, the scenario {}",
+            dir.display(),
+            rf.programs.len(),
+            sc.agents
+        );
+    }
+    if transport == Transport::Ipc {
+        ipc_run::ensure_fd_limit(sc.agents)?;
+        firefleet_common::ipc::run_root()?;
+    }
+    let mut swarm = SwarmPlan::new(
+        sc,
+        std::env::current_exe().context("locating the firefleet executable")?,
+        firefleet_agent::laws::DEFAULT_LAW,
+    );
+    swarm.tick_deadline_ms = rf.tick_deadline_ms;
+    swarm.rejoin_timeout_s = rf.rejoin_timeout_s;
+    swarm.realtime_factor = rf.realtime_factor;
+    swarm.checkpoint_every_s = rf.checkpoint_every_s;
+    swarm.faults = faults;
+    swarm.schedule = schedule;
+    swarm.programs = rf.programs;
+    swarm.fixtures = rf.fixtures;
+    swarm.resume = true;
+    Ok(RunPlan {
+        swarm,
+        controller: rf.controller,
+        agent_cmd: rf.agent_cmd,
+        agent_label: rf.agent_label,
+        transport,
+        faults_text,
+        out: Some(dir.to_owned()),
+        force: false,
+        quiet: args.quiet,
+        no_plots: args.no_plots,
+    })
+}
+
 /// Every flag, checked and resolved. Creates nothing.
 pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
+    if let Some(dir) = &args.resume {
+        return resolve_resume(args, dir);
+    }
     let sc = resolve_scenario(args)?;
     let ipc = args.transport == Transport::Ipc;
     let realtime_factor = args
@@ -79,6 +183,13 @@ pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
         .map_err(|m| anyhow::anyhow!("--realtime-factor: {m}"))?;
     let tick_deadline_ms = check_tick_deadline_ms(args.tick_deadline_ms)
         .map_err(|m| anyhow::anyhow!("--tick-deadline-ms: {m}"))?;
+    let checkpoint_every_s = match args.checkpoint_every_s {
+        0.0 => None,
+        s if s.is_finite() && (0.1..=86_400.0).contains(&s) => Some(s),
+        s => {
+            bail!("--checkpoint-every-s: must be 0 (off) or in [0.1, 86400] sim seconds, found {s}")
+        }
+    };
     if !(args.rejoin_timeout_s.is_finite() && (0.1..=3600.0).contains(&args.rejoin_timeout_s)) {
         bail!(
             "--rejoin-timeout-s: must be in [0.1, 3600] s, found {}",
@@ -138,6 +249,7 @@ pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
     swarm.schedule = schedule;
     swarm.programs = programs;
     swarm.fixtures = args.agent_fixture.clone();
+    swarm.checkpoint_every_s = checkpoint_every_s;
     Ok(RunPlan {
         swarm,
         controller: args.controller.clone(),
@@ -258,16 +370,39 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         sc.preset.as_deref().unwrap_or("scenario"),
         sc.seed
     );
-    let dir = rundir::create_run_dir(plan.out.as_deref(), &label, plan.force)?;
-    rundir::write_new_file(&dir.join(rundir::SCENARIO_TOML), sc.to_toml().as_bytes())
-        .context("writing scenario.toml")?;
-    if let Some(text) = &plan.faults_text {
-        rundir::write_new_file(&dir.join(FAULTS_TOML), text.as_bytes())
-            .context("writing faults.toml")?;
-    }
+    let dir = if plan.swarm.resume {
+        plan.out.clone().expect("a resumed run has its directory")
+    } else {
+        let dir = rundir::create_run_dir(plan.out.as_deref(), &label, plan.force)?;
+        rundir::write_new_file(&dir.join(rundir::SCENARIO_TOML), sc.to_toml().as_bytes())
+            .context("writing scenario.toml")?;
+        if let Some(text) = &plan.faults_text {
+            rundir::write_new_file(&dir.join(FAULTS_TOML), text.as_bytes())
+                .context("writing faults.toml")?;
+        }
+        let rf = RunFile {
+            transport: plan.transport.as_str().into(),
+            programs: plan.swarm.programs.clone(),
+            tick_deadline_ms: plan.swarm.tick_deadline_ms,
+            rejoin_timeout_s: plan.swarm.rejoin_timeout_s,
+            realtime_factor: plan.swarm.realtime_factor,
+            checkpoint_every_s: plan.swarm.checkpoint_every_s,
+            fixtures: plan.swarm.fixtures.clone(),
+            controller: plan.controller.clone(),
+            agent_cmd: plan.agent_cmd.clone(),
+            agent_label: plan.agent_label.clone(),
+        };
+        rundir::write_new_file(
+            &dir.join(RUN_JSON),
+            (serde_json::to_string_pretty(&rf)? + "\n").as_bytes(),
+        )
+        .context("writing run.json")?;
+        dir
+    };
     let transport = plan.transport.as_str();
     out!(
-        "firefleet: {} ({}), {} agents, seed {}, transport {} -> {}",
+        "firefleet: {}{} ({}), {} agents, seed {}, transport {} -> {}",
+        if plan.swarm.resume { "resuming " } else { "" },
         sc.preset.as_deref().unwrap_or("scenario"),
         sc.task.as_str(),
         sc.agents,
@@ -313,7 +448,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             }
             let r = r?;
             if let Some(l) = &r.outcome.latency_us {
-                rundir::write_new_file(&dir.join(rundir::LATENCY_TXT), l.table().as_bytes())
+                rundir::write_replace(&dir.join(rundir::LATENCY_TXT), l.table().as_bytes())
                     .context("writing latency.txt")?;
             }
             if let Some(why) = &r.died {

@@ -290,3 +290,263 @@ fn an_agent_that_hangs_after_connecting_costs_one_deadline_not_one_per_tick() {
     assert_eq!(s["ticks"], 30);
     assert_eq!(s["deadline_misses"], 1);
 }
+
+/// The issue's experiment: ten random kills every 3 sim-s from 5 s, one SIGTERM and a hang,
+/// restarts on failure. A fault plan with a seed is a reproducible experiment: two ipc runs
+/// and one in-process run give one trajectory hash (and it differs from the fault-free run).
+#[test]
+fn a_fault_plan_replays_bit_for_bit_over_ipc_and_in_process() {
+    let dir = TempDir::new("replay");
+    let p = plan(
+        &dir,
+        "restart = \"on-failure\"\nrestart_delay_s = 0.5\n\
+         [[fault]]\nat_s = 5.0\naction = \"kill\"\ntarget = \"agent:random\"\ncount = 10\nevery_s = 3.0\n\
+         [[fault]]\nat_s = 12.0\naction = \"term\"\ntarget = \"agent:2\"\n\
+         [[fault]]\nat_s = 20.0\naction = \"hang\"\ntarget = \"agent:6\"\nduration_s = 4.0\n",
+    );
+    let mut hashes = Vec::new();
+    for (name, transport, rtf) in [
+        ("a", "ipc", "1000"),
+        ("b", "ipc", "20"),
+        ("c", "inproc", "1000"),
+    ] {
+        let out = dir.join(name);
+        let o = run_with_watchdog(
+            &[
+                "run",
+                "--quiet",
+                "--no-plots",
+                "--seed",
+                "1",
+                "--duration",
+                "40",
+                "--faults",
+                &p,
+                "--transport",
+                transport,
+                "--realtime-factor",
+                rtf,
+                "--out",
+                out.to_str().unwrap(),
+            ],
+            T,
+        );
+        assert!(o.status.success(), "{}", text(&o));
+        let s = summary(&out);
+        let skipped = s["faults"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|f| f["skipped"] == true)
+            .count();
+        hashes.push((
+            s["trajectory_sha256"].as_str().unwrap().to_string(),
+            skipped,
+        ));
+    }
+    assert_eq!(
+        hashes[0], hashes[1],
+        "ipc twice, at different paces: {hashes:?}"
+    );
+    assert_eq!(hashes[0], hashes[2], "ipc and in-process: {hashes:?}");
+    let free = dir.join("free");
+    let o = run_with_watchdog(
+        &[
+            "run",
+            "--quiet",
+            "--no-plots",
+            "--seed",
+            "1",
+            "--duration",
+            "40",
+            "--transport",
+            "inproc",
+            "--out",
+            free.to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(o.status.success());
+    assert_ne!(
+        summary(&free)["trajectory_sha256"].as_str().unwrap(),
+        hashes[0].0
+    );
+}
+
+/// A world SIGKILLed mid-run is restored from its last checkpoint by the supervisor, the
+/// agents re-attach, and the run ends with the hash of the run that was never disturbed.
+#[test]
+fn a_killed_world_is_restored_and_the_run_ends_with_the_undisturbed_hash() {
+    let dir = TempDir::new("worldrestore");
+    let p = plan(
+        &dir,
+        "restart = \"on-failure\"\n[[fault]]\nat_s = 17.3\naction = \"kill\"\ntarget = \"world\"\n",
+    );
+    let (out, s, events) = run(&dir, &["--agents", "6", "--duration", "30", "--faults", &p]);
+    assert!(out.status.success(), "{}", text(&out));
+    let f = &s["faults"][0];
+    assert_eq!(f["target"], "world");
+    assert_eq!(f["detected"], true, "{f}");
+    assert_eq!(f["restarted"], true, "{f}");
+    assert!(f["rejoin_ms"].as_f64().is_some(), "recovery timed: {f}");
+    assert!(events.contains("\"event\":\"world-restored\""), "{events}");
+    let free = dir.join("free");
+    let o = run_with_watchdog(
+        &[
+            "run",
+            "--quiet",
+            "--no-plots",
+            "--agents",
+            "6",
+            "--duration",
+            "30",
+            "--out",
+            free.to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(o.status.success());
+    assert_eq!(s["trajectory_sha256"], summary(&free)["trajectory_sha256"]);
+    assert_eq!(s["ticks"], 300);
+}
+
+/// `--resume` continues an interrupted run (Ctrl-C; a SIGKILLed supervisor) from its last
+/// checkpoint into the same directory: complete, the undisturbed hash, the same files.
+#[test]
+fn an_interrupted_run_resumes_to_the_same_hash_and_files() {
+    use crate::util::{Guarded, ff};
+    let dir = TempDir::new("resume");
+    let free = dir.join("free");
+    let o = run_with_watchdog(
+        &[
+            "run",
+            "--quiet",
+            "--no-plots",
+            "--duration",
+            "40",
+            "--out",
+            free.to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    for (name, sig) in [("int", libc::SIGINT), ("kill", libc::SIGKILL)] {
+        let out = dir.join(name);
+        let mut cmd = ff();
+        cmd.args([
+            "run",
+            "--quiet",
+            "--no-plots",
+            "--duration",
+            "40",
+            "--realtime-factor",
+            "20",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let g = Guarded::spawn(cmd);
+        // Past the first checkpoints (every 5 sim-s; 20x: 0.25 s of wall time each).
+        std::thread::sleep(std::time::Duration::from_millis(1200));
+        // SAFETY: a signal to our own child, by pid.
+        unsafe { libc::kill(g.pid(), sig) };
+        let o = g.wait(T);
+        assert!(
+            !o.status.success(),
+            "{name}: an interrupted run did not complete"
+        );
+        let o = run_with_watchdog(
+            &[
+                "run",
+                "--quiet",
+                "--no-plots",
+                "--resume",
+                out.to_str().unwrap(),
+            ],
+            T,
+        );
+        assert!(o.status.success(), "{name}: {}", text(&o));
+        let s = summary(&out);
+        assert_eq!(s["completed"], true, "{name}");
+        assert_eq!(
+            s["trajectory_sha256"],
+            summary(&free)["trajectory_sha256"],
+            "{name}"
+        );
+        for f in ["ticks.csv", "trajectories.csv"] {
+            assert_eq!(
+                std::fs::read(out.join(f)).unwrap(),
+                std::fs::read(free.join(f)).unwrap(),
+                "{name}: {f} written once, nothing lost"
+            );
+        }
+        let o = run_with_watchdog(&["run", "--resume", out.to_str().unwrap()], T);
+        assert!(
+            !o.status.success() && text(&o).contains("nothing to resume"),
+            "{}",
+            text(&o)
+        );
+    }
+}
+
+/// A corrupt or foreign checkpoint is refused with a message that says so, never loaded.
+#[test]
+fn a_corrupt_or_foreign_checkpoint_is_refused() {
+    let dir = TempDir::new("badckpt");
+    let out = dir.join("r");
+    let o = run_with_watchdog(
+        &[
+            "run",
+            "--quiet",
+            "--no-plots",
+            "--duration",
+            "12",
+            "--transport",
+            "inproc",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(o.status.success());
+    // Pretend it was interrupted, then damage its checkpoint.
+    std::fs::remove_file(out.join("summary.json")).unwrap();
+    let ck = out.join("checkpoint.ckpt");
+    let mut bytes = std::fs::read(&ck).unwrap();
+    let n = bytes.len();
+    bytes[n - 3] ^= 0xff;
+    std::fs::write(&ck, &bytes).unwrap();
+    let o = run_with_watchdog(
+        &[
+            "run",
+            "--quiet",
+            "--no-plots",
+            "--resume",
+            out.to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(!o.status.success());
+    assert!(text(&o).contains("corrupt checkpoint"), "{}", text(&o));
+    // A checkpoint of another run (its scenario changed) is foreign.
+    let scen = out.join("scenario.toml");
+    let t = std::fs::read_to_string(&scen)
+        .unwrap()
+        .replace("seed = 1", "seed = 2");
+    std::fs::write(&scen, t).unwrap();
+    let o = run_with_watchdog(
+        &[
+            "run",
+            "--quiet",
+            "--no-plots",
+            "--resume",
+            out.to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(!o.status.success());
+    assert!(
+        text(&o).contains("another run") || text(&o).contains("corrupt"),
+        "{}",
+        text(&o)
+    );
+}

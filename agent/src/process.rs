@@ -306,10 +306,10 @@ pub fn run(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
                 h.protocol_version
             )));
         }
-        if last_tick == Some(h.tick) || fixture == Some(Fixture::Silent) {
+        if last_tick == Some((h.epoch, h.tick)) || fixture == Some(Fixture::Silent) {
             continue;
         }
-        last_tick = Some(h.tick);
+        last_tick = Some((h.epoch, h.tick));
         let agents = (h.agents as usize).min(n);
         for (id, a) in alive.iter_mut().enumerate().take(agents) {
             *a = h.is_alive(id);

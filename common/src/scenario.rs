@@ -58,8 +58,9 @@ pub enum VehicleModel {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Scenario {
-    /// Preset this scenario starts from (informational once resolved).
-    #[serde(skip_serializing_if = "Option::is_none")]
+    /// Preset this scenario starts from (informational once resolved). Never skipped when
+    /// serialised (TOML leaves a None out by itself; JSON must say null, or reading it back
+    /// would fill in the default preset's name).
     pub preset: Option<String>,
     pub task: Task,
     pub agents: usize,
@@ -799,6 +800,15 @@ mod tests {
             "unnamed key keeps the preset value"
         );
         assert_eq!(sc.control, base.control);
+    }
+
+    #[test]
+    fn a_scenario_without_a_preset_round_trips_through_json() {
+        let sc = parse("agents = 4\n").unwrap();
+        assert_eq!(sc.preset, None);
+        let back: Scenario = serde_json::from_str(&serde_json::to_string(&sc).unwrap()).unwrap();
+        assert_eq!(back, sc);
+        assert!(sc.to_toml().lines().all(|l| !l.starts_with("preset")));
     }
 
     #[test]

@@ -7,7 +7,9 @@ use iceoryx2::prelude::ZeroCopySend;
 /// body itself for the double integrator. The control laws only ever see that point; the
 /// unicycle's body state rides along for logging and plots.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 pub struct VehicleState {
     pub x_m: f64,
     pub y_m: f64,
@@ -47,7 +49,9 @@ impl VehicleState {
 /// direction `alpha_rad`, semi-axis `f_m` across it. We measure `alpha_rad` counter-clockwise
 /// from +x, as eq. 26 is written (the paper's text says "from the Y axis"; the equation does not).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 pub struct FrontEllipse {
     pub xc_m: f64,
     pub yc_m: f64,
@@ -63,7 +67,20 @@ const _: () = assert!(size_of::<FrontEllipse>() == 48);
 /// A grid cell by column (`ix`, along +x) and row (`iy`, along +y); its centre is
 /// `((ix + 0.5)·cell_m, (iy + 0.5)·cell_m)`.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord, ZeroCopySend)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+)]
 #[type_name("firefleet.CellIndex.v1")]
 pub struct CellIndex {
     pub ix: u32,
@@ -82,7 +99,9 @@ impl CellIndex {
 
 /// One agent's control output: the commanded acceleration of its controlled point (u_i).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 pub struct Control {
     pub ux_mps2: f64,
     pub uy_mps2: f64,

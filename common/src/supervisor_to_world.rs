@@ -71,11 +71,14 @@ pub fn signal_name(sig: i32) -> &'static str {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SupervisorCommand {
     /// Agent `id`'s process `incarnation` was started as `pid`; its messages carry `token`.
+    /// `attached`: a process that kept running across a world restore (already subscribed:
+    /// no hello will come).
     AgentSpawned {
         id: u32,
         incarnation: u32,
         pid: u32,
         token: u64,
+        attached: bool,
     },
     /// Agent `id`'s process `incarnation` was reaped.
     AgentExited {
@@ -101,7 +104,8 @@ pub struct SupervisorToWorld {
     pub token: u64,
     pub tick: u64,
     pub exit: i32,
-    pub _pad: u32,
+    /// Bit 0: `attached` of [`SupervisorCommand::AgentSpawned`].
+    pub flags: u32,
 }
 const _: () = assert!(size_of::<SupervisorToWorld>() == 40);
 
@@ -119,12 +123,14 @@ impl From<SupervisorCommand> for SupervisorToWorld {
                 incarnation,
                 pid,
                 token,
+                attached,
             } => {
                 m.kind = KIND_SPAWNED;
                 m.agent_id = id;
                 m.incarnation = incarnation;
                 m.pid = pid;
                 m.token = token;
+                m.flags = attached as u32;
             }
             SupervisorCommand::AgentExited {
                 id,
@@ -160,6 +166,7 @@ impl TryFrom<SupervisorToWorld> for SupervisorCommand {
                 incarnation: m.incarnation,
                 pid: m.pid,
                 token: m.token,
+                attached: m.flags & 1 == 1,
             },
             KIND_EXITED => SupervisorCommand::AgentExited {
                 id: m.agent_id,
@@ -185,6 +192,7 @@ mod tests {
                 incarnation: 2,
                 pid: 4242,
                 token: 0x1234_5678_9abc,
+                attached: true,
             },
             SupervisorCommand::AgentExited {
                 id: 1,

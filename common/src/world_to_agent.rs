@@ -28,7 +28,10 @@ pub struct WorldToAgentHeader {
     pub published_ns: u64,
     /// 1: the run is over, agents exit cleanly.
     pub done: u32,
-    pub _pad: u32,
+    /// The world's incarnation: 0, then one more each time a world is restored from a
+    /// checkpoint (it broadcasts ticks again that agents saw before; a tick is new when
+    /// (epoch, tick) is).
+    pub epoch: u32,
     /// Bit i set: agent i's vehicle is flown by its agent; clear: by the failsafe.
     pub alive: [u64; ALIVE_MASK_WORDS],
     /// Track task: the fitted front (`valid` = 0 when unknown).
@@ -50,7 +53,7 @@ impl Default for WorldToAgentHeader {
             sim_time_s: 0.0,
             published_ns: 0,
             done: 0,
-            _pad: 0,
+            epoch: 0,
             alive: [0; ALIVE_MASK_WORDS],
             front: FrontEllipse::default(),
             cells_truncated: 0,

@@ -31,6 +31,26 @@ pub enum ProcessAction {
     TermWorld { fault: usize },
 }
 
+/// What the fault timeline says an agent's process is doing at a tick.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AgentLifeState {
+    /// Running (flying, or about to be waited for).
+    Up,
+    /// SIGSTOPped by a hang fault.
+    Hung,
+    /// Dead (killed, exited), perhaps with a restart planned.
+    Down,
+}
+
+/// One agent as a restored world needs it: its incarnation and what its process must be doing.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct AgentAtCheckpoint {
+    pub id: usize,
+    pub incarnation: u32,
+    pub life: AgentLifeState,
+}
+
 /// Everything the world reports. An unknown or misspelt event does not parse: the
 /// supervisor logs it as a protocol error, never guesses.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -38,6 +58,14 @@ pub enum ProcessAction {
 pub enum WorldEvent {
     /// The world created its services; agents may attach.
     Ready,
+    /// The world restored itself from its checkpoint at `tick` and opened its services; the
+    /// supervisor brings every agent's process to what `agents` says (re-announcing the
+    /// processes that match, killing, stopping or starting the others), then says `Resume`.
+    Restored {
+        tick: u64,
+        sim_time_s: f64,
+        agents: Vec<AgentAtCheckpoint>,
+    },
     /// Every agent said hello; tick 0 follows.
     Started { agents: usize },
     /// Once per sim second.

@@ -19,6 +19,19 @@ impl EventLog {
         })
     }
 
+    /// Continues an existing log (a resumed run appends to its run directory's log).
+    pub fn append(path: &Path) -> std::io::Result<Self> {
+        use std::os::unix::fs::OpenOptionsExt;
+        let f = std::fs::OpenOptions::new()
+            .append(true)
+            .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+            .open(path)?;
+        Ok(EventLog {
+            out: BufWriter::new(f),
+            t0: Instant::now(),
+        })
+    }
+
     /// Appends one event; `fields` (a JSON object) is merged into the line. Events are rare,
     /// so each line is flushed at once: a killed supervisor loses nothing already logged.
     pub fn log(&mut self, sim_s: f64, event: &str, fields: serde_json::Value) {

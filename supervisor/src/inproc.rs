@@ -15,9 +15,13 @@ use firefleet_agent::controller::{Observation, law};
 use firefleet_common::agent_to_world::{AgentMessageKind, AgentToWorld};
 use firefleet_common::rundir::{EndReason, FaultRecord, Processes, WorldOutcome};
 use firefleet_common::supervisor_to_world::ExitKind;
+use firefleet_common::world_to_supervisor::AgentLifeState;
 use firefleet_common::world_to_supervisor::{ProcessAction, WorldEvent};
 use firefleet_common::{Control, PROTOCOL_VERSION};
-use firefleet_world::driver::{self, Closed, Controllers, DriveOptions, Exit};
+use firefleet_world::checkpoint;
+use firefleet_world::driver::{
+    self, Checkpointing, Closed, Controllers, DriveOptions, Exit, Start,
+};
 use firefleet_world::faults::FaultTimeline;
 use firefleet_world::lockstep::{Deadlines, Heard, Lockstep, Probe, ProcState, Verdict};
 use firefleet_world::record::{self, Recorder};
@@ -271,50 +275,89 @@ pub fn run(
     stop: &dyn Fn() -> bool,
 ) -> anyhow::Result<InprocResult> {
     let sc = &plan.scenario;
-    let mut world = World::new(sc)?;
-    let mut timeline = FaultTimeline::new(
-        plan.schedule.clone(),
-        plan.faults.restart_rules(sc.dt_s),
-        sc.agents,
-    );
-    let mut lockstep = Lockstep::new(
-        sc.agents,
-        Deadlines {
-            tick_ns: 1,
-            rejoin_ns: 1,
-        },
-        world.command_limit_mps2(),
-    );
+    let bounds = Deadlines {
+        tick_ns: 1,
+        rejoin_ns: 1,
+    };
+    let digest = checkpoint::run_digest(sc, &plan.faults);
+    let ck_path = out_dir.join(checkpoint::CHECKPOINT_FILE);
+    let ck = if plan.resume {
+        Some(checkpoint::read(&ck_path, &digest)?)
+    } else {
+        None
+    };
     let mut c = InprocControllers {
         plan,
-        procs: (0..sc.agents)
-            .map(|id| Proc::Running(flight(plan, id)))
-            .collect(),
+        procs: Vec::new(),
         exits: Vec::new(),
         ledger: FaultLedger::simulated(plan.schedule.clone()),
-        processes: Processes {
-            spawned: sc.agents as u64,
-            ..Processes::default()
-        },
+        processes: Processes::default(),
         stop,
         progress,
         ages: Vec::new(),
         sim_s: 0.0,
         now_ns: 0,
     };
-    for id in 0..sc.agents {
-        c.hello(&mut lockstep, id, 0);
-    }
-    let mut recorder = Recorder::create(out_dir)?;
-    let end = driver::drive(
+    let (mut world, mut timeline, mut lockstep, mut recorder, start) = match ck {
+        None => {
+            let world = World::new(sc)?;
+            let timeline = FaultTimeline::new(
+                plan.schedule.clone(),
+                plan.faults.restart_rules(sc.dt_s),
+                sc.agents,
+            );
+            let mut lockstep = Lockstep::new(sc.agents, bounds, world.command_limit_mps2());
+            c.procs = (0..sc.agents)
+                .map(|id| Proc::Running(flight(plan, id)))
+                .collect();
+            c.processes.spawned = sc.agents as u64;
+            for id in 0..sc.agents {
+                c.hello(&mut lockstep, id, 0);
+            }
+            (
+                world,
+                timeline,
+                lockstep,
+                Recorder::create(out_dir)?,
+                Start::Fresh,
+            )
+        }
+        Some(ck) => {
+            // The processes as the checkpoint has them, each with a fresh flight computer
+            // (its law's initial state, as a restarted process would have).
+            let mut lockstep =
+                Lockstep::restore(&ck.lockstep, bounds, ck.world.command_limit_mps2());
+            for (id, (incarnation, life)) in ck.timeline.lives().into_iter().enumerate() {
+                c.procs.push(match life {
+                    AgentLifeState::Up => Proc::Running(flight(plan, id)),
+                    AgentLifeState::Hung => Proc::Stopped(flight(plan, id)),
+                    AgentLifeState::Down => Proc::Dead,
+                });
+                if life != AgentLifeState::Down {
+                    c.processes.spawned += 1;
+                    lockstep.rebind(id, incarnation, id as u32, token(id, incarnation), true);
+                }
+            }
+            let recorder = Recorder::resume(out_dir, &ck.recorder)?;
+            (ck.world, ck.timeline, lockstep, recorder, Start::Restored)
+        }
+    };
+    let checkpointing = plan.checkpoint_every_s.map(|every_s| Checkpointing {
+        path: ck_path,
+        digest,
+        every_ticks: ((every_s / sc.dt_s).round() as u64).max(1),
+    });
+    let (end, _) = driver::drive(
         &mut world,
         &mut timeline,
         &mut lockstep,
         &mut c,
         &mut recorder,
-        DriveOptions {
+        &DriveOptions {
             realtime_factor: plan.realtime_factor,
+            checkpointing,
         },
+        start,
     )?;
     recorder.finish()?;
     // The run is over: every agent still flying exits cleanly, as its process would.

@@ -197,7 +197,7 @@ impl Executor<'_> {
         let sc = &self.plan.scenario;
         let mut cmd;
         match role {
-            Role::World => {
+            Role::World { epoch, restore } => {
                 cmd = Command::new(&self.plan.exe);
                 cmd.arg("world");
                 let config = WorldConfig {
@@ -211,6 +211,9 @@ impl Executor<'_> {
                     startup_timeout_s: self.plan.rejoin_timeout_s,
                     faults: self.plan.faults.clone(),
                     synthetic_cells: self.plan.synthetic_cells,
+                    checkpoint_every_s: self.plan.checkpoint_every_s,
+                    restore,
+                    epoch,
                 };
                 cmd.env(WORLD_CONFIG_ENV, config.to_env_value());
             }
@@ -258,7 +261,7 @@ impl Executor<'_> {
                 ));
             }
         }
-        let mut child = spawn_child(cmd, role == Role::World).context("spawning")?;
+        let mut child = spawn_child(cmd, role.is_world()).context("spawning")?;
         let pid = child.id() as i32;
         match Pidfd::open(pid) {
             Ok(fd) => {
@@ -363,7 +366,11 @@ pub fn run(
     let (tx, rx) = mpsc::channel();
     start_signal_thread(tx.clone());
     let link = WorldLink::create(&lock.ipc())?;
-    let events = EventLog::create(&dir.join(rundir::EVENTS_JSONL))?;
+    let events = if plan.resume {
+        EventLog::append(&dir.join(rundir::EVENTS_JSONL))?
+    } else {
+        EventLog::create(&dir.join(rundir::EVENTS_JSONL))?
+    };
     let mut ex = Executor {
         plan,
         ipc: lock.ipc(),
@@ -380,6 +387,7 @@ pub fn run(
         plan.schedule.clone(),
         Instant::now(),
         STARTUP_TIMEOUT + Duration::from_secs_f64(plan.rejoin_timeout_s),
+        plan.world_restarts(),
     );
     let fate = supervise(&mut machine, &mut ex, &rx);
     // Whatever happened: no child outlives the run; clean up only once all are reaped.
@@ -426,7 +434,16 @@ pub fn run(
 /// The loop: wait for the next event (or the machine's timer), feed it, perform.
 fn supervise(machine: &mut Machine, ex: &mut Executor, rx: &Receiver<Event>) -> Fate {
     let mut fed: VecDeque<Event> = VecDeque::new();
-    let mut actions = machine.start();
+    let mut actions = if ex.plan.resume {
+        ex.events.log(
+            0.0,
+            "run-resumed",
+            serde_json::json!({ "from": "checkpoint" }),
+        );
+        machine.start_resumed()
+    } else {
+        machine.start()
+    };
     loop {
         for a in actions.drain(..) {
             if let Some(f) = ex.perform(a, machine, &mut fed) {

@@ -38,8 +38,21 @@ pub const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
 /// Who a process is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Role {
-    World,
-    Agent { id: usize, incarnation: u32 },
+    /// The world; `epoch` 0 is the first, each restore from a checkpoint one more.
+    World {
+        epoch: u32,
+        restore: bool,
+    },
+    Agent {
+        id: usize,
+        incarnation: u32,
+    },
+}
+
+impl Role {
+    pub fn is_world(&self) -> bool {
+        matches!(self, Role::World { .. })
+    }
 }
 
 /// What the loop feeds the machine.
@@ -147,6 +160,8 @@ enum AgentState {
 struct AgentProc {
     state: AgentState,
     incarnation: u32,
+    /// The per-spawn secret of its current process (re-announced to a restored world).
+    token: u64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -166,6 +181,12 @@ enum Wait {
     Exit {
         id: usize,
         term_kill_at: Option<Instant>,
+    },
+    /// A restore's kill: not told to the world (its checkpoint already has the agent down, or
+    /// a process of another incarnation); `then_spawn` starts the checkpoint's incarnation.
+    Replace {
+        id: usize,
+        then_spawn: Option<u32>,
     },
     Spawn {
         id: usize,
@@ -339,6 +360,32 @@ impl FaultLedger {
         last
     }
 
+    /// The world was restored after a world fault: the latest world fault is restarted.
+    pub fn world_restarted(&mut self, now: Instant) {
+        for i in (0..self.records.len()).rev() {
+            if self.schedule[self.records[i].0].target == Target::World {
+                if !self.records[i].1.restarted {
+                    self.records[i].1.restarted = true;
+                    self.restart_at[i] = Some(now);
+                }
+                return;
+            }
+        }
+    }
+
+    /// The restored world runs again: its recovery time is from the restart to now.
+    pub fn world_rejoined(&mut self, now: Instant) {
+        for i in 0..self.records.len() {
+            if self.schedule[self.records[i].0].target == Target::World
+                && self.records[i].1.rejoin_ms.is_none()
+                && let Some(t) = self.restart_at[i]
+            {
+                let r = self.elapsed_ms(Some(t), now);
+                self.records[i].1.rejoin_ms = r;
+            }
+        }
+    }
+
     pub fn rejoin_failed(&mut self, id: usize) {
         for i in 0..self.records.len() {
             if self.agent_of(i) == Some(id)
@@ -376,20 +423,29 @@ pub struct Machine {
     /// Agents whose refusals were already told to the user (once each).
     warned: Vec<bool>,
     startup_timeout: Duration,
+    /// The world's incarnation, and how many more times it may be restored from a checkpoint.
+    world_epoch: u32,
+    world_restarts_left: u32,
+    /// Agents being replaced by a restore: their exits are not told to the world.
+    replacing: Vec<bool>,
 }
 
 impl Machine {
+    /// `world_restarts`: how often a dead world may be restored from its checkpoint (0: the
+    /// run ends when it dies).
     pub fn new(
         agents: usize,
         schedule: Vec<Fault>,
         now: Instant,
         startup_timeout: Duration,
+        world_restarts: u32,
     ) -> Self {
         Machine {
             agents: vec![
                 AgentProc {
                     state: AgentState::NotStarted,
                     incarnation: 0,
+                    token: 0,
                 };
                 agents
             ],
@@ -407,12 +463,28 @@ impl Machine {
             stop_signals: 0,
             warned: vec![false; agents],
             startup_timeout,
+            world_epoch: 0,
+            world_restarts_left: world_restarts,
+            replacing: vec![false; agents],
         }
     }
 
     /// The actions that start the run: the world first (it creates the services).
     pub fn start(&mut self) -> Vec<Action> {
-        vec![Action::Spawn(Role::World)]
+        vec![Action::Spawn(Role::World {
+            epoch: 0,
+            restore: false,
+        })]
+    }
+
+    /// The actions that resume an interrupted run: a world restored from the run directory's
+    /// checkpoint, which then says which agents to start.
+    pub fn start_resumed(&mut self) -> Vec<Action> {
+        self.world_epoch = 1;
+        vec![Action::Spawn(Role::World {
+            epoch: 1,
+            restore: true,
+        })]
     }
 
     /// The last sim time the world reported.
@@ -446,7 +518,7 @@ impl Machine {
             t.push(p.give_up_at);
             t.extend(p.waits.iter().filter_map(|w| match w {
                 Wait::Exit { term_kill_at, .. } => *term_kill_at,
-                Wait::Spawn { .. } => None,
+                Wait::Spawn { .. } | Wait::Replace { .. } => None,
             }));
         }
         t.extend(self.world_eof_by);
@@ -475,7 +547,7 @@ impl Machine {
             Event::Reaped { pid, exit } => self.on_reaped(pid, exit, now, &mut out),
             Event::Spawned { role, pid, token } => self.on_spawned(role, pid, token, now, &mut out),
             Event::SpawnFailed { role, error } => match role {
-                Role::World => out.push(Action::Finish(Fate::WorldDied {
+                Role::World { .. } => out.push(Action::Finish(Fate::WorldDied {
                     exit: None,
                     why: format!("could not start the world process: {error}"),
                 })),
@@ -528,11 +600,26 @@ impl Machine {
                 }
             }
             WorldEvent::Started { agents } => {
+                if self.world_epoch > 0 {
+                    self.ledger.world_rejoined(now);
+                }
                 self.phase = Phase::Running;
                 out.push(Action::Log {
                     event: "started",
-                    fields: json!({ "agents": agents }),
+                    fields: json!({ "agents": agents, "epoch": self.world_epoch }),
                 });
+            }
+            WorldEvent::Restored {
+                tick,
+                sim_time_s,
+                agents,
+            } => {
+                self.sim_s = sim_time_s;
+                out.push(Action::Log {
+                    event: "world-restored",
+                    fields: json!({ "tick": tick, "epoch": self.world_epoch }),
+                });
+                self.on_restored(tick, &agents, now, out);
             }
             WorldEvent::Progress { tick, sim_time_s } => {
                 self.sim_s = sim_time_s;
@@ -652,6 +739,95 @@ impl Machine {
         }
     }
 
+    /// A restored world: bring every agent's process to what its checkpoint says. A process
+    /// of the right incarnation is re-announced (and stopped or continued as the checkpoint
+    /// has it); a missing one is started; one that should be down, or is of another
+    /// incarnation, is killed (quietly: the world already has it down) and, if needed,
+    /// replaced. Then `Resume`.
+    fn on_restored(
+        &mut self,
+        tick: u64,
+        agents: &[firefleet_common::world_to_supervisor::AgentAtCheckpoint],
+        now: Instant,
+        out: &mut Vec<Action>,
+    ) {
+        use firefleet_common::world_to_supervisor::AgentLifeState as Life;
+        let mut waits = Vec::new();
+        for a in agents {
+            let Some(p) = self.agents.get(a.id).copied() else {
+                continue;
+            };
+            let pid = self.pid_of(a.id);
+            let same = pid.is_some() && p.incarnation == a.incarnation;
+            match (a.life, same) {
+                (Life::Down, _) => {
+                    if let Some(pid) = pid {
+                        self.replacing[a.id] = true;
+                        out.push(Action::Signal {
+                            pid,
+                            sig: libc::SIGKILL,
+                        });
+                        waits.push(Wait::Replace {
+                            id: a.id,
+                            then_spawn: None,
+                        });
+                    }
+                }
+                (life, true) => {
+                    let pid = pid.expect("same process");
+                    let stopped = matches!(p.state, AgentState::Stopped { .. });
+                    if life == Life::Hung && !stopped {
+                        self.agents[a.id].state = AgentState::Stopped { pid };
+                        out.push(Action::Signal {
+                            pid,
+                            sig: libc::SIGSTOP,
+                        });
+                    } else if life == Life::Up && stopped {
+                        self.agents[a.id].state = AgentState::Running { pid };
+                        out.push(Action::Signal {
+                            pid,
+                            sig: libc::SIGCONT,
+                        });
+                    }
+                    out.push(Action::Tell(SupervisorCommand::AgentSpawned {
+                        id: a.id as u32,
+                        incarnation: p.incarnation,
+                        pid: pid as u32,
+                        token: p.token,
+                        attached: true,
+                    }));
+                }
+                (_, false) => {
+                    if let Some(pid) = pid {
+                        self.replacing[a.id] = true;
+                        out.push(Action::Signal {
+                            pid,
+                            sig: libc::SIGKILL,
+                        });
+                        waits.push(Wait::Replace {
+                            id: a.id,
+                            then_spawn: Some(a.incarnation),
+                        });
+                    } else {
+                        self.agents[a.id].state = AgentState::Starting;
+                        self.agents[a.id].incarnation = a.incarnation;
+                        out.push(Action::Spawn(Role::Agent {
+                            id: a.id,
+                            incarnation: a.incarnation,
+                        }));
+                        waits.push(Wait::Spawn { id: a.id });
+                    }
+                }
+            }
+        }
+        self.pending = Some(PendingAct {
+            tick,
+            waits,
+            give_up_at: now + REAP_TIMEOUT,
+        });
+        self.maybe_resume(out);
+    }
+
     fn pid_of(&self, id: usize) -> Option<i32> {
         match self.agents.get(id)?.state {
             AgentState::Running { pid } | AgentState::Stopped { pid } => Some(pid),
@@ -757,6 +933,7 @@ impl Machine {
             p.waits.retain(|w| match (w, &done) {
                 (Wait::Exit { id: a, .. }, Wait::Exit { id: b, .. }) => a != b,
                 (Wait::Spawn { id: a }, Wait::Spawn { id: b }) => a != b,
+                (Wait::Replace { id: a, .. }, Wait::Replace { id: b, .. }) => a != b,
                 _ => true,
             });
         }
@@ -783,6 +960,8 @@ impl Machine {
     fn on_reaped(&mut self, pid: i32, exit: ExitKind, now: Instant, out: &mut Vec<Action>) {
         self.count_exit(exit);
         if self.world_pid == Some(pid) {
+            // Whatever the world was waiting for is moot: it is gone.
+            self.pending = None;
             self.world_exit = Some(exit);
             self.world_eof_by = Some(now + EOF_GRACE);
             out.push(Action::Log {
@@ -806,6 +985,32 @@ impl Machine {
             event: "exit",
             fields: json!({ "role": "agent", "id": id, "pid": pid, "incarnation": incarnation, "how": exit.to_string() }),
         });
+        if std::mem::replace(&mut self.replacing[id], false) {
+            // A restore replaced it: the world has it as its checkpoint says.
+            out.push(Action::CleanDeadNodes);
+            let then = self.pending.as_ref().and_then(|p| {
+                p.waits.iter().find_map(|w| match w {
+                    Wait::Replace { id: i, then_spawn } if *i == id => Some(*then_spawn),
+                    _ => None,
+                })
+            });
+            if let Some(Some(incarnation)) = then {
+                self.agents[id].state = AgentState::Starting;
+                self.agents[id].incarnation = incarnation;
+                out.push(Action::Spawn(Role::Agent { id, incarnation }));
+                if let Some(p) = &mut self.pending {
+                    p.waits.push(Wait::Spawn { id });
+                }
+            }
+            self.satisfy(
+                Wait::Replace {
+                    id,
+                    then_spawn: None,
+                },
+                out,
+            );
+            return;
+        }
         if matches!(self.phase, Phase::Ending | Phase::Stopping) {
             return; // the run is ending: agents exit because the world said so
         }
@@ -843,11 +1048,11 @@ impl Machine {
     ) {
         self.processes.spawned += 1;
         match role {
-            Role::World => {
+            Role::World { epoch, .. } => {
                 self.world_pid = Some(pid);
                 out.push(Action::Log {
                     event: "spawn",
-                    fields: json!({ "role": "world", "pid": pid }),
+                    fields: json!({ "role": "world", "pid": pid, "epoch": epoch }),
                 });
             }
             Role::Agent { id, incarnation } => {
@@ -858,6 +1063,7 @@ impl Machine {
                 self.agents[id] = AgentProc {
                     state: AgentState::Running { pid },
                     incarnation,
+                    token,
                 };
                 out.push(Action::Log {
                     event: if incarnation > 0 { "restart" } else { "spawn" },
@@ -868,6 +1074,7 @@ impl Machine {
                     incarnation,
                     pid: pid as u32,
                     token,
+                    attached: false,
                 }));
                 self.satisfy(Wait::Spawn { id }, out);
             }
@@ -935,6 +1142,33 @@ impl Machine {
                     event: "world-died",
                     fields: json!({ "how": why }),
                 });
+                let stopping = matches!(self.phase, Phase::Stopping | Phase::Ending);
+                if self.world_restarts_left > 0 && !stopping {
+                    // Restore it from its last checkpoint: the agents keep running and are
+                    // brought to what the checkpoint says when it reports back.
+                    self.world_restarts_left -= 1;
+                    self.world_epoch += 1;
+                    self.world_pid = None;
+                    self.world_exit = None;
+                    self.world_eof = false;
+                    self.world_eof_by = None;
+                    self.phase = Phase::Starting;
+                    self.startup_by = now + self.startup_timeout;
+                    out.push(Action::Warn(format!(
+                        "{why}; restoring it from its last checkpoint"
+                    )));
+                    out.push(Action::Log {
+                        event: "world-restart",
+                        fields: json!({ "epoch": self.world_epoch }),
+                    });
+                    self.ledger.world_restarted(now);
+                    out.push(Action::CleanDeadNodes);
+                    out.push(Action::Spawn(Role::World {
+                        epoch: self.world_epoch,
+                        restore: true,
+                    }));
+                    return;
+                }
             }
             out.push(Action::Finish(fate));
             self.phase = Phase::Finished;
@@ -971,11 +1205,20 @@ mod tests {
     /// A machine whose world (pid 100) and `n` agents (pids 200+id) are running.
     fn running(n: usize, schedule: Vec<Fault>) -> (Machine, Instant) {
         let now = t0();
-        let mut m = Machine::new(n, schedule, now, STARTUP_TIMEOUT);
-        assert_eq!(m.start(), vec![Action::Spawn(Role::World)]);
+        let mut m = Machine::new(n, schedule, now, STARTUP_TIMEOUT, 0);
+        assert_eq!(
+            m.start(),
+            vec![Action::Spawn(Role::World {
+                epoch: 0,
+                restore: false
+            })]
+        );
         m.on_event(
             Event::Spawned {
-                role: Role::World,
+                role: Role::World {
+                    epoch: 0,
+                    restore: false,
+                },
                 pid: 100,
                 token: 0,
             },
@@ -1001,7 +1244,8 @@ mod tests {
                     id: id as u32,
                     incarnation: 0,
                     pid: 200 + id as u32,
-                    token: 7
+                    token: 7,
+                    attached: false
                 }]
             );
         }
@@ -1179,7 +1423,8 @@ mod tests {
                     id: 0,
                     incarnation: 1,
                     pid: 300,
-                    token: 99
+                    token: 99,
+                    attached: false
                 },
                 SupervisorCommand::Resume { tick: 20 }
             ]
@@ -1328,11 +1573,14 @@ mod tests {
     #[test]
     fn a_world_that_never_gets_ready_fails_the_start_up() {
         let now = t0();
-        let mut m = Machine::new(1, vec![], now, STARTUP_TIMEOUT);
+        let mut m = Machine::new(1, vec![], now, STARTUP_TIMEOUT, 0);
         m.start();
         m.on_event(
             Event::Spawned {
-                role: Role::World,
+                role: Role::World {
+                    epoch: 0,
+                    restore: false,
+                },
                 pid: 100,
                 token: 0,
             },

@@ -10,7 +10,8 @@ use firefleet_common::Scenario;
 use firefleet_world::faults::{Fault, FaultPlan};
 
 /// Who flies one UAV.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
 pub enum AgentProgram {
     /// A built-in law (`firefleet agent` with that controller).
     BuiltIn { law: String },
@@ -50,6 +51,10 @@ pub struct SwarmPlan {
     pub fixtures: Vec<(usize, Fixture)>,
     /// (bench) The world broadcasts this many synthetic burning cells instead of its fire.
     pub synthetic_cells: Option<usize>,
+    /// Checkpoint every this many sim seconds (and before each fault); `None`: never.
+    pub checkpoint_every_s: Option<f64>,
+    /// Continue the run directory's interrupted run from its checkpoint.
+    pub resume: bool,
 }
 
 impl SwarmPlan {
@@ -72,6 +77,17 @@ impl SwarmPlan {
             programs,
             fixtures: Vec::new(),
             synthetic_cells: None,
+            checkpoint_every_s: Some(DEFAULT_CHECKPOINT_EVERY_S),
+            resume: false,
+        }
+    }
+
+    /// How often a dead world may be restored from its checkpoint: by the fault plan's restart
+    /// policy (never: the run ends with the world), at most `max_restarts` times.
+    pub fn world_restarts(&self) -> u32 {
+        match (self.faults.restart, self.checkpoint_every_s) {
+            (firefleet_world::faults::RestartPolicy::Never, _) | (_, None) => 0,
+            _ => self.faults.max_restarts,
         }
     }
 
@@ -86,6 +102,8 @@ impl SwarmPlan {
 }
 
 pub const DEFAULT_TICK_DEADLINE_MS: u64 = 200;
+/// Checkpoints every 5 sim seconds by default: a restored world redoes at most that much.
+pub const DEFAULT_CHECKPOINT_EVERY_S: f64 = 5.0;
 pub const DEFAULT_REJOIN_TIMEOUT_S: f64 = 30.0;
 
 /// Bounds of the run's own flags (each keeps the run finite; the error says the range).

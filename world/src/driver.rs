@@ -10,13 +10,16 @@
 //! supervisor performs the process actions), the in-process run by calling the laws directly
 //! and simulating the process table. Both feed the same [`Lockstep`], so they decide alike.
 
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use firefleet_common::rundir::EndReason;
 use firefleet_common::supervisor_to_world::ExitKind;
 use firefleet_common::world_to_supervisor::{ProcessAction, WorldEvent};
 
+use crate::checkpoint::{self, CheckpointRef};
 use crate::faults::{Action, AfterExit, FaultTimeline, Step};
+use crate::latency::HistogramsState;
 use crate::lockstep::Lockstep;
 use crate::record::{self, Recorder};
 use crate::sim::World;
@@ -71,32 +74,99 @@ pub trait Controllers {
 
     /// A stop was requested (Ctrl-C, the supervisor's stop).
     fn stop_requested(&self) -> bool;
+
+    /// The transport's latency histograms, for a checkpoint (none in-process).
+    fn latency(&self) -> Option<HistogramsState> {
+        None
+    }
+}
+
+/// Where and how often the driver checkpoints (`docs/design.md` §4).
+#[derive(Clone, Debug)]
+pub struct Checkpointing {
+    pub path: PathBuf,
+    /// [`checkpoint::run_digest`] of the run.
+    pub digest: [u8; 32],
+    /// Every this many ticks (0: only before faults).
+    pub every_ticks: u64,
+}
+
+/// How a drive begins.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Start {
+    /// At tick 0 of a new run.
+    Fresh,
+    /// From a checkpoint: the restored tick's fault steps were already performed.
+    Restored,
+}
+
+/// What one checkpoint cost.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CheckpointStats {
+    pub written: u64,
+    pub last_bytes: u64,
+    pub total_ns: u64,
 }
 
 /// Options of the loop.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Debug, Default)]
 pub struct DriveOptions {
     /// Sim seconds per wall second; `None`: as fast as the lockstep allows.
     pub realtime_factor: Option<f64>,
+    pub checkpointing: Option<Checkpointing>,
 }
 
-/// Runs the world to its end (or a stop), recording every tick. Returns how it ended.
+/// Writes a checkpoint of the run as it stands (the top of tick `world.tick()`).
+fn write_checkpoint<C: Controllers>(
+    cp: &Checkpointing,
+    world: &World,
+    timeline: &FaultTimeline,
+    lockstep: &Lockstep,
+    recorder: &mut Recorder,
+    controllers: &C,
+    stats: &mut CheckpointStats,
+) -> std::io::Result<()> {
+    let t0 = Instant::now();
+    let c = CheckpointRef {
+        world,
+        timeline,
+        lockstep: lockstep.checkpoint(),
+        recorder: recorder.checkpoint()?,
+        latency: controllers.latency(),
+    };
+    stats.last_bytes = checkpoint::write(&cp.path, &cp.digest, &c)?;
+    stats.written += 1;
+    stats.total_ns += t0.elapsed().as_nanos() as u64;
+    Ok(())
+}
+
+/// Runs the world to its end (or a stop), recording every tick. Returns how it ended and
+/// what the checkpoints cost.
 pub fn drive<C: Controllers>(
     world: &mut World,
     timeline: &mut FaultTimeline,
     lockstep: &mut Lockstep,
     controllers: &mut C,
     recorder: &mut Recorder,
-    opts: DriveOptions,
-) -> Result<EndReason, C::Error> {
-    recorder.record(world, 0)?;
+    opts: &DriveOptions,
+    start: Start,
+) -> Result<(EndReason, CheckpointStats), C::Error> {
+    let mut stats = CheckpointStats::default();
+    let mut restored_tick = match start {
+        Start::Fresh => {
+            recorder.record(world, 0)?;
+            None
+        }
+        Start::Restored => Some(world.tick()),
+    };
     let wall0 = Instant::now();
-    let mut next_progress_s = 0.0;
+    let sim0 = world.sim_time_s();
+    let mut next_progress_s = sim0;
     while !world.is_done() && !controllers.stop_requested() {
         let k = world.tick();
         let t = world.sim_time_s();
         if let Some(f) = opts.realtime_factor {
-            let due = Duration::from_secs_f64((t / f).min(1e9));
+            let due = Duration::from_secs_f64(((t - sim0) / f).min(1e9));
             if let Some(wait) = due.checked_sub(wall0.elapsed()) {
                 std::thread::sleep(wait);
             }
@@ -109,13 +179,13 @@ pub fn drive<C: Controllers>(
             });
             next_progress_s = t.floor() + 1.0;
         }
-        let steps = timeline.due(k);
-        if !steps.is_empty() {
-            // Before each fault: a world killed by it loses nothing recorded so far.
-            recorder.flush()?;
+        // A restored tick's fault steps were performed before its checkpoint was taken.
+        if restored_tick.take() != Some(k) {
+            let steps = timeline.due(k);
+            let mut world_faults = Vec::new();
             let mut actions = Vec::new();
-            for s in steps {
-                match s {
+            for s in &steps {
+                match *s {
                     Step::Act(a) => {
                         if let ProcessAction::Cont { id, .. } = a {
                             lockstep.hold(id);
@@ -128,25 +198,39 @@ pub fn drive<C: Controllers>(
                         tick: k,
                         sim_time_s: t,
                     }),
-                    Step::WorldFault { fault, action } => actions.push(match action {
+                    Step::WorldFault { fault, action } => world_faults.push(match action {
                         Action::Term => ProcessAction::TermWorld { fault },
                         Action::Kill | Action::Hang => ProcessAction::KillWorld { fault },
                     }),
                 }
             }
             if !actions.is_empty() {
+                recorder.flush()?;
                 controllers.act(k, t, &actions, lockstep)?;
             }
-        }
-        for e in controllers.take_exits() {
-            if let AfterExit::RestartLimit = timeline.on_exit(e.id, e.incarnation, e.exit, k) {
-                controllers.report(WorldEvent::RestartLimit {
-                    id: e.id,
-                    tick: k,
-                    max_restarts: timeline.rules().max_restarts,
-                });
+            after_exits(controllers, timeline, k);
+            if let Some(cp) = &opts.checkpointing {
+                let periodic = cp.every_ticks > 0 && k.is_multiple_of(cp.every_ticks);
+                if periodic || !steps.is_empty() {
+                    write_checkpoint(
+                        cp,
+                        world,
+                        timeline,
+                        lockstep,
+                        recorder,
+                        controllers,
+                        &mut stats,
+                    )?;
+                }
+            }
+            if !world_faults.is_empty() {
+                // Before a world fault: a world killed by it loses nothing recorded so far,
+                // and restarts from the checkpoint just taken.
+                recorder.flush()?;
+                controllers.act(k, t, &world_faults, lockstep)?;
             }
         }
+        after_exits(controllers, timeline, k);
         if controllers.stop_requested() {
             break;
         }
@@ -192,7 +276,23 @@ pub fn drive<C: Controllers>(
         world.step(&commands);
         recorder.record(world, closed.misses.len() as u64)?;
     }
+    // A stopped run is resumed from its last checkpoint (taken at a tick's top, the one point
+    // a run can continue from); what ran after it is run again, the files cut back to it.
     recorder.snapshot(world)?;
     recorder.flush()?;
-    Ok(record::end_reason(world))
+    Ok((record::end_reason(world), stats))
+}
+
+/// Feeds the restart policy the exits the transport learnt (kills it performed, processes
+/// that died on their own).
+fn after_exits<C: Controllers>(controllers: &mut C, timeline: &mut FaultTimeline, k: u64) {
+    for e in controllers.take_exits() {
+        if let AfterExit::RestartLimit = timeline.on_exit(e.id, e.incarnation, e.exit, k) {
+            controllers.report(WorldEvent::RestartLimit {
+                id: e.id,
+                tick: k,
+                max_restarts: timeline.rules().max_restarts,
+            });
+        }
+    }
 }

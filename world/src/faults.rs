@@ -164,7 +164,7 @@ pub enum PlanError {
 }
 
 /// Who a scheduled action hits.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Target {
     Agent(usize),
     World,
@@ -180,7 +180,7 @@ impl std::fmt::Display for Target {
 }
 
 /// One fault of the expanded schedule.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Fault {
     /// Planned sim time, and the tick it lands before.
     pub at_s: f64,
@@ -382,7 +382,7 @@ fn parse_target(s: &str) -> Result<ParsedTarget, String> {
 
 /// The restart policy in ticks (OTP's intensity/period: at most `max_restarts` restarts of
 /// one agent within any `window_ticks`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct RestartRules {
     pub policy: RestartPolicy,
     pub delay_ticks: u64,
@@ -412,7 +412,10 @@ pub enum AfterExit {
     RestartLimit,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// What the timeline says an agent's process is doing.
+pub use firefleet_common::world_to_supervisor::AgentLifeState;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 enum Life {
     Up,
     /// SIGSTOPped by fault `fault` until `until` (SIGCONT before that tick).
@@ -426,7 +429,7 @@ enum Life {
     },
 }
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 struct AgentLife {
     life: Life,
     incarnation: u32,
@@ -435,7 +438,8 @@ struct AgentLife {
 }
 
 /// The fault timeline of a run, in ticks. Deterministic: fed the same schedule, rules and
-/// exits at the same ticks, it decides the same steps.
+/// exits at the same ticks, it decides the same steps. Checkpointed whole.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct FaultTimeline {
     schedule: Vec<Fault>,
     next: usize,
@@ -466,6 +470,22 @@ impl FaultTimeline {
 
     pub fn rules(&self) -> RestartRules {
         self.rules
+    }
+
+    /// Per agent: its incarnation, and whether the timeline has it up, hung or down (what a
+    /// restored world tells the supervisor to bring the processes back to).
+    pub fn lives(&self) -> Vec<(u32, AgentLifeState)> {
+        self.agents
+            .iter()
+            .map(|a| {
+                let s = match a.life {
+                    Life::Up => AgentLifeState::Up,
+                    Life::Hung { .. } => AgentLifeState::Hung,
+                    Life::Down { .. } => AgentLifeState::Down,
+                };
+                (a.incarnation, s)
+            })
+            .collect()
     }
 
     /// The steps due before tick `tick`: hangs that end, restarts, then the faults planned

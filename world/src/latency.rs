@@ -66,3 +66,46 @@ pub fn percentiles(h: &Histogram<u64>) -> Percentiles {
         max: h.max() as f64,
     }
 }
+
+/// The histograms as a checkpoint holds them: (value µs, count) pairs per link, so a resumed
+/// run's latencies cover the whole run.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct HistogramsState {
+    pub links: [Vec<(u64, u64)>; 4],
+}
+
+impl LinkHistograms {
+    pub fn checkpoint(&self) -> HistogramsState {
+        let dump = |h: &Histogram<u64>| {
+            h.iter_recorded()
+                .map(|v| (v.value_iterated_to(), v.count_at_value()))
+                .collect()
+        };
+        HistogramsState {
+            links: [
+                dump(&self.tick),
+                dump(&self.world_to_agent),
+                dump(&self.agent_compute),
+                dump(&self.agent_to_world),
+            ],
+        }
+    }
+
+    pub fn restore(s: &HistogramsState) -> Self {
+        let mut h = LinkHistograms::new();
+        for (hist, values) in [
+            &mut h.tick,
+            &mut h.world_to_agent,
+            &mut h.agent_compute,
+            &mut h.agent_to_world,
+        ]
+        .into_iter()
+        .zip(&s.links)
+        {
+            for &(v, n) in values {
+                let _ = hist.record_n(v.clamp(1, 100_000_000), n);
+            }
+        }
+        h
+    }
+}

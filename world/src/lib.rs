@@ -3,6 +3,7 @@
 //! Everything here except the world process's IPC loop is a pure core (no clock, no IPC),
 //! stepped by the in-process run and by the world process alike.
 
+pub mod checkpoint;
 pub mod driver;
 pub mod faults;
 pub mod fire;

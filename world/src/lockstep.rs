@@ -48,7 +48,7 @@ pub trait Probe {
     fn state(&self, pid: u32) -> ProcState;
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum SlotState {
     /// No process (never started, or reaped).
     Down,
@@ -68,6 +68,9 @@ struct Slot {
     token: u64,
     /// Planned rejoin: wait for this slot's answer up to the rejoin timeout.
     held: bool,
+    /// A restored slot whose process is new: its state is the checkpoint's, but the world
+    /// waits for its hello (its subscription) before broadcasting.
+    needs_hello: bool,
     answered: bool,
     cmd: Option<Control>,
 }
@@ -80,10 +83,21 @@ impl Default for Slot {
             pid: 0,
             token: 0,
             held: false,
+            needs_hello: false,
             answered: false,
             cmd: None,
         }
     }
+}
+
+/// The slot table as a checkpoint holds it: each slot's state and incarnation, the counters.
+/// The processes' identities (pid, token) are not part of it: a restored world learns them
+/// again from the supervisor.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LockstepState {
+    slots: Vec<(SlotState, u32, bool)>,
+    started: bool,
+    counters: Counters,
 }
 
 /// What a message from an agent came to.
@@ -164,7 +178,7 @@ pub struct Deadlines {
 }
 
 /// Counters for the outcome.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Counters {
     pub deadline_misses: u64,
     pub rejected: u64,
@@ -203,6 +217,54 @@ impl Lockstep {
 
     pub fn len(&self) -> usize {
         self.slots.len()
+    }
+
+    /// What a checkpoint keeps (between ticks).
+    pub fn checkpoint(&self) -> LockstepState {
+        LockstepState {
+            slots: self
+                .slots
+                .iter()
+                .map(|s| (s.state, s.incarnation, s.held))
+                .collect(),
+            started: self.started,
+            counters: self.counters,
+        }
+    }
+
+    /// A slot table as it was at a checkpoint; every slot still has to be [`rebound`] to
+    /// its process.
+    ///
+    /// [`rebound`]: Lockstep::rebind
+    pub fn restore(state: &LockstepState, bounds: Deadlines, accel_limit_mps2: f64) -> Self {
+        let mut l = Lockstep::new(state.slots.len(), bounds, accel_limit_mps2);
+        for (slot, &(st, inc, held)) in l.slots.iter_mut().zip(&state.slots) {
+            slot.state = st;
+            slot.incarnation = inc;
+            slot.held = held;
+        }
+        l.started = state.started;
+        l.counters = state.counters;
+        l
+    }
+
+    /// A restored slot gets its process: `attached` for one that kept running (it needs no
+    /// hello), else a new one the world waits for the hello of. The slot's state stays the
+    /// checkpoint's, which is what makes the restored run the same run.
+    pub fn rebind(&mut self, id: usize, incarnation: u32, pid: u32, token: u64, attached: bool) {
+        let Some(s) = self.slots.get_mut(id) else {
+            return;
+        };
+        s.incarnation = incarnation;
+        s.pid = pid;
+        s.token = token;
+        s.needs_hello = !attached && s.state != SlotState::Down;
+        if let Some(h) = self.early_hello[id].take()
+            && h.token == token
+            && h.incarnation == incarnation
+        {
+            self.heard(&h);
+        }
     }
 
     pub fn is_empty(&self) -> bool {
@@ -268,7 +330,10 @@ impl Lockstep {
     /// broadcasts, so they are subscribed when the broadcast goes out).
     pub fn awaiting_hello(&self) -> Vec<usize> {
         (0..self.slots.len())
-            .filter(|&i| self.slots[i].state == SlotState::Spawned && self.slots[i].held)
+            .filter(|&i| {
+                let s = &self.slots[i];
+                (s.state == SlotState::Spawned && s.held) || s.needs_hello
+            })
             .collect()
     }
 
@@ -293,6 +358,7 @@ impl Lockstep {
     /// A held slot gave up waiting for its hello: it attaches later, unplanned, or never.
     pub fn release_hold(&mut self, id: usize) {
         self.slots[id].held = false;
+        self.slots[id].needs_hello = false;
     }
 
     /// Tick `tick`'s broadcast went out at `now_ns`: collect its commands.
@@ -361,6 +427,7 @@ impl Lockstep {
         let s = &mut self.slots[id];
         match kind {
             AgentMessageKind::Hello => {
+                s.needs_hello = false;
                 if s.state == SlotState::Spawned {
                     // Attached: a Member from the next broadcast on (a held slot joins at its
                     // planned tick; an unplanned late starter waits to be heard, as Lapsed).

@@ -25,13 +25,15 @@ use serde::{Deserialize, Serialize};
 use firefleet_common::agent_to_world::AgentToWorld;
 use firefleet_common::ipc::{self as ffipc, RunIpc};
 use firefleet_common::limits::MAX_BROADCAST_CELLS;
+use firefleet_common::rundir::CheckpointCost;
 use firefleet_common::rundir::EndReason;
 use firefleet_common::supervisor_to_world::{SupervisorCommand, SupervisorToWorld};
 use firefleet_common::world_to_agent::WorldToAgentHeader;
-use firefleet_common::world_to_supervisor::{ProcessAction, WorldEvent};
+use firefleet_common::world_to_supervisor::{AgentAtCheckpoint, ProcessAction, WorldEvent};
 use firefleet_common::{CellIndex, PROTOCOL_VERSION, Scenario};
 
-use crate::driver::{self, Closed, Controllers, DriveOptions, Exit};
+use crate::checkpoint;
+use crate::driver::{self, Checkpointing, Closed, Controllers, DriveOptions, Exit, Start};
 use crate::faults::{FaultPlan, FaultTimeline};
 use crate::latency::LinkHistograms;
 use crate::lockstep::{Deadlines, Heard, Lockstep, Probe, ProcState, Verdict};
@@ -78,6 +80,13 @@ pub struct WorldConfig {
     /// (bench) Broadcast this many synthetic burning cells each tick instead of the fire's
     /// own: a fixed load of known size for `firefleet bench`.
     pub synthetic_cells: Option<usize>,
+    /// Checkpoint every this many sim seconds (and before each fault); `None`: never.
+    pub checkpoint_every_s: Option<f64>,
+    /// Start from `out_dir`'s checkpoint instead of tick 0 (a world restored after its
+    /// predecessor died, or a resumed run).
+    pub restore: bool,
+    /// This world's incarnation (0, then +1 per restore): the broadcast's `epoch`.
+    pub epoch: u32,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -198,6 +207,8 @@ impl Ports {
         let ports = n + SPARE_PORTS;
         let nodes = n + 2 * SPARE_PORTS;
         let name = |s: &str| ServiceName::new(s).map_err(|e| ipc_err("service name")(&e));
+        // A restored world finds its services still there (the agents keep them open): it
+        // opens what exists and creates what does not, with the same limits.
         let bc_svc = ipc!(
             "broadcast service",
             node.service_builder(&name(ffipc::SVC_BROADCAST)?)
@@ -208,9 +219,10 @@ impl Ports {
                 .max_nodes(nodes)
                 .history_size(0)
                 .subscriber_max_buffer_size(1)
-                .subscriber_max_borrowed_samples(1)
+                // Two: an agent keeps the newest sample while it receives the next one.
+                .subscriber_max_borrowed_samples(2)
                 .enable_safe_overflow(true)
-                .create()
+                .open_or_create()
         );
         let broadcast = ipc!(
             "broadcast publisher",
@@ -226,7 +238,7 @@ impl Ports {
                 .max_notifiers(1)
                 .max_listeners(ports)
                 .max_nodes(nodes)
-                .create()
+                .open_or_create()
         );
         let broadcast_notifier = ipc!("broadcast notifier", bc_ev.notifier_builder().create());
         let cmd_svc = ipc!(
@@ -239,7 +251,7 @@ impl Ports {
                 .history_size(0)
                 .subscriber_max_buffer_size(4)
                 .enable_safe_overflow(true)
-                .create()
+                .open_or_create()
         );
         let commands = ipc!("command subscriber", cmd_svc.subscriber_builder().create());
         let cmd_ev = ipc!(
@@ -249,7 +261,7 @@ impl Ports {
                 .max_notifiers(ports)
                 .max_listeners(1)
                 .max_nodes(nodes)
-                .create()
+                .open_or_create()
         );
         let command_listener = ipc!("command listener", cmd_ev.listener_builder().create());
         // The supervisor created its two services (one publisher, one subscriber: ours).
@@ -317,6 +329,9 @@ struct IpcControllers<'a> {
     resumed: Option<u64>,
     rejoin_timeout: Duration,
     refused_reported: u64,
+    /// Between a restore and the supervisor's resume: announcements rebind restored slots.
+    restoring: bool,
+    epoch: u32,
 }
 
 impl IpcControllers<'_> {
@@ -365,9 +380,15 @@ impl IpcControllers<'_> {
                     incarnation,
                     pid,
                     token,
+                    attached,
                 }) => {
-                    // A start the timeline planned (or start-up) is held to its tick.
-                    lockstep.spawned(id as usize, incarnation, pid, token, true);
+                    if self.restoring {
+                        // A restored slot keeps the checkpoint's state; only its process is new.
+                        lockstep.rebind(id as usize, incarnation, pid, token, attached);
+                    } else {
+                        // A start the timeline planned (or start-up) is held to its tick.
+                        lockstep.spawned(id as usize, incarnation, pid, token, true);
+                    }
                 }
                 Ok(SupervisorCommand::AgentExited {
                     id,
@@ -452,6 +473,7 @@ impl IpcControllers<'_> {
     fn fill_header(&mut self, w: &World, done: bool) {
         let h = &mut self.header;
         h.protocol_version = PROTOCOL_VERSION;
+        h.epoch = self.epoch;
         h.tick = w.tick();
         h.sim_time_s = w.sim_time_s();
         h.agents = w.vehicles().len() as u32;
@@ -461,6 +483,28 @@ impl IpcControllers<'_> {
         }
         h.front = w.front();
         h.vehicles[..w.vehicles().len()].copy_from_slice(w.vehicles());
+    }
+
+    /// After a restore: until the supervisor says `Resume` for `tick` (it re-announces or
+    /// restarts every agent first).
+    fn await_resume(
+        &mut self,
+        lockstep: &mut Lockstep,
+        tick: u64,
+    ) -> Result<(), WorldProcessError> {
+        let until = Instant::now() + ACT_TIMEOUT;
+        while self.resumed != Some(tick) && !self.stop {
+            let heard = self.drain(lockstep)?;
+            self.report_heard(&heard);
+            if self.resumed == Some(tick) || self.stop {
+                break;
+            }
+            if Instant::now() >= until {
+                return Err(WorldProcessError::ActTimeout { tick });
+            }
+            self.wait_until(until)?;
+        }
+        Ok(())
     }
 
     /// Start-up: every agent the supervisor started says hello (or dies) before tick 0.
@@ -625,6 +669,10 @@ impl Controllers for IpcControllers<'_> {
     fn stop_requested(&self) -> bool {
         self.stop
     }
+
+    fn latency(&self) -> Option<crate::latency::HistogramsState> {
+        Some(self.hist.checkpoint())
+    }
 }
 
 /// `n` synthetic burning cells: a square block from the origin, row by row (the world's own
@@ -640,16 +688,67 @@ fn synthetic_cells(n: usize) -> Vec<CellIndex> {
         .collect()
 }
 
-/// Runs the world process to its end. The outcome goes to the supervisor in the `Done`
-/// event; the exit status is 0 whenever that event was written.
-pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
+/// The restore point of a world: from its checkpoint, or a fresh start.
+struct Begin {
+    world: World,
+    timeline: FaultTimeline,
+    lockstep: Lockstep,
+    recorder: Recorder,
+    hist: LinkHistograms,
+    start: Start,
+}
+
+fn begin(c: &WorldConfig, bounds: Deadlines) -> Result<Begin, WorldProcessError> {
     let sc = &c.scenario;
-    let mut world = World::new(sc)?;
+    if c.restore {
+        let digest = checkpoint::run_digest(sc, &c.faults);
+        let ck = checkpoint::read(&c.out_dir.join(checkpoint::CHECKPOINT_FILE), &digest)
+            .map_err(|e| WorldProcessError::Config(format!("cannot restore: {e}")))?;
+        let lockstep = Lockstep::restore(&ck.lockstep, bounds, ck.world.command_limit_mps2());
+        return Ok(Begin {
+            recorder: Recorder::resume(&c.out_dir, &ck.recorder)?,
+            hist: ck
+                .latency
+                .as_ref()
+                .map(LinkHistograms::restore)
+                .unwrap_or_default(),
+            world: ck.world,
+            timeline: ck.timeline,
+            lockstep,
+            start: Start::Restored,
+        });
+    }
+    let world = World::new(sc)?;
     let schedule = c
         .faults
         .schedule(sc.agents, sc.seed, sc.dt_s)
         .map_err(WorldProcessError::Config)?;
-    let mut timeline = FaultTimeline::new(schedule, c.faults.restart_rules(sc.dt_s), sc.agents);
+    Ok(Begin {
+        timeline: FaultTimeline::new(schedule, c.faults.restart_rules(sc.dt_s), sc.agents),
+        lockstep: Lockstep::new(sc.agents, bounds, world.command_limit_mps2()),
+        recorder: Recorder::create(&c.out_dir)?,
+        hist: LinkHistograms::new(),
+        world,
+        start: Start::Fresh,
+    })
+}
+
+/// Runs the world process to its end. The outcome goes to the supervisor in the `Done`
+/// event; the exit status is 0 whenever that event was written.
+pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
+    let sc = &c.scenario;
+    let bounds = Deadlines {
+        tick_ns: Duration::from_millis(c.tick_deadline_ms.max(1)).as_nanos() as u64,
+        rejoin_ns: Duration::from_secs_f64(c.rejoin_timeout_s).as_nanos() as u64,
+    };
+    let Begin {
+        mut world,
+        mut timeline,
+        mut lockstep,
+        mut recorder,
+        hist,
+        start,
+    } = begin(c, bounds)?;
     let synthetic = c.synthetic_cells.map(synthetic_cells);
     let max_cells = match &synthetic {
         Some(s) => s.len().clamp(1, MAX_BROADCAST_CELLS),
@@ -665,14 +764,6 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
         "waitset attach",
         waitset.attach_notification(&ports.supervisor_listener)
     );
-    let mut lockstep = Lockstep::new(
-        sc.agents,
-        Deadlines {
-            tick_ns: Duration::from_millis(c.tick_deadline_ms.max(1)).as_nanos() as u64,
-            rejoin_ns: Duration::from_secs_f64(c.rejoin_timeout_s).as_nanos() as u64,
-        },
-        world.command_limit_mps2(),
-    );
     let mut link = IpcControllers {
         ports: &ports,
         waitset: &waitset,
@@ -682,29 +773,72 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
         clock0: Instant::now(),
         stop: false,
         exits: Vec::new(),
-        hist: LinkHistograms::new(),
+        hist,
         resumed: None,
         rejoin_timeout: Duration::from_secs_f64(c.rejoin_timeout_s),
         refused_reported: 0,
+        restoring: start == Start::Restored,
+        epoch: c.epoch,
     };
-    report_line(&WorldEvent::Ready);
-    link.start(
-        &mut lockstep,
-        sc.agents,
-        Duration::from_secs_f64(c.startup_timeout_s),
-    )?;
+    match start {
+        Start::Fresh => {
+            report_line(&WorldEvent::Ready);
+            link.start(
+                &mut lockstep,
+                sc.agents,
+                Duration::from_secs_f64(c.startup_timeout_s),
+            )?;
+        }
+        Start::Restored => {
+            let agents = timeline
+                .lives()
+                .into_iter()
+                .enumerate()
+                .map(|(id, (incarnation, life))| AgentAtCheckpoint {
+                    id,
+                    incarnation,
+                    life,
+                })
+                .collect();
+            let tick = world.tick();
+            // The supervisor brings each agent's process to what the checkpoint says, then
+            // resumes us at the restored tick.
+            link.resumed = None;
+            report_line(&WorldEvent::Restored {
+                tick,
+                sim_time_s: world.sim_time_s(),
+                agents,
+            });
+            link.await_resume(&mut lockstep, tick)?;
+            link.restoring = false;
+        }
+    }
     report_line(&WorldEvent::Started { agents: sc.agents });
-    let mut recorder = Recorder::create(&c.out_dir)?;
-    let end = driver::drive(
+    let checkpointing = c.checkpoint_every_s.map(|every_s| Checkpointing {
+        path: c.out_dir.join(checkpoint::CHECKPOINT_FILE),
+        digest: checkpoint::run_digest(sc, &c.faults),
+        every_ticks: ((every_s / sc.dt_s).round() as u64).max(1),
+    });
+    let (end, ck) = driver::drive(
         &mut world,
         &mut timeline,
         &mut lockstep,
         &mut link,
         &mut recorder,
-        DriveOptions {
+        &DriveOptions {
             realtime_factor: c.realtime_factor,
+            checkpointing,
         },
+        start,
     )?;
+    if ck.written > 0 {
+        eprintln!(
+            "firefleet world: {} checkpoints, last {} bytes, {:.0} us each on average",
+            ck.written,
+            ck.last_bytes,
+            ck.total_ns as f64 / ck.written as f64 / 1e3
+        );
+    }
     // Tell the supervisor first (agents exiting from now on are the run ending, not
     // failures), then the agents; they exit cleanly.
     report_line(&WorldEvent::Ending {
@@ -722,6 +856,15 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
     };
     let mut outcome = record::outcome(&world, &lockstep.counters, end);
     outcome.latency_us = Some(link.hist.summary());
+    outcome.checkpoints = Some(CheckpointCost {
+        written: ck.written,
+        last_bytes: ck.last_bytes,
+        mean_us: if ck.written > 0 {
+            (ck.total_ns as f64 / ck.written as f64 / 1e3).round()
+        } else {
+            0.0
+        },
+    });
     report_line(&WorldEvent::Done {
         outcome: Box::new(outcome),
     });

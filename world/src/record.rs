@@ -68,6 +68,7 @@ pub fn outcome(w: &World, counters: &crate::lockstep::Counters, end: EndReason) 
         late_commands: counters.late,
         end,
         latency_us: None,
+        checkpoints: None,
     }
 }
 
@@ -80,6 +81,19 @@ pub fn end_reason(w: &World) -> EndReason {
     } else {
         EndReason::Interrupted
     }
+}
+
+/// Where a recorder stood at a checkpoint: how long each file was, and the snapshot
+/// bookkeeping. A resumed recorder cuts the files back to these lengths (and removes the
+/// snapshots taken after), so nothing is written twice.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RecorderState {
+    pub ticks_bytes: u64,
+    pub trajectories_bytes: u64,
+    pub index_bytes: u64,
+    pub every_ticks: u64,
+    pub every_s: Option<f64>,
+    pub last_snapshot_tick: Option<u64>,
 }
 
 /// Streams one row per tick to `ticks.csv` and one row per vehicle per tick to
@@ -132,6 +146,80 @@ impl Recorder {
             ticks,
             traj,
             snaps,
+            line: String::with_capacity(256),
+        })
+    }
+
+    /// Flushes and says where every file stands (for a checkpoint).
+    pub fn checkpoint(&mut self) -> io::Result<RecorderState> {
+        self.flush()?;
+        self.snaps.index.flush()?;
+        let len = |w: &BufWriter<File>| w.get_ref().metadata().map(|m| m.len());
+        Ok(RecorderState {
+            ticks_bytes: len(&self.ticks)?,
+            trajectories_bytes: len(&self.traj)?,
+            index_bytes: len(&self.snaps.index)?,
+            every_ticks: self.snaps.every_ticks,
+            every_s: self.snaps.every_s,
+            last_snapshot_tick: self.snaps.last_tick,
+        })
+    }
+
+    /// Reopens a run directory's files where a checkpoint left them: each cut back to its
+    /// recorded length, the snapshots indexed after it removed.
+    pub fn resume(dir: &Path, st: &RecorderState) -> io::Result<Self> {
+        use std::os::unix::fs::OpenOptionsExt;
+        let open = |p: &Path, len: u64| -> io::Result<File> {
+            let f = std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+                .open(p)
+                .map_err(|e| io::Error::new(e.kind(), format!("{}: {e}", p.display())))?;
+            let have = f.metadata()?.len();
+            if have < len {
+                return Err(io::Error::new(
+                    io::ErrorKind::InvalidData,
+                    format!(
+                        "{} holds {have} bytes, the checkpoint knows {len}: not this run's file",
+                        p.display()
+                    ),
+                ));
+            }
+            f.set_len(len)?;
+            let mut f = f;
+            std::io::Seek::seek(&mut f, std::io::SeekFrom::End(0))?;
+            Ok(f)
+        };
+        let snap_dir = dir.join(rundir::SNAPSHOT_DIR);
+        let index_path = snap_dir.join(rundir::SNAPSHOT_INDEX_CSV);
+        // The snapshots indexed after the checkpoint are taken again: remove them first.
+        let text = std::fs::read_to_string(&index_path)?;
+        if let Some(after) = text.get(st.index_bytes as usize..) {
+            for line in after.lines() {
+                for name in line.split(',').skip(2) {
+                    if let Some(n) = rundir::confined_name(name) {
+                        let _ = std::fs::remove_file(snap_dir.join(n));
+                    }
+                }
+            }
+        }
+        Ok(Recorder {
+            ticks: BufWriter::with_capacity(
+                1 << 16,
+                open(&dir.join(rundir::TICKS_CSV), st.ticks_bytes)?,
+            ),
+            traj: BufWriter::with_capacity(
+                1 << 16,
+                open(&dir.join(rundir::TRAJECTORIES_CSV), st.trajectories_bytes)?,
+            ),
+            snaps: Snapshots {
+                dir: snap_dir,
+                index: BufWriter::new(open(&index_path, st.index_bytes)?),
+                every_ticks: st.every_ticks,
+                every_s: st.every_s,
+                last_tick: st.last_snapshot_tick,
+            },
             line: String::with_capacity(256),
         })
     }

@@ -34,7 +34,7 @@ pub const ABS_MAX_ACCEL_MPS2: f64 = 1.0e6;
 pub const RNG_START_POSITIONS: u64 = 1;
 
 /// The fire, in whichever model the scenario asks for.
-#[derive(Debug)]
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
 pub enum Fire {
     Grid(Box<FireGrid>),
     Envelope(EnvelopeFront),
@@ -51,7 +51,13 @@ pub enum WorldError {
     },
 }
 
+/// The whole state of a run's physics: everything a checkpoint must hold to continue the
+/// run bit for bit (it derives its serialisation, so a field added here is checkpointed).
+#[derive(serde::Serialize, serde::Deserialize)]
 pub struct World {
+    /// As JSON inside the checkpoint: the scenario's serde form skips empty fields, which a
+    /// positional binary format cannot.
+    #[serde(with = "as_json")]
     sc: Scenario,
     tick: u64,
     vehicles: Vec<VehicleState>,
@@ -66,7 +72,9 @@ pub struct World {
     /// Sim time the fire first touched the terrain edge (negative: during the pre-burn).
     edge_reached_s: Option<f64>,
     separation_min_m: f64,
-    hasher: Sha256,
+    /// The trajectory hash chain: digest_k = SHA-256(digest_{k−1} ‖ state_k), so it can be
+    /// saved in a checkpoint and continued.
+    hash: [u8; 32],
     last: TickRow,
     /// The alive mask the last measure used (∂U/∂t reuses its U only under the same mask).
     last_alive: Vec<bool>,
@@ -135,7 +143,7 @@ impl World {
             fire_out_tick: None,
             edge_reached_s,
             separation_min_m: f64::INFINITY,
-            hasher: Sha256::new(),
+            hash: [0; 32],
             last: TickRow::default(),
             last_alive: vec![true; sc.agents],
             suppress_credit: vec![0.0; sc.agents],
@@ -361,22 +369,25 @@ impl World {
         )
     }
 
-    /// Hex SHA-256 over every vehicle state of every tick so far.
+    /// The hash chain so far, in hex: equal hashes mean bit-identical trajectories.
     pub fn trajectory_sha256(&self) -> String {
-        let digest = self.hasher.clone().finalize();
-        digest.iter().map(|b| format!("{b:02x}")).collect()
+        self.hash.iter().map(|b| format!("{b:02x}")).collect()
     }
 
-    /// Canonical bytes: tick, then per vehicle its seven f64 fields and the alive flag, all
-    /// little-endian, so the hash is the same on every run of the same trajectory.
+    /// One link of the chain: SHA-256 of the previous digest, then the tick and per vehicle
+    /// its seven f64 fields and the alive flag, all little-endian, so the hash is the same on
+    /// every run of the same trajectory.
     fn hash_state(&mut self) {
-        self.hasher.update(self.tick.to_le_bytes());
+        let mut h = Sha256::new();
+        h.update(self.hash);
+        h.update(self.tick.to_le_bytes());
         for (v, a) in self.vehicles.iter().zip(&self.alive) {
             for x in v.fields() {
-                self.hasher.update(x.to_le_bytes());
+                h.update(x.to_le_bytes());
             }
-            self.hasher.update([*a as u8]);
+            h.update([*a as u8]);
         }
+        self.hash = h.finalize().into();
     }
 
     /// Stage 5: what this tick measured, as its `ticks.csv` row. `u_before` is U at the
@@ -463,6 +474,24 @@ impl World {
         if let Fire::Grid(g) = &self.fire {
             assert!(g.burning_count() <= g.affected_count());
         }
+    }
+}
+
+/// A value carried as a JSON string inside a binary serialisation.
+mod as_json {
+    use serde::de::DeserializeOwned;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<T: Serialize, S: Serializer>(v: &T, s: S) -> Result<S::Ok, S::Error> {
+        let text = serde_json::to_string(v).map_err(serde::ser::Error::custom)?;
+        s.serialize_str(&text)
+    }
+
+    pub fn deserialize<'de, T: DeserializeOwned, D: Deserializer<'de>>(
+        d: D,
+    ) -> Result<T, D::Error> {
+        let text = String::deserialize(d)?;
+        serde_json::from_str(&text).map_err(serde::de::Error::custom)
     }
 }
 

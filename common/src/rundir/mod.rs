@@ -27,8 +27,8 @@ pub use create::{
 };
 pub use rows::{ReadError, Row, SnapshotRow, TickRow, TrajectoryRow, read_rows};
 pub use summary::{
-    CommStats, EndReason, FaultRecord, LinkLatencies, Percentiles, Processes, Summary, TickLatency,
-    WorldOutcome,
+    CheckpointCost, CommStats, EndReason, FaultRecord, LinkLatencies, Percentiles, Processes,
+    Summary, TickLatency, WorldOutcome,
 };
 
 pub const SUMMARY_JSON: &str = "summary.json";

@@ -115,7 +115,7 @@ fn opt4(out: &mut String, v: Option<f64>) {
 }
 
 /// One row of `ticks.csv`: what the world measured after a tick (tick 0: the start).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TickRow {
     pub tick: u64,
     pub sim_time_s: f64,

@@ -158,6 +158,17 @@ pub struct WorldOutcome {
     pub end: EndReason,
     /// Per-link latencies (ipc runs only).
     pub latency_us: Option<LinkLatencies>,
+    /// What checkpointing cost (none when the run took no checkpoint).
+    #[serde(default)]
+    pub checkpoints: Option<CheckpointCost>,
+}
+
+/// Checkpoints a run took: how many, the size of the last, the mean time to write one.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointCost {
+    pub written: u64,
+    pub last_bytes: u64,
+    pub mean_us: f64,
 }
 
 /// Communication-fault counts (see the comm model); all zero with a perfect radio.

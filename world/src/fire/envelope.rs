@@ -16,7 +16,7 @@ pub const MIN_VERTICES_PER_POLYGON: usize = 12;
 
 /// The fire front: one closed counter-clockwise polygon per ignition (collisions of two
 /// polygons are not merged).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EnvelopeFront {
     polygons: Vec<Vec<[f64; 2]>>,
     vertex_spacing_m: f64,

@@ -37,7 +37,7 @@ const NOT_BURNING: u32 = u32::MAX;
 /// Ordered so that `BinaryHeap` (a max-heap) pops the earliest time first, ties broken by the
 /// target then the source index: the run is deterministic whatever the push order. Times are
 /// finite by construction, and `total_cmp` orders floats without NaN surprises anyway.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 struct Ignition {
     time_s: f64,
     target: u32,
@@ -75,13 +75,15 @@ struct Neighbour {
 /// Memory per cell: 1 byte of state, 4 bytes of ignition time (f32: ~10 ms resolution over a
 /// day, only reported, never used to decide anything) and 4 bytes of burning-list position,
 /// i.e. 36 MB for 2000×2000 cells.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[serde(into = "GridState", try_from = "GridState")]
 pub struct FireGrid {
     cols: usize,
     rows: usize,
     cell_m: f64,
     rates: SpreadRates,
     residence_s: f64,
+    neighbourhood_cells: u32,
     /// Neighbour offsets with their ignition delays, computed once: they depend only on the
     /// (uniform) rates.
     neighbours: Vec<Neighbour>,
@@ -151,6 +153,7 @@ impl FireGrid {
             cell_m,
             rates,
             residence_s,
+            neighbourhood_cells,
             neighbours,
             state: vec![CellState::Unburnt; cells],
             ignition_s: vec![f32::NAN; cells],
@@ -436,6 +439,126 @@ impl FireGrid {
         if self.on_edge(idx) {
             self.edge_burning -= 1;
         }
+    }
+}
+
+/// A [`FireGrid`] as a checkpoint holds it: only the cells the fire ever reached, the
+/// burning list in its order (the control laws sum over it in that order), the event queues
+/// and the counters. The neighbour table and the burning-list positions are derived, rebuilt
+/// on load; a checkpoint of a 4096² grid costs what its fire does, not 16 M cells.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct GridState {
+    cols: usize,
+    rows: usize,
+    cell_m: f64,
+    rates: SpreadRates,
+    residence_s: f64,
+    neighbourhood_cells: u32,
+    /// (cell index, state, ignition time) of every cell that is not unburnt.
+    touched: Vec<(u32, u8, f32)>,
+    burning: Vec<CellIndex>,
+    pending: Vec<Ignition>,
+    burnouts: Vec<(f64, u32)>,
+    time_s: f64,
+    affected: usize,
+    burnt: usize,
+    suppressed: usize,
+    edge_burning: usize,
+    edge_first_ignition_s: Option<f64>,
+}
+
+impl From<FireGrid> for GridState {
+    fn from(g: FireGrid) -> Self {
+        let touched = g
+            .state
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| **s != CellState::Unburnt)
+            .map(|(i, s)| (i as u32, *s as u8, g.ignition_s[i]))
+            .collect();
+        GridState {
+            cols: g.cols,
+            rows: g.rows,
+            cell_m: g.cell_m,
+            rates: g.rates,
+            residence_s: g.residence_s,
+            neighbourhood_cells: g.neighbourhood_cells,
+            touched,
+            burning: g.burning,
+            pending: g.pending.into_vec(),
+            burnouts: g.burnouts.into(),
+            time_s: g.time_s,
+            affected: g.affected,
+            burnt: g.burnt,
+            suppressed: g.suppressed,
+            edge_burning: g.edge_burning,
+            edge_first_ignition_s: g.edge_first_ignition_s,
+        }
+    }
+}
+
+impl TryFrom<GridState> for FireGrid {
+    type Error = String;
+    fn try_from(s: GridState) -> Result<Self, String> {
+        if s.cols == 0
+            || s.rows == 0
+            || s.cols > firefleet_common::limits::MAX_GRID_SIDE_CELLS
+            || s.rows > firefleet_common::limits::MAX_GRID_SIDE_CELLS
+            || !(s.cell_m > 0.0 && s.cell_m.is_finite())
+        {
+            return Err(format!(
+                "a {}×{} grid of {} m cells",
+                s.cols, s.rows, s.cell_m
+            ));
+        }
+        let mut g = FireGrid::new(
+            s.cols,
+            s.rows,
+            s.cell_m,
+            s.rates,
+            s.residence_s,
+            s.neighbourhood_cells,
+        );
+        let n = (s.cols * s.rows) as u32;
+        for (i, st, t) in s.touched {
+            let state = match st {
+                1 => CellState::Burning,
+                2 => CellState::Burnt,
+                3 => CellState::Suppressed,
+                _ => return Err(format!("cell {i}: state {st}")),
+            };
+            if i >= n {
+                return Err(format!("cell {i} off a grid of {n} cells"));
+            }
+            g.state[i as usize] = state;
+            g.ignition_s[i as usize] = t;
+        }
+        for (pos, c) in s.burning.iter().enumerate() {
+            let i = c.iy as usize * s.cols + c.ix as usize;
+            if c.ix as usize >= s.cols
+                || c.iy as usize >= s.rows
+                || g.state[i] != CellState::Burning
+            {
+                return Err(format!(
+                    "burning list: cell ({}, {}) does not burn",
+                    c.ix, c.iy
+                ));
+            }
+            g.burning_pos[i] = pos as u32;
+        }
+        if s.pending.iter().any(|e| e.target >= n) || s.burnouts.iter().any(|(_, i)| *i >= n) {
+            return Err("an event names a cell off the grid".into());
+        }
+        g.burning = s.burning;
+        g.pending = s.pending.into();
+        g.burnouts = s.burnouts.into();
+        g.time_s = s.time_s;
+        g.affected = s.affected;
+        g.burnt = s.burnt;
+        g.suppressed = s.suppressed;
+        g.edge_burning = s.edge_burning;
+        g.edge_first_ignition_s = s.edge_first_ignition_s;
+        Ok(g)
     }
 }
 

@@ -35,7 +35,7 @@ pub fn head_to_back(lb: f64) -> f64 {
 ///
 /// With `b = (R + R_b)/2`, `c = (R − R_b)/2` and flank rate `a`, a point ignition covers after
 /// `t` seconds the ellipse `x'²/(a·t)² + (y' − c·t)²/(b·t)² ≤ 1` (`x'` across, `y'` along θ).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SpreadRates {
     /// Head (maximum) rate of spread R, m/s.
     pub head_mps: f64,
