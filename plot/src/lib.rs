@@ -7,7 +7,8 @@
 //!   short trails (Figs. 5, 6, 7, 9);
 //! - `burning_cells.png` (suppress): cells on fire vs time (Figs. 8, 10), or
 //!   `front_distance.png` (track): distance to the front and the gap ratio vs time;
-//! - `separation_psi.png`: the smallest distance between two UAVs, and Ψ with its parts.
+//! - `separation_psi.png`: the smallest distance between two UAVs, and Ψ with its parts;
+//! - `replay.html`: the whole run to play back in a browser, offline (see [`replay`]).
 //!
 //! Rendering is a pure function of those files: no clock, no system fonts (the text is drawn
 //! by ab_glyph from a font embedded at build time), so the same files give the same bytes.
@@ -20,6 +21,9 @@ use anyhow::{Context, Result, anyhow};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
+
+mod replay;
+pub use replay::REPLAY_HTML;
 
 use firefleet_common::rundir::{
     self, AscGrid, SnapshotRow, Summary, TickRow, TrajectoryRow, read_asc, read_rows,
@@ -36,6 +40,8 @@ pub const SEPARATION_PNG: &str = "separation_psi.png";
 const BURNING: RGBColor = RGBColor(222, 38, 24);
 const BURNT: RGBColor = RGBColor(35, 35, 35);
 const SUPPRESSED: RGBColor = RGBColor(110, 165, 240);
+/// Snapshot code 4 (rock, water, roads: cells that cannot burn).
+const UNBURNABLE: RGBColor = RGBColor(150, 140, 125);
 const UAV: RGBColor = RGBColor(0, 150, 60);
 const FRONT: RGBColor = RGBColor(230, 90, 0);
 const GRID_LINE: RGBColor = RGBColor(225, 225, 225);
@@ -48,7 +54,8 @@ fn init_font() {
     });
 }
 
-/// Renders every picture of the run in `dir` (into `dir`), returning their paths.
+/// Renders every picture of the run in `dir` (into `dir`), and its replay page, returning
+/// their paths.
 pub fn render(dir: &Path) -> Result<Vec<PathBuf>> {
     init_font();
     let run = Run::load(dir)?;
@@ -70,6 +77,7 @@ pub fn render(dir: &Path) -> Result<Vec<PathBuf>> {
     let p = dir.join(SEPARATION_PNG);
     separation_figure(&run, &p).context("drawing separation_psi.png")?;
     out.push(p);
+    out.push(replay::write(&run).context("writing replay.html")?);
     Ok(out)
 }
 
@@ -111,6 +119,7 @@ struct Fix {
     t: f64,
     x: f64,
     y: f64,
+    heading_rad: f64,
     alive: bool,
 }
 
@@ -135,6 +144,8 @@ struct Run {
     /// Per UAV, its fixes in time order.
     tracks: Vec<Vec<Fix>>,
     snaps: Vec<Snap>,
+    /// The run's outcome, when it got as far as writing one.
+    summary: Option<Summary>,
 }
 
 impl Run {
@@ -171,6 +182,7 @@ impl Run {
                 t: r.sim_time_s,
                 x: r.x_m,
                 y: r.y_m,
+                heading_rad: r.heading_rad,
                 alive: r.alive,
             });
         }
@@ -208,6 +220,7 @@ impl Run {
             ticks,
             tracks,
             snaps,
+            summary,
         })
     }
 
@@ -505,6 +518,7 @@ fn panel(
                 1 => BURNING,
                 2 => BURNT,
                 3 => SUPPRESSED,
+                4 => UNBURNABLE,
                 _ => return None,
             };
             let (x0, y0) = (g.xll + ix as f64 * c, g.yll + iy as f64 * c);
