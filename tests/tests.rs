@@ -7,5 +7,6 @@
 mod cli;
 mod faults;
 mod outputs;
+mod replay;
 mod swarm;
 mod util;
