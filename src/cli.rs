@@ -241,10 +241,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Cmd::Plot { dir } => {
             let t0 = Instant::now();
-            let pngs = firefleet_plot::render(&dir)
-                .with_context(|| format!("rendering the pictures of {}", dir.display()))?;
+            let pngs = firefleet_plot::render(&dir).with_context(|| {
+                format!(
+                    "rendering the pictures and replay page of {}",
+                    dir.display()
+                )
+            })?;
             out!(
-                "firefleet: {} pictures in {:.2} s: {}",
+                "firefleet: drew {} files in {:.2} s: {}",
                 pngs.len(),
                 t0.elapsed().as_secs_f64(),
                 crate::run::list_paths(&pngs)

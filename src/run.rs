@@ -348,13 +348,15 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         let t1 = Instant::now();
         match firefleet_plot::render(&dir) {
             Ok(pngs) if !plan.quiet => out!(
-                "firefleet: {} pictures in {:.2} s: {}",
+                "firefleet: drew {} files in {:.2} s: {}",
                 pngs.len(),
                 t1.elapsed().as_secs_f64(),
                 list_paths(&pngs)
             ),
             Ok(_) => {}
-            Err(e) => eprintln!("firefleet: warning: rendering the pictures: {e:#}"),
+            Err(e) => {
+                eprintln!("firefleet: warning: rendering the pictures and replay page: {e:#}")
+            }
         }
     }
     let surprising = !s.completed || s.faults.iter().any(|f| f.rejoin_failed);
