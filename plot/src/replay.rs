@@ -1065,6 +1065,20 @@ mod tests {
     }
 
     #[test]
+    fn an_event_log_cut_short_is_read_a_broken_one_is_refused_by_line() {
+        let dir = std::env::temp_dir().join(format!("ff-replay-events-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("events.jsonl");
+        assert!(read_events(&p).unwrap().is_none(), "no log: no events");
+        std::fs::write(&p, "{\"event\":\"fault\",\"sim_s\":1.0}\n{\"event\":\"rej").unwrap();
+        assert_eq!(read_events(&p).unwrap().unwrap().len(), 1);
+        std::fs::write(&p, "{\"event\":\"fault\"}\n[1,2]\n{\"event\":\"exit\"}\n").unwrap();
+        let e = read_events(&p).unwrap_err().to_string();
+        assert!(e.contains("line 2"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn strings_from_the_run_cannot_close_the_script() {
         let v = json!({"title": "</script><script>alert(1)</script>"});
         let s = serde_json::to_string(&v).unwrap().replace('<', "\\u003c");
