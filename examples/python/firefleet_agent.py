@@ -370,12 +370,30 @@ class Agent:
     def hello(self) -> None:
         self.send(KIND_HELLO, 0, 0.0, 0.0, 0)
 
+    def wait(self, timeout) -> None:
+        """Sleeps until a broadcast is announced or `timeout` passes. A signal (SIGTERM, the
+        SIGCONT that ends a hang fault) interrupts the wait: that is a wake-up like any."""
+        try:
+            self.listener.timed_wait(timeout)
+        except iox2.ListenerWaitError as e:
+            if "InterruptSignal" not in str(e):
+                raise
+
+    def try_wait(self) -> int:
+        """Takes the pending events without blocking; returns how many there were."""
+        while True:
+            try:
+                return len(self.listener.try_wait())
+            except iox2.ListenerWaitError as e:
+                if "InterruptSignal" not in str(e):
+                    raise
+
     def newest_sample(self):
         """Takes every pending event (until a try_wait finds none: iceoryx2 0.10 can lose a
         wake-up otherwise) and every pending sample; returns the newest, the others released."""
         latest = None
         for _ in range(MAX_DRAIN_ROUNDS):
-            events = len(self.listener.try_wait())
+            events = self.try_wait()
             # The world lets a subscriber hold one sample at a time: release before receiving.
             while self.subscriber.has_samples():
                 if latest is not None:
@@ -407,7 +425,7 @@ class Agent:
                 # report of our process) is not lost: say it again until the first broadcast.
                 self.hello()
                 hello_at = time.monotonic()
-            self.listener.timed_wait(wait)
+            self.wait(wait)
             if self.terminated or not self.parent_alive():
                 return 0
             sample = self.newest_sample()
