@@ -7,5 +7,6 @@
 mod cli;
 mod faults;
 mod outputs;
+mod python;
 mod swarm;
 mod util;

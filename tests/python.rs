@@ -1,0 +1,343 @@
+//! External agents in Python (`examples/python/`, docs/protocol.md): the paper's law ported to
+//! numpy flies what the Rust law flies, alone or in a mixed swarm, under faults; programs that
+//! never attach or speak another protocol version never hang a run.
+//!
+//! The Python side needs a venv with `examples/python/requirements.txt`: it is made once in
+//! the target directory (`target/python-venv`, from the package index) and reused until
+//! requirements.txt changes.
+
+use std::collections::BTreeMap;
+use std::os::fd::AsRawFd;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+use std::time::Duration;
+
+use crate::util::{Guarded, TempDir, alive, run_with_watchdog, summary, text};
+
+const T: Duration = Duration::from_secs(300);
+/// Creating the venv downloads numpy and iceoryx2 on a fresh clone.
+const VENV_T: Duration = Duration::from_secs(900);
+/// How far the Python port may stray from the Rust law over the first 10 sim-s.
+const TOLERANCE_M: f64 = 1e-3;
+
+fn repo() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn examples() -> PathBuf {
+    repo().join("examples/python")
+}
+
+fn sh_quote(s: &str) -> String {
+    format!("'{}'", s.replace('\'', r"'\''"))
+}
+
+fn toml_str(s: &str) -> String {
+    format!("\"{}\"", s.replace('\\', r"\\").replace('"', "\\\""))
+}
+
+fn checked(what: &str, cmd: Command) {
+    let out = Guarded::spawn(cmd).wait(VENV_T);
+    assert!(out.status.success(), "{what} failed:\n{}", text(&out));
+}
+
+/// The venv's python, made on first use (one test process at a time: a file lock).
+fn python() -> &'static Path {
+    static PY: OnceLock<PathBuf> = OnceLock::new();
+    PY.get_or_init(|| {
+        let target = Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .parent()
+            .expect("CARGO_TARGET_TMPDIR is target/tmp")
+            .to_path_buf();
+        let venv = target.join("python-venv");
+        let lock = std::fs::File::create(target.join("python-venv.lock")).unwrap();
+        // SAFETY: flock on an fd we own; released when `lock` is dropped.
+        assert_eq!(unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX) }, 0);
+        let reqs_path = examples().join("requirements.txt");
+        let reqs = std::fs::read_to_string(&reqs_path).unwrap();
+        let stamp = venv.join("firefleet-requirements.txt");
+        let py = venv.join("bin/python");
+        if py.exists() && std::fs::read_to_string(&stamp).ok().as_deref() == Some(&reqs) {
+            return py;
+        }
+        let _ = std::fs::remove_dir_all(&venv);
+        let mut mk = Command::new("python3");
+        mk.args(["-m", "venv"]).arg(&venv);
+        checked("python3 -m venv", mk);
+        let mut pip = Command::new(&py);
+        pip.args([
+            "-m",
+            "pip",
+            "install",
+            "--disable-pip-version-check",
+            "-q",
+            "-r",
+        ])
+        .arg(&reqs_path);
+        checked("pip install -r examples/python/requirements.txt", pip);
+        std::fs::write(&stamp, &reqs).unwrap();
+        py
+    })
+}
+
+/// `--agent-cmd` for a Python program.
+fn python_cmd(script: &Path) -> String {
+    format!(
+        "{} {}",
+        sh_quote(python().to_str().unwrap()),
+        sh_quote(script.to_str().unwrap())
+    )
+}
+
+fn paper_agent_cmd() -> String {
+    python_cmd(&examples().join("paper_agent.py"))
+}
+
+/// `firefleet run ARGS --out DIR/NAME` under the watchdog; its directory and output.
+fn run(dir: &TempDir, name: &str, args: &[&str]) -> (PathBuf, Output) {
+    let out_dir = dir.join(name);
+    let mut all = vec![
+        "run",
+        "--quiet",
+        "--no-plots",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ];
+    all.extend_from_slice(args);
+    let out = run_with_watchdog(&all, T);
+    assert!(out.status.success(), "{name}: {}", text(&out));
+    (out_dir, out)
+}
+
+/// trajectories.csv: (tick, id) → (sim time, x, y).
+fn trajectories(dir: &Path) -> BTreeMap<(u64, u32), (f64, f64, f64)> {
+    let text = std::fs::read_to_string(dir.join("trajectories.csv")).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let (tick, t, id, x, y) = (
+        col("tick"),
+        col("sim_time_s"),
+        col("id"),
+        col("x_m"),
+        col("y_m"),
+    );
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let num = |i: usize| f[i].parse::<f64>().unwrap();
+            (
+                (f[tick].parse().unwrap(), f[id].parse().unwrap()),
+                (num(t), num(x), num(y)),
+            )
+        })
+        .collect()
+}
+
+/// Largest |Δx|, |Δy| between two runs over the rows up to `until_s`; every row of `a` in
+/// that span must be in `b`.
+fn deviation_m(a: &Path, b: &Path, until_s: f64) -> f64 {
+    let (ta, tb) = (trajectories(a), trajectories(b));
+    let mut worst: f64 = 0.0;
+    let mut rows = 0;
+    for (k, &(t, x, y)) in &ta {
+        if t > until_s {
+            continue;
+        }
+        let &(_, xb, yb) = tb.get(k).unwrap_or_else(|| panic!("row {k:?} missing"));
+        worst = worst.max((x - xb).abs()).max((y - yb).abs());
+        rows += 1;
+    }
+    assert!(rows > 0, "no rows up to {until_s} s");
+    worst
+}
+
+fn assert_same_flight(rust: &Path, python: &Path) {
+    let dev10 = deviation_m(rust, python, 10.0);
+    let dev_all = deviation_m(rust, python, f64::INFINITY);
+    let same_hash = summary(rust)["trajectory_sha256"] == summary(python)["trajectory_sha256"];
+    eprintln!(
+        "python vs rust: max deviation {dev10:.2e} m over 10 s, {dev_all:.2e} m over the run; identical trajectory hash: {same_hash}"
+    );
+    assert!(
+        dev10 <= TOLERANCE_M,
+        "the Python port strays {dev10} m from the Rust law within 10 s"
+    );
+    assert_eq!(
+        trajectories(rust).len(),
+        trajectories(python).len(),
+        "row counts"
+    );
+}
+
+fn events(dir: &Path) -> String {
+    std::fs::read_to_string(dir.join("events.jsonl")).unwrap()
+}
+
+#[test]
+fn python_agents_fly_what_the_rust_law_flies() {
+    let dir = TempDir::new("py-paper");
+    let cmd = paper_agent_cmd();
+    let common = ["--seed", "1", "--duration", "20"];
+    let (py, _) = run(&dir, "py", &[&common[..], &["--agent-cmd", &cmd]].concat());
+    let (rs, _) = run(&dir, "rs", &common);
+    let s = summary(&py);
+    assert_eq!(s["completed"], true, "{s}");
+    assert_eq!(s["controllers"], serde_json::json!({"external": 10}));
+    assert_eq!(
+        summary(&rs)["controllers"],
+        serde_json::json!({"paper": 10})
+    );
+    assert_eq!(s["processes"]["exited_clean"], 11, "{s}");
+    assert_eq!(s["rejected_commands"], 0);
+    assert_same_flight(&rs, &py);
+}
+
+#[test]
+fn a_mixed_swarm_of_rust_and_python_agents_flies_as_the_rust_one() {
+    let dir = TempDir::new("py-mixed");
+    let scenario = dir.join("mixed.toml");
+    std::fs::write(
+        &scenario,
+        format!(
+            "preset = \"paper-suppress-single\"\nduration_s = 20.0\n\n[[control.agents]]\nids = [8, 9]\ncommand = {}\nlabel = \"py\"\n",
+            toml_str(&paper_agent_cmd())
+        ),
+    )
+    .unwrap();
+    let (mixed, _) = run(
+        &dir,
+        "mixed",
+        &["--seed", "1", "--scenario", scenario.to_str().unwrap()],
+    );
+    let (rs, _) = run(&dir, "rs", &["--seed", "1", "--duration", "20"]);
+    let s = summary(&mixed);
+    assert_eq!(s["completed"], true, "{s}");
+    assert_eq!(
+        s["controllers"],
+        serde_json::json!({"paper": 8, "external:py": 2})
+    );
+    assert_same_flight(&rs, &mixed);
+}
+
+#[test]
+fn python_agents_take_kill_term_and_hang_faults_as_rust_agents_do() {
+    // A term fault must end the program cleanly, and the SIGCONT that ends a hang must not
+    // (it interrupts the bindings' wait); then the planned timeline is flown exactly.
+    let dir = TempDir::new("py-faults");
+    let plan = dir.join("plan.toml");
+    std::fs::write(
+        &plan,
+        "restart = \"always\"\n\
+         [[fault]]\nat_s = 3.0\naction = \"kill\"\ntarget = \"agent:3\"\n\
+         [[fault]]\nat_s = 5.0\naction = \"term\"\ntarget = \"agent:4\"\n\
+         [[fault]]\nat_s = 6.0\naction = \"hang\"\ntarget = \"agent:5\"\nduration_s = 2.0\n",
+    )
+    .unwrap();
+    let cmd = paper_agent_cmd();
+    let common = [
+        "--seed",
+        "1",
+        "--duration",
+        "12",
+        "--faults",
+        plan.to_str().unwrap(),
+    ];
+    let (py, _) = run(&dir, "py", &[&common[..], &["--agent-cmd", &cmd]].concat());
+    let (rs, _) = run(&dir, "rs", &common);
+    let (s, r) = (summary(&py), summary(&rs));
+    assert_eq!(s["processes"], r["processes"], "{}", events(&py));
+    let outcome = |s: &serde_json::Value| -> Vec<String> {
+        s["faults"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| {
+                format!(
+                    "{} {} restarted={} rejoin_tick={}",
+                    f["action"], f["detected_by"], f["restarted"], f["rejoin_tick"]
+                )
+            })
+            .collect()
+    };
+    assert_eq!(outcome(&s), outcome(&r));
+    assert_same_flight(&rs, &py);
+}
+
+#[test]
+fn a_program_that_never_attaches_does_not_hang_the_run() {
+    let dir = TempDir::new("py-never");
+    let (out, _) = run(
+        &dir,
+        "r",
+        &[
+            "--agents",
+            "3",
+            "--duration",
+            "2",
+            "--rejoin-timeout-s",
+            "2",
+            "--agent-cmd",
+            "sleep 600",
+        ],
+    );
+    let s = summary(&out);
+    assert_eq!(s["completed"], true, "{s}");
+    let ev = events(&out);
+    assert_eq!(ev.matches("\"agent-never-attached\"").count(), 3, "{ev}");
+    // The sleeping programs were ended with the run.
+    for line in ev.lines().filter(|l| l.contains("\"role\":\"agent\"")) {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        if let Some(pid) = v["pid"].as_i64() {
+            assert!(!alive(pid as i32), "agent program {pid} outlived the run");
+        }
+    }
+}
+
+#[test]
+fn a_program_of_another_protocol_version_is_refused_with_the_reason() {
+    let dir = TempDir::new("py-version");
+    let script = dir.join("version2.py");
+    std::fs::write(
+        &script,
+        format!(
+            "import sys\n\
+             sys.path.insert(0, {examples:?})\n\
+             import firefleet_agent as ff\n\
+             agent = ff.Agent(ff.load_config())\n\
+             agent.msg.protocol_version = 2  # every message says version 2\n\
+             sys.exit(agent.loop(lambda obs: (0.0, 0.0)))\n",
+            examples = examples().to_str().unwrap()
+        ),
+    )
+    .unwrap();
+    let cmd = python_cmd(&script);
+    let (out, _) = run(
+        &dir,
+        "r",
+        &[
+            "--agents",
+            "2",
+            "--duration",
+            "2",
+            "--rejoin-timeout-s",
+            "2",
+            "--agent-cmd",
+            &cmd,
+        ],
+    );
+    let s = summary(&out);
+    assert_eq!(s["completed"], true, "{s}");
+    let ev = events(&out);
+    let rejected: Vec<&str> = ev
+        .lines()
+        .filter(|l| l.contains("\"agent-rejected\""))
+        .collect();
+    assert!(!rejected.is_empty(), "no agent-rejected event:\n{ev}");
+    assert!(
+        rejected.iter().all(|l| l.contains("protocol version 2")),
+        "{rejected:#?}"
+    );
+    assert_eq!(ev.matches("\"agent-never-attached\"").count(), 2, "{ev}");
+}
