@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import ctypes
 import json
-import math
 import os
 import signal
 import sys
@@ -282,10 +281,6 @@ def load_config(env: dict | None = None) -> dict:
     return cfg
 
 
-class _Terminated(Exception):
-    pass
-
-
 class Agent:
     """One attached agent: the four ports and the message it sends. `run` is the usual entry."""
 
@@ -395,7 +390,9 @@ class Agent:
         for _ in range(MAX_DRAIN_ROUNDS):
             events = self.try_wait()
             # The world lets a subscriber hold one sample at a time: release before receiving.
-            while self.subscriber.has_samples():
+            for _ in range(MAX_DRAIN_ROUNDS):
+                if not self.subscriber.has_samples():
+                    break
                 if latest is not None:
                     latest.delete()
                     latest = None
