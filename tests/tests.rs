@@ -7,6 +7,7 @@
 mod cli;
 mod faults;
 mod outputs;
+mod python;
 mod replay;
 mod swarm;
 mod util;
