@@ -48,6 +48,11 @@ pub enum Cmd {
         /// The run directory (as `run --out DIR` left it).
         dir: PathBuf,
     },
+    /// Watch a running ipc run live: sim time, ticks/s, the fire, one row per agent.
+    Top {
+        /// The run directory (default: the newest running run).
+        dir: Option<PathBuf>,
+    },
     /// Measure the control loop's tick latency against the iceoryx2 floor, per swarm size
     /// and broadcast size.
     Bench(bench::BenchArgs),
@@ -223,6 +228,10 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     out!("{:16} {}{rec}", l.name, l.description);
                 }
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Top { dir } => {
+            crate::top::run(dir)?;
             Ok(ExitCode::SUCCESS)
         }
         Cmd::World => {

@@ -8,107 +8,25 @@
 //! Chromium is the Debian package `chromium`; a machine without it gets it installed here
 //! (CI starts clean). Only a machine without apt-get skips, and says so.
 
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::Command;
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use firefleet_common::rundir::{self, SnapshotRow, TrajectoryRow, read_asc, read_rows};
 
-use crate::util::{TempDir, run_with_watchdog, text};
+use crate::util::{TempDir, debian_tool, run_group, run_with_watchdog, text};
 
 const T: Duration = Duration::from_secs(120);
-/// apt-get update + install of chromium and its libraries on a slow mirror.
-const INSTALL_T: Duration = Duration::from_secs(900);
 const BROWSER_T: Duration = Duration::from_secs(90);
-
-fn on_path(name: &str) -> Option<PathBuf> {
-    std::env::split_paths(&std::env::var_os("PATH")?)
-        .map(|d| d.join(name))
-        .find(|p| p.is_file())
-}
-
-/// Runs `cmd` in its own process group under a watchdog: on expiry the whole group (the
-/// browser and its helpers) is SIGKILLed by its id; after a normal exit any helper left in
-/// the group is too.
-fn run_group(mut cmd: Command, timeout: Duration) -> Output {
-    cmd.stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .stdin(Stdio::null())
-        .process_group(0);
-    let what = format!("{cmd:?}");
-    let mut child = cmd
-        .spawn()
-        .unwrap_or_else(|e| panic!("spawning {what}: {e}"));
-    let pgid = child.id() as i32;
-    // Read the pipes while waiting, so a chatty child never blocks on a full pipe.
-    let mut out_pipe = child.stdout.take().unwrap();
-    let mut err_pipe = child.stderr.take().unwrap();
-    let out_t = std::thread::spawn(move || {
-        let mut b = Vec::new();
-        let _ = std::io::Read::read_to_end(&mut out_pipe, &mut b);
-        b
-    });
-    let err_t = std::thread::spawn(move || {
-        let mut b = Vec::new();
-        let _ = std::io::Read::read_to_end(&mut err_pipe, &mut b);
-        b
-    });
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if t0.elapsed() > timeout {
-            // SAFETY: kill(2) on our own child's process group.
-            unsafe { libc::kill(-pgid, libc::SIGKILL) };
-            let _ = child.wait();
-            panic!("watchdog: {what} did not end within {timeout:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    // SAFETY: as above; ESRCH when the group is already empty.
-    unsafe { libc::kill(-pgid, libc::SIGKILL) };
-    Output {
-        status,
-        stdout: out_t.join().unwrap(),
-        stderr: err_t.join().unwrap(),
-    }
-}
 
 /// The chromium binary, installed with apt-get when missing; `None` (skip) only when there
 /// is no apt-get to install it with.
 fn chromium() -> Option<PathBuf> {
     static BROWSER: OnceLock<Option<PathBuf>> = OnceLock::new();
     BROWSER
-        .get_or_init(|| {
-            if let Some(p) = on_path("chromium") {
-                return Some(p);
-            }
-            let Some(apt) = on_path("apt-get") else {
-                eprintln!(
-                    "SKIP replay browser test: no chromium and no apt-get to install it \
-                     (install the Debian package `chromium`)"
-                );
-                return None;
-            };
-            for args in [
-                &["update", "-qq"][..],
-                &["install", "-y", "-qq", "chromium"][..],
-            ] {
-                let mut cmd = Command::new(&apt);
-                cmd.args(args).env("DEBIAN_FRONTEND", "noninteractive");
-                let out = run_group(cmd, INSTALL_T);
-                assert!(
-                    out.status.success(),
-                    "apt-get {args:?} failed (the browser test needs chromium):\n{}",
-                    String::from_utf8_lossy(&out.stderr)
-                );
-            }
-            Some(on_path("chromium").expect("chromium on PATH after installing it"))
-        })
+        .get_or_init(|| debian_tool("chromium", "chromium"))
         .clone()
 }
 

@@ -10,4 +10,5 @@ mod outputs;
 mod python;
 mod replay;
 mod swarm;
+mod top;
 mod util;

@@ -2,6 +2,7 @@
 
 #![allow(dead_code)]
 
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -176,4 +177,89 @@ pub fn run_root() -> PathBuf {
         // SAFETY: getuid has no preconditions.
         _ => PathBuf::from(format!("/tmp/firefleet-{}", unsafe { libc::getuid() })),
     }
+}
+
+pub fn on_path(name: &str) -> Option<PathBuf> {
+    std::env::split_paths(&std::env::var_os("PATH")?)
+        .map(|d| d.join(name))
+        .find(|p| p.is_file())
+}
+
+/// apt-get update + install of a package and its libraries on a slow mirror.
+pub const INSTALL_T: Duration = Duration::from_secs(900);
+
+/// Runs `cmd` in its own process group under a watchdog: on expiry the whole group (the
+/// browser and its helpers) is SIGKILLed by its id; after a normal exit any helper left in
+/// the group is too.
+pub fn run_group(mut cmd: Command, timeout: Duration) -> Output {
+    cmd.stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .stdin(Stdio::null())
+        .process_group(0);
+    let what = format!("{cmd:?}");
+    let mut child = cmd
+        .spawn()
+        .unwrap_or_else(|e| panic!("spawning {what}: {e}"));
+    let pgid = child.id() as i32;
+    // Read the pipes while waiting, so a chatty child never blocks on a full pipe.
+    let mut out_pipe = child.stdout.take().unwrap();
+    let mut err_pipe = child.stderr.take().unwrap();
+    let out_t = std::thread::spawn(move || {
+        let mut b = Vec::new();
+        let _ = std::io::Read::read_to_end(&mut out_pipe, &mut b);
+        b
+    });
+    let err_t = std::thread::spawn(move || {
+        let mut b = Vec::new();
+        let _ = std::io::Read::read_to_end(&mut err_pipe, &mut b);
+        b
+    });
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > timeout {
+            // SAFETY: kill(2) on our own child's process group.
+            unsafe { libc::kill(-pgid, libc::SIGKILL) };
+            let _ = child.wait();
+            panic!("watchdog: {what} did not end within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    // SAFETY: as above; ESRCH when the group is already empty.
+    unsafe { libc::kill(-pgid, libc::SIGKILL) };
+    Output {
+        status,
+        stdout: out_t.join().unwrap(),
+        stderr: err_t.join().unwrap(),
+    }
+}
+
+/// A tool from a Debian package (`chromium`, `tmux`), installed with apt-get when missing
+/// (CI starts clean); `None` (the caller skips, saying so) only when there is no apt-get.
+pub fn debian_tool(binary: &str, package: &str) -> Option<PathBuf> {
+    if let Some(p) = on_path(binary) {
+        return Some(p);
+    }
+    let Some(apt) = on_path("apt-get") else {
+        eprintln!(
+            "SKIP: no {binary} and no apt-get to install it (install the Debian package `{package}`)"
+        );
+        return None;
+    };
+    for args in [
+        &["update", "-qq"][..],
+        &["install", "-y", "-qq", package][..],
+    ] {
+        let mut cmd = Command::new(&apt);
+        cmd.args(args).env("DEBIAN_FRONTEND", "noninteractive");
+        let out = run_group(cmd, INSTALL_T);
+        assert!(
+            out.status.success(),
+            "apt-get {args:?} failed (a test needs {package}):\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    Some(on_path(binary).unwrap_or_else(|| panic!("{binary} on PATH after installing {package}")))
 }

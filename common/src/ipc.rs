@@ -330,6 +330,21 @@ pub fn run_is_dead(root: &StdPath, run_id: &str) -> bool {
     }
 }
 
+/// Is the run `run_id` in `root` alive (its supervisor holds its lock)? Only a lock that
+/// cannot be taken because another holds it says yes.
+pub fn run_is_live(root: &StdPath, run_id: &str) -> bool {
+    let Ok(f) = OpenOptions::new()
+        .write(true)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+        .open(root.join(run_id).join("lock"))
+    else {
+        return false;
+    };
+    // SAFETY: flock on an fd we own; a lock taken here is released when `f` closes.
+    let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+    r != 0 && io::Error::last_os_error().raw_os_error() == Some(libc::EWOULDBLOCK)
+}
+
 /// Removes the leftovers of every run in `root` whose supervisor is gone (its lock is free).
 /// Returns the ids swept. Runs that are alive, and anything that is not provably a dead run of
 /// this user, are never touched.

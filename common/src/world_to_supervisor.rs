@@ -51,6 +51,17 @@ pub struct AgentAtCheckpoint {
     pub life: AgentLifeState,
 }
 
+/// One agent in a [`WorldEvent::Status`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AgentStatus {
+    pub id: usize,
+    /// Flown by its agent this tick (false: by the failsafe).
+    pub alive: bool,
+    /// Its last command's round trip: broadcast published → command received, µs.
+    pub latency_us: u32,
+    pub deadline_misses: u64,
+}
+
 /// Everything the world reports. An unknown or misspelt event does not parse: the
 /// supervisor logs it as a protocol error, never guesses.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -70,6 +81,15 @@ pub enum WorldEvent {
     Started { agents: usize },
     /// Once per sim second.
     Progress { tick: u64, sim_time_s: f64 },
+    /// A few times a wall second (for `firefleet top`): the fire and each agent as the world
+    /// sees them.
+    Status {
+        tick: u64,
+        sim_time_s: f64,
+        burning_cells: usize,
+        affected_cells: usize,
+        agents: Vec<AgentStatus>,
+    },
     /// The world holds before `tick` until the supervisor has done `actions` and said
     /// `Resume`.
     Act {

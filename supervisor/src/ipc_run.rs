@@ -38,6 +38,10 @@ use crate::machine::{Action, Event, Fate, Machine, Role, STARTUP_TIMEOUT};
 use crate::plan::{AgentProgram, SwarmPlan};
 use crate::spawn::{Pidfd, proc_state, spawn_child};
 
+/// In a live run's directory in the run root: the path of its run directory (how
+/// `firefleet top` finds the newest running run).
+pub const RUN_DIR_POINTER: &str = "out";
+
 /// Grace for children to exit after the run ended, before SIGKILL.
 pub const EXIT_GRACE: Duration = Duration::from_secs(3);
 /// How long a SIGSTOPped process may take to show as stopped.
@@ -179,7 +183,14 @@ struct Executor<'a> {
     events: EventLog,
     progress: Option<&'a indicatif::ProgressBar>,
     sim_s: f64,
+    /// The last few logged events, for `status.json`.
+    recent: VecDeque<String>,
+    run_id: String,
+    t0: Instant,
 }
+
+/// Events `status.json` keeps (newest last).
+const RECENT_EVENTS: usize = 8;
 
 impl Executor<'_> {
     fn spawn(&mut self, role: Role) -> Event {
@@ -300,6 +311,36 @@ impl Executor<'_> {
         Ok((pid, token))
     }
 
+    /// Rewrites `status.json` (atomically): what `firefleet top` shows.
+    fn write_status(&self, machine: &Machine, end: Option<EndReason>) {
+        let v = machine.status_view();
+        let sc = &self.plan.scenario;
+        let st = rundir::RunStatus {
+            run_id: self.run_id.clone(),
+            supervisor_pid: std::process::id(),
+            preset: sc.preset.clone(),
+            task: sc.task.as_str().into(),
+            seed: sc.seed,
+            state: if end.is_some() { "finished" } else { v.state }.into(),
+            end_reason: end,
+            tick: v.tick,
+            sim_time_s: v.sim_time_s,
+            duration_s: sc.duration_s,
+            wall_s: self.t0.elapsed().as_secs_f64(),
+            written_unix_ms: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_millis() as u64)
+                .unwrap_or(0),
+            burning_cells: v.burning_cells,
+            affected_cells: v.affected_cells,
+            agents: v.agents,
+            recent: self.recent.iter().cloned().collect(),
+        };
+        if let Err(e) = st.write(&self.out_dir) {
+            tracing::warn!(%e, "writing status.json");
+        }
+    }
+
     fn signal(&self, pid: i32, sig: i32) {
         let sent = match self.pidfds.get(&pid) {
             Some(fd) => fd.signal(sig),
@@ -328,7 +369,22 @@ impl Executor<'_> {
                 let dead = ffipc::remove_dead_nodes(&self.link.cfg);
                 tracing::info!(?dead, "removed stale resources");
             }
-            Action::Log { event, fields } => self.events.log(self.sim_s, event, fields),
+            Action::Log { event, fields } => {
+                if !matches!(event, "spawn" | "started") {
+                    let mut line = format!("{:8.1} s  {event}", self.sim_s);
+                    if let serde_json::Value::Object(m) = &fields {
+                        for (k, v) in m.iter().take(4) {
+                            line += &format!(" {k}={v}");
+                        }
+                    }
+                    if self.recent.len() == RECENT_EVENTS {
+                        self.recent.pop_front();
+                    }
+                    self.recent.push_back(line);
+                }
+                self.events.log(self.sim_s, event, fields)
+            }
+            Action::WriteStatus => self.write_status(machine, None),
             Action::Warn(m) => eprintln!("firefleet: {m}"),
             Action::Progress { tick } => {
                 if let Some(b) = self.progress {
@@ -381,7 +437,15 @@ pub fn run(
         events,
         progress,
         sim_s: 0.0,
+        recent: VecDeque::new(),
+        run_id: run_id.clone(),
+        t0: Instant::now(),
     };
+    // Where `firefleet top` finds this run while it lives.
+    let _ = rundir::write_new_file(
+        &root.join(&run_id).join(RUN_DIR_POINTER),
+        dir.display().to_string().as_bytes(),
+    );
     let mut machine = Machine::new(
         sc.agents,
         plan.schedule.clone(),
@@ -390,6 +454,7 @@ pub fn run(
         plan.world_restarts(),
     );
     let fate = supervise(&mut machine, &mut ex, &rx);
+    ex.write_status(&machine, Some(fate.end_reason()));
     // Whatever happened: no child outlives the run; clean up only once all are reaped.
     let all_reaped = end_all(
         &mut machine,

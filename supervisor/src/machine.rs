@@ -101,6 +101,8 @@ pub enum Action {
     Progress {
         tick: u64,
     },
+    /// The live status changed: rewrite `status.json` ([`Machine::status_view`]).
+    WriteStatus,
     /// The run is over: end every child still running and write the summary.
     Finish(Fate),
 }
@@ -428,6 +430,19 @@ pub struct Machine {
     world_restarts_left: u32,
     /// Agents being replaced by a restore: their exits are not told to the world.
     replacing: Vec<bool>,
+    /// What the world's last status said, and restarts per agent, for `firefleet top`.
+    view: StatusView,
+}
+
+/// The live state `firefleet top` shows, as the machine knows it.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StatusView {
+    pub state: &'static str,
+    pub tick: u64,
+    pub sim_time_s: f64,
+    pub burning_cells: usize,
+    pub affected_cells: usize,
+    pub agents: Vec<firefleet_common::rundir::AgentRow>,
 }
 
 impl Machine {
@@ -466,7 +481,45 @@ impl Machine {
             world_epoch: 0,
             world_restarts_left: world_restarts,
             replacing: vec![false; agents],
+            view: StatusView {
+                agents: (0..agents)
+                    .map(|id| firefleet_common::rundir::AgentRow {
+                        id,
+                        ..Default::default()
+                    })
+                    .collect(),
+                ..StatusView::default()
+            },
         }
+    }
+
+    /// The live state for `status.json`: each agent's process as the supervisor knows it,
+    /// with what the world last said of it.
+    pub fn status_view(&self) -> StatusView {
+        let mut v = self.view.clone();
+        v.state = match self.phase {
+            Phase::Starting if self.world_epoch > 0 => "restoring",
+            Phase::Starting => "starting",
+            Phase::Running => "running",
+            Phase::Ending | Phase::Stopping => "ending",
+            Phase::Finished => "finished",
+        };
+        v.sim_time_s = v.sim_time_s.max(self.sim_s);
+        for (row, a) in v.agents.iter_mut().zip(&self.agents) {
+            row.incarnation = a.incarnation;
+            let (pid, state) = match a.state {
+                AgentState::NotStarted => (None, "starting"),
+                AgentState::Starting if a.incarnation > 0 => (None, "restarting"),
+                AgentState::Starting => (None, "starting"),
+                AgentState::Running { pid } if row.state == "failsafe" => (Some(pid), "failsafe"),
+                AgentState::Running { pid } => (Some(pid), "running"),
+                AgentState::Stopped { pid } => (Some(pid), "hung"),
+                AgentState::Exited => (None, "down"),
+            };
+            row.pid = pid;
+            row.state = state.into();
+        }
+        v
     }
 
     /// The actions that start the run: the world first (it creates the services).
@@ -624,6 +677,27 @@ impl Machine {
             WorldEvent::Progress { tick, sim_time_s } => {
                 self.sim_s = sim_time_s;
                 out.push(Action::Progress { tick });
+            }
+            WorldEvent::Status {
+                tick,
+                sim_time_s,
+                burning_cells,
+                affected_cells,
+                agents,
+            } => {
+                self.sim_s = sim_time_s;
+                let v = &mut self.view;
+                (v.tick, v.sim_time_s) = (tick, sim_time_s);
+                (v.burning_cells, v.affected_cells) = (burning_cells, affected_cells);
+                for a in agents {
+                    if let Some(row) = v.agents.get_mut(a.id) {
+                        row.latency_us = a.latency_us;
+                        row.deadline_misses = a.deadline_misses;
+                        // Refined by the process state in status_view.
+                        row.state = if a.alive { "running" } else { "failsafe" }.into();
+                    }
+                }
+                out.push(Action::WriteStatus);
             }
             WorldEvent::Act {
                 tick,
@@ -1059,6 +1133,9 @@ impl Machine {
                 if incarnation > 0 {
                     self.processes.restarted += 1;
                     self.ledger.restarted(id, false, now);
+                    if let Some(row) = self.view.agents.get_mut(id) {
+                        row.restarts += 1;
+                    }
                 }
                 self.agents[id] = AgentProc {
                     state: AgentState::Running { pid },

@@ -29,7 +29,9 @@ use firefleet_common::rundir::CheckpointCost;
 use firefleet_common::rundir::EndReason;
 use firefleet_common::supervisor_to_world::{SupervisorCommand, SupervisorToWorld};
 use firefleet_common::world_to_agent::WorldToAgentHeader;
-use firefleet_common::world_to_supervisor::{AgentAtCheckpoint, ProcessAction, WorldEvent};
+use firefleet_common::world_to_supervisor::{
+    AgentAtCheckpoint, AgentStatus, ProcessAction, WorldEvent,
+};
 use firefleet_common::{CellIndex, PROTOCOL_VERSION, Scenario};
 
 use crate::checkpoint;
@@ -332,7 +334,15 @@ struct IpcControllers<'a> {
     /// Between a restore and the supervisor's resume: announcements rebind restored slots.
     restoring: bool,
     epoch: u32,
+    /// For the status the supervisor shows in `firefleet top`: per agent, its last round
+    /// trip and its misses; when the last status went out.
+    agent_latency_us: Vec<u32>,
+    agent_misses: Vec<u64>,
+    last_status: Instant,
 }
+
+/// How often the world tells the supervisor how each agent is doing (wall time).
+pub const STATUS_PERIOD: Duration = Duration::from_millis(250);
 
 impl IpcControllers<'_> {
     fn now_ns(&self) -> u64 {
@@ -414,6 +424,7 @@ impl IpcControllers<'_> {
             let recv_ns = ffipc::monotonic_ns();
             let h = lockstep.heard(&m);
             if let Heard::Command {
+                id,
                 control: Some(_),
                 received_ns,
                 sent_ns,
@@ -421,6 +432,9 @@ impl IpcControllers<'_> {
             } = h
             {
                 let pub_ns = self.header.published_ns;
+                if let Some(l) = self.agent_latency_us.get_mut(id) {
+                    *l = (recv_ns.saturating_sub(pub_ns) / 1000).min(u32::MAX as u64) as u32;
+                }
                 LinkHistograms::record_ns(
                     &mut self.hist.world_to_agent,
                     received_ns.saturating_sub(pub_ns),
@@ -483,6 +497,31 @@ impl IpcControllers<'_> {
         }
         h.front = w.front();
         h.vehicles[..w.vehicles().len()].copy_from_slice(w.vehicles());
+    }
+
+    /// At most every [`STATUS_PERIOD`]: how the fire and each agent are doing, for the
+    /// supervisor's status file (`firefleet top` reads it). Off the lockstep's hot path:
+    /// once per period, not per tick.
+    fn status(&mut self, world: &World, lockstep: &Lockstep) {
+        if self.last_status.elapsed() < STATUS_PERIOD {
+            return;
+        }
+        self.last_status = Instant::now();
+        let agents = (0..lockstep.len())
+            .map(|id| AgentStatus {
+                id,
+                alive: lockstep.is_member(id),
+                latency_us: self.agent_latency_us.get(id).copied().unwrap_or(0),
+                deadline_misses: self.agent_misses.get(id).copied().unwrap_or(0),
+            })
+            .collect();
+        report_line(&WorldEvent::Status {
+            tick: world.tick(),
+            sim_time_s: world.sim_time_s(),
+            burning_cells: world.burning().len(),
+            affected_cells: world.affected_cells(),
+            agents,
+        });
     }
 
     /// After a restore: until the supervisor says `Resume` for `tick` (it re-announces or
@@ -637,6 +676,7 @@ impl Controllers for IpcControllers<'_> {
             }
             if lockstep.complete() {
                 LinkHistograms::record_ns(&mut self.hist.tick, t_pub.elapsed().as_nanos() as u64);
+                self.status(world, lockstep);
                 return Ok(closed);
             }
             if Instant::now() >= wake {
@@ -648,8 +688,14 @@ impl Controllers for IpcControllers<'_> {
                         misses,
                         rejoin_failures,
                     } => {
+                        for &id in &misses {
+                            if let Some(m) = self.agent_misses.get_mut(id) {
+                                *m += 1;
+                            }
+                        }
                         closed.misses = misses;
                         closed.rejoin_failures = rejoin_failures;
+                        self.status(world, lockstep);
                         return Ok(closed);
                     }
                 }
@@ -779,6 +825,9 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
         refused_reported: 0,
         restoring: start == Start::Restored,
         epoch: c.epoch,
+        agent_latency_us: vec![0; sc.agents],
+        agent_misses: vec![0; sc.agents],
+        last_status: Instant::now() - STATUS_PERIOD,
     };
     match start {
         Start::Fresh => {

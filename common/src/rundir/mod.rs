@@ -14,11 +14,13 @@
 //! | [`TRAJECTORIES_CSV`] | one [`TrajectoryRow`] per UAV per tick |
 //! | [`EVENTS_JSONL`] | process and fault events, one JSON object a line |
 //! | [`LATENCY_TXT`] | per-link latency percentiles |
+//! | [`STATUS_JSON`] | a running run's live state, for `firefleet top` |
 //! | [`SNAPSHOT_DIR`]`/` | fire snapshots and their index ([`SnapshotRow`]) |
 
 mod asc;
 mod create;
 pub mod rows;
+mod status;
 mod summary;
 
 pub use asc::{AscError, AscGrid, NODATA, read_asc, write_asc};
@@ -26,6 +28,7 @@ pub use create::{
     RunDirError, create_new_file, create_run_dir, utc_stamp, write_new_file, write_replace,
 };
 pub use rows::{ReadError, Row, SnapshotRow, TickRow, TrajectoryRow, read_rows};
+pub use status::{AgentRow, RunStatus};
 pub use summary::{
     CheckpointCost, CommStats, EndReason, FaultRecord, LinkLatencies, Percentiles, Processes,
     Summary, TickLatency, WorldOutcome,
@@ -37,6 +40,8 @@ pub const TICKS_CSV: &str = "ticks.csv";
 pub const TRAJECTORIES_CSV: &str = "trajectories.csv";
 pub const EVENTS_JSONL: &str = "events.jsonl";
 pub const LATENCY_TXT: &str = "latency.txt";
+/// A running ipc run's live state ([`RunStatus`]), for `firefleet top`.
+pub const STATUS_JSON: &str = "status.json";
 /// Sub-directory of the run directory that holds the fire snapshots.
 pub const SNAPSHOT_DIR: &str = "snapshots";
 /// One [`SnapshotRow`] per snapshot, in [`SNAPSHOT_DIR`].
