@@ -9,6 +9,7 @@ mod faults;
 mod outputs;
 mod python;
 mod replay;
+mod safety;
 mod swarm;
 mod top;
 mod util;

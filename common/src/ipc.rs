@@ -2,7 +2,7 @@
 //! (`docs/design.md` §2, "Run isolation").
 //!
 //! Every run has its own id; its iceoryx2 prefix (`ff_<id>_`) and root path
-//! (`<run root>/<id>/iox2/`) carry it, so two runs on one machine never see each other.
+//! (`<run root>/<id>/`) carry it, so two runs on one machine never see each other.
 //!
 //! **The run root is private to the user**: `$XDG_RUNTIME_DIR/firefleet` when that is set,
 //! else `/tmp/firefleet-<uid>`, created 0700. It is refused — and nothing in it touched — when
@@ -90,7 +90,7 @@ impl RunIpc {
         RunIpc {
             run_id: run_id.to_string(),
             prefix: prefix(run_id),
-            root_path: format!("{}/iox2/", root.join(run_id).display()),
+            root_path: format!("{}/", root.join(run_id).display()),
         }
     }
 
@@ -146,11 +146,25 @@ fn uid() -> u32 {
     unsafe { libc::getuid() }
 }
 
-/// Where this user's runs live: `$XDG_RUNTIME_DIR/firefleet`, else `/tmp/firefleet-<uid>`.
+/// Longest run root: iceoryx2 names an event's socket `<root>/<run id>/ff_<run id>_<30
+/// digits>.event`, and a socket path has at most 107 bytes (run ids have at most 14 chars).
+pub const MAX_RUN_ROOT_BYTES: usize = 107 - (1 + 14 + 1 + 3 + 14 + 1 + 30 + 6);
+
+/// Where this user's runs live: `$XDG_RUNTIME_DIR/firefleet`, else (or when that path is too
+/// long for iceoryx2's socket names) `/tmp/firefleet-<uid>`.
 pub fn run_root_path() -> PathBuf {
     match std::env::var_os("XDG_RUNTIME_DIR") {
         Some(d) if !d.is_empty() && StdPath::new(&d).is_absolute() => {
-            StdPath::new(&d).join("firefleet")
+            let p = StdPath::new(&d).join("firefleet");
+            if p.as_os_str().len() <= MAX_RUN_ROOT_BYTES {
+                return p;
+            }
+            tracing::warn!(
+                "{} is longer than {MAX_RUN_ROOT_BYTES} bytes (iceoryx2's socket names); using /tmp/firefleet-{}",
+                p.display(),
+                uid()
+            );
+            PathBuf::from(format!("/tmp/firefleet-{}", uid()))
         }
         _ => PathBuf::from(format!("/tmp/firefleet-{}", uid())),
     }
@@ -288,9 +302,6 @@ impl RunLock {
         if !flock_now(&file) {
             return Err(io::Error::last_os_error());
         }
-        std::fs::DirBuilder::new()
-            .mode(0o700)
-            .create(hidden.join("iox2"))?;
         std::fs::rename(&hidden, root.join(run_id))?;
         Ok(RunLock {
             root: root.to_owned(),

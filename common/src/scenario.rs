@@ -54,6 +54,9 @@ pub enum VehicleModel {
     DoubleIntegrator,
 }
 
+/// Largest scenario file read (a real one is a few kilobytes).
+pub const MAX_SCENARIO_BYTES: u64 = 256 * 1024;
+
 /// A whole run's description. Field names are the TOML keys.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -269,10 +272,23 @@ pub enum ScenarioError {
 impl Scenario {
     /// Reads and validates a scenario file.
     pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+        let io = |source| ScenarioError::Io {
             path: path.to_owned(),
             source,
-        })?;
+        };
+        // Bounded before it is read: a scenario is a few kilobytes; a huge file would cost
+        // the parser many times its size before any list length could be checked.
+        let len = std::fs::metadata(path).map_err(io)?.len();
+        if len > MAX_SCENARIO_BYTES {
+            return Err(ScenarioError::Invalid {
+                path: path.to_owned(),
+                key: "(file)".into(),
+                message: format!(
+                    "{len} bytes; a scenario file may be at most {MAX_SCENARIO_BYTES}"
+                ),
+            });
+        }
+        let text = std::fs::read_to_string(path).map_err(io)?;
         Self::from_toml(&text, path)
     }
 
@@ -448,10 +464,10 @@ impl Scenario {
                 format!("must be in (0, 10] m/s, found {}", f.head_rate_mps),
             );
         }
-        if f.residence_s <= 0.0 {
+        if !(f.residence_s >= 1e-3 && f.residence_s <= 1e7) {
             return bad(
                 "fire.residence_s",
-                format!("must be > 0 s, found {}", f.residence_s),
+                format!("must be in [0.001, 1e7] s, found {}", f.residence_s),
             );
         }
         if !(0.0..=86_400.0).contains(&f.preburn_s) {
@@ -460,10 +476,11 @@ impl Scenario {
                 format!("must be in [0, 86400] s, found {}", f.preburn_s),
             );
         }
-        if !(f.step_s > 0.0 && f.step_s <= 60.0) {
+        // Bounded below: the pre-burn is stepped at this interval (86400 s / 0.05 s at most).
+        if !(f.step_s >= 0.05 && f.step_s <= 60.0) {
             return bad(
                 "fire.step_s",
-                format!("must be in (0, 60] s, found {}", f.step_s),
+                format!("must be in [0.05, 60] s, found {}", f.step_s),
             );
         }
         if !(1..=8).contains(&f.neighbourhood_cells) {
@@ -472,17 +489,25 @@ impl Scenario {
                 format!("must be 1..=8, found {}", f.neighbourhood_cells),
             );
         }
-        if f.initial_radius_m <= 0.0 {
+        if !(f.initial_radius_m > 0.0 && f.initial_radius_m <= 1e4) {
             return bad(
                 "fire.initial_radius_m",
-                format!("must be > 0 m, found {}", f.initial_radius_m),
+                format!("must be in (0, 10000] m, found {}", f.initial_radius_m),
             );
         }
-        if f.vertex_spacing_m <= 0.0 {
+        if !(f.vertex_spacing_m >= 0.01 && f.vertex_spacing_m <= 100.0) {
             return bad(
                 "fire.vertex_spacing_m",
-                format!("must be > 0 m, found {}", f.vertex_spacing_m),
+                format!("must be in [0.01, 100] m, found {}", f.vertex_spacing_m),
             );
+        }
+        for (key, x) in [
+            ("fire.ellipse.e_m", f.ellipse.e_m),
+            ("fire.ellipse.f_m", f.ellipse.f_m),
+        ] {
+            if x.abs() > 1e6 {
+                return bad(key, format!("must be at most 1e6 m, found {x}"));
+            }
         }
         if f.model == FireModel::StaticEllipse && !(f.ellipse.e_m > 0.0 && f.ellipse.f_m > 0.0) {
             return bad("fire.ellipse", "semi-axes e_m and f_m must be > 0 m".into());
@@ -506,17 +531,21 @@ impl Scenario {
             ("vehicle.max_accel_mps2", v.max_accel_mps2),
             ("vehicle.max_turn_rate_radps", v.max_turn_rate_radps),
         ] {
-            if x < 0.0 {
-                return bad(key, format!("must be >= 0 (0 = no limit), found {x}"));
+            if !(0.0..=1e6).contains(&x) {
+                return bad(
+                    key,
+                    format!("must be in [0, 1e6] (0 = no limit), found {x}"),
+                );
             }
         }
+        // The unicycle inverts a matrix of these: far from [1e-3, 1e6] it overflows.
         for (key, x) in [
             ("vehicle.mass_kg", v.mass_kg),
             ("vehicle.inertia_kgm2", v.inertia_kgm2),
             ("vehicle.offset_m", v.offset_m),
         ] {
-            if x <= 0.0 {
-                return bad(key, format!("must be > 0, found {x}"));
+            if !(1e-3..=1e6).contains(&x) {
+                return bad(key, format!("must be in [0.001, 1e6], found {x}"));
             }
         }
         if !(0.0..=1.0e6).contains(&v.suppress_rate_cells_per_s) {
@@ -528,10 +557,10 @@ impl Scenario {
                 ),
             );
         }
-        if v.suppress_radius_m < 0.0 {
+        if !(0.0..=1e4).contains(&v.suppress_radius_m) {
             return bad(
                 "vehicle.suppress_radius_m",
-                format!("must be >= 0 m, found {}", v.suppress_radius_m),
+                format!("must be in [0, 10000] m, found {}", v.suppress_radius_m),
             );
         }
         let g = &self.control;
@@ -545,8 +574,8 @@ impl Scenario {
             ("control.suppress_d0_m", g.suppress_d0_m),
             ("control.dead_repulsion_m", g.dead_repulsion_m),
         ] {
-            if x < 0.0 {
-                return bad(key, format!("must be >= 0, found {x}"));
+            if !(0.0..=1e9).contains(&x) {
+                return bad(key, format!("must be in [0, 1e9], found {x}"));
             }
         }
         if g.controller.is_empty() || g.controller.len() > 64 {
@@ -610,6 +639,12 @@ impl Scenario {
         }
         let s = &self.start;
         let [x0, y0, x1, y1] = s.region_m;
+        if s.region_m.iter().any(|v| v.abs() > 1e7) {
+            return bad(
+                "start.region_m",
+                format!("corners must be within ±1e7 m, found {:?}", s.region_m),
+            );
+        }
         if !(x0 < x1 && y0 < y1) {
             return bad(
                 "start.region_m",
@@ -862,6 +897,15 @@ mod tests {
             ("[fire]\nignitions = [[500.0, 5.0]]", "fire.ignitions[0]"),
             ("[fire]\nwind_speed_mps = inf", "fire.wind_speed_mps"),
             ("preset = \"nope\"", "preset"),
+            ("[fire]\nstep_s = 1e-300", "fire.step_s"),
+            ("[fire]\nresidence_s = 1e300", "fire.residence_s"),
+            ("[vehicle]\nmass_kg = 1e-300", "vehicle.mass_kg"),
+            ("[vehicle]\nmax_speed_mps = 1e300", "vehicle.max_speed_mps"),
+            ("[control]\nsuppress_b = 1e300", "control.suppress_b"),
+            (
+                "[start]\nregion_m = [0.0, 0.0, 1e300, 1e300]",
+                "start.region_m",
+            ),
         ] {
             let err = parse(text).unwrap_err();
             match &err {

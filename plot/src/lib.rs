@@ -54,6 +54,24 @@ fn init_font() {
     });
 }
 
+/// Draws a picture into a fresh file of ours beside `path`, then renames it into place: a
+/// link planted at `path` is replaced, never written through (a run directory is untrusted).
+fn draw_into(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Result<PathBuf> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
+    // The encoder picks the format from the extension: keep it last.
+    let tmp = path.with_file_name(format!(".{name}.tmp-{}.png", std::process::id()));
+    let _ = std::fs::remove_file(&tmp);
+    drop(rundir::create_new_file(&tmp)?);
+    let r = draw(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(Into::into));
+    if r.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    r.map(|()| path.to_owned())
+}
+
 /// Renders every picture of the run in `dir` (into `dir`), and its replay page, returning
 /// their paths.
 pub fn render(dir: &Path) -> Result<Vec<PathBuf>> {
@@ -61,21 +79,21 @@ pub fn render(dir: &Path) -> Result<Vec<PathBuf>> {
     let run = Run::load(dir)?;
     let mut out = Vec::new();
     if !run.snaps.is_empty() {
-        let p = dir.join(SNAPSHOTS_PNG);
-        snapshots_figure(&run, &p).context("drawing snapshots.png")?;
+        let p = draw_into(&dir.join(SNAPSHOTS_PNG), |t| snapshots_figure(&run, t))
+            .context("drawing snapshots.png")?;
         out.push(p);
     }
     if run.is_track() {
-        let p = dir.join(FRONT_PNG);
-        front_figure(&run, &p).context("drawing front_distance.png")?;
+        let p = draw_into(&dir.join(FRONT_PNG), |t| front_figure(&run, t))
+            .context("drawing front_distance.png")?;
         out.push(p);
     } else {
-        let p = dir.join(BURNING_PNG);
-        burning_figure(&run, &p).context("drawing burning_cells.png")?;
+        let p = draw_into(&dir.join(BURNING_PNG), |t| burning_figure(&run, t))
+            .context("drawing burning_cells.png")?;
         out.push(p);
     }
-    let p = dir.join(SEPARATION_PNG);
-    separation_figure(&run, &p).context("drawing separation_psi.png")?;
+    let p = draw_into(&dir.join(SEPARATION_PNG), |t| separation_figure(&run, t))
+        .context("drawing separation_psi.png")?;
     out.push(p);
     out.push(replay::write(&run).context("writing replay.html")?);
     Ok(out)

@@ -156,7 +156,7 @@ pub fn scenario(agents: usize, ticks: u64) -> anyhow::Result<Scenario> {
     sc.vehicle.suppress_radius_m = 0.0;
     sc.fire.preburn_s = 0.0;
     sc.fire.head_rate_mps = 1e-6;
-    sc.fire.residence_s = 1e12;
+    sc.fire.residence_s = 1e7;
     if let Err((key, msg)) = sc.validate() {
         bail!("bench scenario: `{key}`: {msg}");
     }
@@ -233,8 +233,11 @@ fn hist_us(h: &Histogram<u64>) -> Percentiles {
 
 /// Runs the bench; writes the JSON and prints the table.
 pub fn run(args: &BenchArgs, exe: &Path) -> anyhow::Result<BenchReport> {
-    if args.ticks == 0 {
-        bail!("--ticks: must be at least 1");
+    if !(1..=1_000_000).contains(&args.ticks) {
+        bail!("--ticks: must be 1..=1000000, found {}", args.ticks);
+    }
+    if let Err(m) = crate::plan::check_tick_deadline_ms(args.tick_deadline_ms) {
+        bail!("--tick-deadline-ms: {m}");
     }
     if args.agents.is_empty() || args.agents.iter().any(|n| *n == 0 || *n > MAX_AGENTS) {
         bail!("--agents: every size must be 1..={MAX_AGENTS}");
