@@ -60,6 +60,10 @@ pub struct BenchArgs {
     /// Keep the swarm's run directories (summary, logs) under this directory.
     #[arg(long, value_name = "DIR")]
     pub keep_runs: Option<PathBuf>,
+    /// Fly the swarm with this external agent program instead of the built-in agent (as
+    /// `run --agent-cmd`): its latency per link against the same floor.
+    #[arg(long, value_name = "CMD")]
+    pub agent_cmd: Option<String>,
 }
 
 /// One (N, C) measurement.
@@ -367,6 +371,16 @@ fn swarm(
     let mut plan = SwarmPlan::new(sc, exe.to_path_buf(), firefleet_agent::laws::DEFAULT_LAW);
     plan.tick_deadline_ms = args.tick_deadline_ms;
     plan.synthetic_cells = Some(cells);
+    plan.checkpoint_every_s = None;
+    if let Some(cmd) = &args.agent_cmd {
+        plan.programs = vec![
+            crate::plan::AgentProgram::External {
+                command: cmd.clone(),
+                label: "external".into(),
+            };
+            agents
+        ];
+    }
     let r = ipc_run::run(&plan, &dir, None)?;
     if args.keep_runs.is_none() {
         let _ = std::fs::remove_dir_all(&dir);
