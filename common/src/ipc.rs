@@ -30,6 +30,10 @@ use serde::{Deserialize, Serialize};
 
 /// World → agents broadcast (slice of burning cells + [`crate::world_to_agent::WorldToAgentHeader`]).
 pub const SVC_BROADCAST: &str = "firefleet/world_to_agent/broadcast";
+/// World → agents: what each UAV heard over the radio (a slice of N × N
+/// [`crate::world_to_agent::HeardVehicle`] + [`crate::world_to_agent::ViewsHeader`]),
+/// published before the broadcast of the same tick, only when the radio is not perfect.
+pub const SVC_VIEWS: &str = "firefleet/world_to_agent/views";
 /// "A broadcast is ready" (world notifies, agents listen).
 pub const SVC_BROADCAST_EVENT: &str = "firefleet/world_to_agent/event";
 /// Agent → world commands (one shared service: ~5 fds per agent in the world instead of ~8).
@@ -293,15 +297,20 @@ impl RunLock {
     pub fn acquire(root: &StdPath, run_id: &str) -> io::Result<Self> {
         let hidden = root.join(format!(".{run_id}.new"));
         std::fs::DirBuilder::new().mode(0o700).create(&hidden)?;
+        // The lock is taken under another name and then renamed to `lock`: a `lock` that
+        // exists is always held from the start, so a concurrent run's sweep, which takes a
+        // free `lock` as proof of a dead run, can never catch this one between its creation
+        // and its flock.
         let file = OpenOptions::new()
             .write(true)
             .create_new(true)
             .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
             .mode(0o600)
-            .open(hidden.join("lock"))?;
+            .open(hidden.join("lock.taking"))?;
         if !flock_now(&file) {
             return Err(io::Error::last_os_error());
         }
+        std::fs::rename(hidden.join("lock.taking"), hidden.join("lock"))?;
         std::fs::rename(&hidden, root.join(run_id))?;
         Ok(RunLock {
             root: root.to_owned(),
@@ -446,6 +455,41 @@ mod tests {
         drop(lock);
         assert_eq!(sweep_dead_runs(&root), vec![id.clone()]);
         assert!(!root.join(&id).exists());
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    /// A run between creating its lock file and taking the lock (preempted there on a busy
+    /// machine) must not look dead to a concurrent run's sweep: the file it creates is not
+    /// `lock` until it is held. (Under load, two test runs starting at once lost their
+    /// identity to each other's sweep this way.)
+    #[test]
+    fn a_run_taking_its_identity_is_never_swept_by_a_concurrent_one() {
+        let root = tmp_root("race");
+        // The state acquire() passes through: the hidden directory with its unheld file.
+        let id = new_run_id();
+        let hidden = root.join(format!(".{id}.new"));
+        std::fs::DirBuilder::new()
+            .mode(0o700)
+            .create(&hidden)
+            .unwrap();
+        std::fs::write(hidden.join("lock.taking"), b"").unwrap();
+        assert!(sweep_dead_runs(&root).is_empty());
+        assert!(hidden.exists(), "not swept while its lock is being taken");
+        // And acquiring while another thread sweeps without pause never fails.
+        let stop = std::sync::atomic::AtomicBool::new(false);
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    sweep_dead_runs(&root);
+                }
+            });
+            for _ in 0..300 {
+                let id = new_run_id();
+                let lock = RunLock::acquire(&root, &id);
+                assert!(lock.is_ok(), "{id}: {:?}", lock.err());
+            }
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        });
         let _ = std::fs::remove_dir_all(&root);
     }
 
