@@ -194,6 +194,43 @@ fn python_agents_fly_what_the_rust_law_flies() {
     assert_same_flight(&rs, &py);
 }
 
+/// With an imperfect radio the others' states come from the views service: a Python agent
+/// reading its row flies exactly what the Rust agent flies.
+#[test]
+fn python_agents_hear_through_the_radio_as_rust_agents_do() {
+    let dir = TempDir::new("py-radio");
+    let plan = dir.join("comm.toml");
+    std::fs::write(
+        &plan,
+        "[[fault]]\nat_s = 2.0\naction = \"drop\"\ntarget = \"all\"\nprobability = 0.4\nduration_s = 8.0\n\
+         [[fault]]\nat_s = 4.0\naction = \"delay\"\ntarget = \"agent:1\"\nticks = 7\nduration_s = 6.0\n",
+    )
+    .unwrap();
+    let scenario = dir.join("range.toml");
+    std::fs::write(
+        &scenario,
+        "preset = \"paper-track-growing\"\nduration_s = 15.0\n[comm]\nrange_m = 25.0\n",
+    )
+    .unwrap();
+    let common = [
+        "--seed",
+        "3",
+        "--scenario",
+        scenario.to_str().unwrap(),
+        "--faults",
+        plan.to_str().unwrap(),
+    ];
+    let cmd = paper_agent_cmd();
+    let (py, _) = run(&dir, "py", &[&common[..], &["--agent-cmd", &cmd]].concat());
+    let (rs, _) = run(&dir, "rs", &common);
+    let s = summary(&py);
+    assert_eq!(s["completed"], true, "{s}");
+    assert!(s["comm"]["dropped"].as_u64().unwrap() > 0, "{s}");
+    assert_eq!(s["comm"], summary(&rs)["comm"]);
+    assert_eq!(s["deadline_misses"], 0, "every views sample arrived: {s}");
+    assert_same_flight(&rs, &py);
+}
+
 #[test]
 fn a_mixed_swarm_of_rust_and_python_agents_flies_as_the_rust_one() {
     let dir = TempDir::new("py-mixed");

@@ -5,6 +5,7 @@
 //! (PR_SET_PDEATHSIG), so no test can hang CI or leave processes behind.
 
 mod cli;
+mod comm;
 mod faults;
 mod outputs;
 mod python;

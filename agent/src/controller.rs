@@ -8,6 +8,7 @@
 //!
 //! Adding a law is one file in `laws/` plus one line in [`crate::laws::LAWS`].
 
+use firefleet_common::world_to_agent::HeardVehicle;
 use firefleet_common::{CellIndex, Control, FrontEllipse, Scenario, VehicleState};
 
 /// What one agent sees in one world broadcast: everything its control law may use.
@@ -37,6 +38,23 @@ impl Observation<'_> {
     /// This agent's own state.
     pub fn me(&self) -> &VehicleState {
         &self.vehicles[self.id]
+    }
+}
+
+/// What a UAV heard over an imperfect radio (its row of the views, `docs/protocol.md` §3),
+/// as the observation's `vehicles` and `age_ticks`. Both transports build the observation
+/// through this, so a law sees the same thing in-process and as a process.
+pub fn heard_into(
+    row: &[HeardVehicle],
+    tick: u64,
+    vehicles: &mut Vec<VehicleState>,
+    age_ticks: &mut Vec<u32>,
+) {
+    vehicles.clear();
+    age_ticks.clear();
+    for h in row {
+        vehicles.push(h.state);
+        age_ticks.push(tick.saturating_sub(h.heard_tick).min(u32::MAX as u64) as u32);
     }
 }
 

@@ -19,11 +19,11 @@ use serde::{Deserialize, Serialize};
 use firefleet_common::agent_to_world::{AgentMessageKind, AgentToWorld};
 use firefleet_common::ipc::{self as ffipc, RunIpc};
 use firefleet_common::supervisor_to_world::{SupervisorCommand, SupervisorToWorld};
-use firefleet_common::world_to_agent::WorldToAgentHeader;
-use firefleet_common::{CellIndex, Control, MAX_AGENTS, PROTOCOL_VERSION, Scenario};
+use firefleet_common::world_to_agent::{HeardVehicle, ViewsHeader, WorldToAgentHeader};
+use firefleet_common::{CellIndex, Control, MAX_AGENTS, PROTOCOL_VERSION, Scenario, VehicleState};
 
 use crate::command::FlightComputer;
-use crate::controller::Observation;
+use crate::controller::{Observation, heard_into};
 use crate::fixture::Fixture;
 
 /// The environment variable that carries an [`AgentConfig`].
@@ -43,6 +43,13 @@ pub struct ServiceNames {
     pub broadcast_event: String,
     pub command: String,
     pub command_event: String,
+    /// What each UAV heard (only read when the config's `views` is true).
+    #[serde(default = "default_views_service")]
+    pub views: String,
+}
+
+fn default_views_service() -> String {
+    ffipc::SVC_VIEWS.into()
 }
 
 impl Default for ServiceNames {
@@ -52,6 +59,7 @@ impl Default for ServiceNames {
             broadcast_event: ffipc::SVC_BROADCAST_EVENT.into(),
             command: ffipc::SVC_COMMAND.into(),
             command_event: ffipc::SVC_COMMAND_EVENT.into(),
+            views: default_views_service(),
         }
     }
 }
@@ -72,6 +80,10 @@ pub struct AgentConfig {
     pub supervisor_pid: u32,
     /// The built-in law this agent flies (`firefleet controllers`).
     pub controller: String,
+    /// The radio is not perfect (a range limit or comm faults): the others' states come from
+    /// this agent's row of the views service, not from the broadcast (`docs/protocol.md` §3).
+    #[serde(default)]
+    pub views: bool,
     /// The resolved scenario: task, gains, limits, terrain.
     pub scenario: Scenario,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -202,6 +214,18 @@ pub fn run(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
         "broadcast event"
     );
     let bc_listener = ipc!("broadcast listener", bc_ev.listener_builder().create());
+    let views_sub = if c.views {
+        let v = open!(
+            node.service_builder(&svc(&c.services.views)?)
+                .publish_subscribe::<[HeardVehicle]>()
+                .user_header::<ViewsHeader>()
+                .open(),
+            "views"
+        );
+        Some(ipc!("views subscriber", v.subscriber_builder().create()))
+    } else {
+        None
+    };
     let cmd = open!(
         node.service_builder(&svc(&c.services.command)?)
             .publish_subscribe::<AgentToWorld>()
@@ -254,7 +278,8 @@ pub fn run(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
 
     let n = sc.agents.min(MAX_AGENTS);
     let mut alive = vec![false; n];
-    let ages = vec![0u32; n];
+    let mut ages = vec![0u32; n];
+    let mut heard: Vec<VehicleState> = Vec::with_capacity(n);
     let mut last_tick = None;
     let mut hello_at = Instant::now();
     loop {
@@ -314,11 +339,44 @@ pub fn run(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
         for (id, a) in alive.iter_mut().enumerate().take(agents) {
             *a = h.is_alive(id);
         }
+        // What this UAV heard: its row of the views sent just before this broadcast, copied
+        // out so the sample goes back at once (the world's views pool is small).
+        if let Some(vs) = &views_sub {
+            let mut row = false;
+            while let Some(v) = ipc!("views receive", vs.receive()) {
+                let vh = v.user_header();
+                let m = vh.agents as usize;
+                if (vh.epoch, vh.tick) == (h.epoch, h.tick)
+                    && m == agents
+                    && v.payload().len() == m * m
+                {
+                    heard_into(
+                        &v.payload()[c.agent_id * m..(c.agent_id + 1) * m],
+                        h.tick,
+                        &mut heard,
+                        &mut ages,
+                    );
+                    row = true;
+                }
+            }
+            if !row {
+                // Never fly on what the radio did not deliver: no answer, the world's
+                // deadline policy takes over for this tick.
+                eprintln!(
+                    "firefleet agent {}: no views for tick {} (epoch {}); not answering it",
+                    c.agent_id, h.tick, h.epoch
+                );
+                continue;
+            }
+        } else {
+            heard.clear();
+            heard.extend_from_slice(&h.vehicles[..agents]);
+        }
         let obs = Observation {
             id: c.agent_id,
             tick: h.tick,
             sim_time_s: h.sim_time_s,
-            vehicles: &h.vehicles[..agents],
+            vehicles: &heard,
             alive: &alive[..agents],
             age_ticks: &ages[..agents],
             front: h.front,

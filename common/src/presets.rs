@@ -25,7 +25,8 @@
 //!   within 1.4 % of the analytic ellipse (radius 3: −10 %).
 
 use crate::scenario::{
-    EllipseSpec, Fire, FireModel, Gains, Scenario, Start, Task, Terrain, Vehicle, VehicleModel,
+    Comm, EllipseSpec, Fire, FireModel, Gains, Scenario, Start, Task, Terrain, Vehicle,
+    VehicleModel,
 };
 
 /// Name and one-line description of each built-in preset.
@@ -177,6 +178,7 @@ fn suppress_single() -> Scenario {
             region_m: [0.0, 0.0, 100.0, 100.0],
             min_separation_m: 3.0,
         },
+        comm: Comm { range_m: 0.0 },
     }
 }
 

@@ -77,6 +77,16 @@ pub struct Scenario {
     pub vehicle: Vehicle,
     pub control: Gains,
     pub start: Start,
+    /// The radio between the UAVs (the paper: all-to-all, perfect).
+    pub comm: Comm,
+}
+
+/// `[comm]`: what the UAVs' radios reach.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Comm {
+    /// A UAV hears only UAVs within this distance; 0 = no limit (the default).
+    pub range_m: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -233,6 +243,7 @@ default_from_base!(Fire, fire);
 default_from_base!(Vehicle, vehicle);
 default_from_base!(Gains, control);
 default_from_base!(Start, start);
+default_from_base!(Comm, comm);
 
 impl Default for Scenario {
     fn default() -> Self {
@@ -637,6 +648,15 @@ impl Scenario {
                 format!("must be in (0, 4], found {}", g.track_k),
             );
         }
+        if !(0.0..=1e7).contains(&self.comm.range_m) {
+            return bad(
+                "comm.range_m",
+                format!(
+                    "must be in [0, 1e7] m (0 = no limit), found {}",
+                    self.comm.range_m
+                ),
+            );
+        }
         let s = &self.start;
         let [x0, y0, x1, y1] = s.region_m;
         if s.region_m.iter().any(|v| v.abs() > 1e7) {
@@ -718,6 +738,7 @@ impl Scenario {
             ("control.suppress_d0_m".into(), g.suppress_d0_m),
             ("control.dead_repulsion_m".into(), g.dead_repulsion_m),
             ("start.min_separation_m".into(), self.start.min_separation_m),
+            ("comm.range_m".into(), self.comm.range_m),
         ];
         for (i, p) in f.ignitions.iter().enumerate() {
             out.push((format!("fire.ignitions[{i}]"), p[0]));

@@ -76,6 +76,33 @@ impl WorldToAgentHeader {
     }
 }
 
+/// What one UAV heard of another: the state last heard and the tick it was sent at. One
+/// element of the views slice (`docs/protocol.md` §3): receiver i's row is elements
+/// `i·N .. (i+1)·N`; its own entry is its own state (on-board sensing, never stale).
+#[repr(C)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
+#[type_name("firefleet.HeardVehicle.v1")]
+pub struct HeardVehicle {
+    pub state: VehicleState,
+    /// The tick whose state this is; age = the broadcast's tick − this.
+    pub heard_tick: u64,
+}
+const _: () = assert!(size_of::<HeardVehicle>() == 64);
+
+/// User header of the views slice: which broadcast the views belong to.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("firefleet.ViewsHeader.v1")]
+pub struct ViewsHeader {
+    pub tick: u64,
+    pub epoch: u32,
+    /// N: the slice holds N × N entries.
+    pub agents: u32,
+}
+const _: () = assert!(size_of::<ViewsHeader>() == 16);
+
 #[cfg(test)]
 mod tests {
     use super::*;

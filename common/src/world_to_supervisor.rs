@@ -104,6 +104,15 @@ pub enum WorldEvent {
         tick: u64,
         sim_time_s: f64,
     },
+    /// A communication fault's window opens or closes before `tick`.
+    CommWindow {
+        open: bool,
+        fault: usize,
+        action: String,
+        targets: Vec<String>,
+        tick: u64,
+        sim_time_s: f64,
+    },
     /// Agent `id` did not answer `tick` in time; its vehicle is flown by the failsafe.
     DeadlineMiss {
         id: usize,

@@ -92,7 +92,7 @@ class WorldToAgentHeader(ctypes.Structure):
         ("sim_time_s", ctypes.c_double),
         ("published_ns", ctypes.c_uint64),
         ("done", ctypes.c_uint32),
-        ("_pad", ctypes.c_uint32),
+        ("epoch", ctypes.c_uint32),
         ("alive", ctypes.c_uint64 * ALIVE_MASK_WORDS),
         ("front", FrontEllipse),
         ("cells_truncated", ctypes.c_uint64),
@@ -102,6 +102,24 @@ class WorldToAgentHeader(ctypes.Structure):
     @staticmethod
     def type_name() -> str:
         return "firefleet.WorldToAgentHeader.v1"
+
+
+class HeardVehicle(ctypes.Structure):
+    """One element of the views slice: a state as heard, and the tick it was sent at."""
+
+    _fields_ = [("state", VehicleState), ("heard_tick", ctypes.c_uint64)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "firefleet.HeardVehicle.v1"
+
+
+class ViewsHeader(ctypes.Structure):
+    _fields_ = [("tick", ctypes.c_uint64), ("epoch", ctypes.c_uint32), ("agents", ctypes.c_uint32)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "firefleet.ViewsHeader.v1"
 
 
 class AgentToWorld(ctypes.Structure):
@@ -129,6 +147,7 @@ assert ctypes.sizeof(WorldToAgentHeader) == 14464
 assert ctypes.alignment(WorldToAgentHeader) == 8
 assert WorldToAgentHeader.vehicles.offset == 128
 assert ctypes.sizeof(AgentToWorld) == 64 and ctypes.alignment(AgentToWorld) == 8
+assert ctypes.sizeof(HeardVehicle) == 64 and ctypes.sizeof(ViewsHeader) == 16
 
 
 # --- what the control law sees ------------------------------------------------------------
@@ -149,7 +168,9 @@ class Observation:
     """One broadcast, as agent `id` sees it. Arrays are indexed by agent id (length N).
 
     id, tick, sim_time_s
-    x, y, vx, vy         controlled points, metres and m/s (float64 arrays)
+    x, y, vx, vy         controlled points, metres and m/s (float64 arrays); the others'
+                         as this UAV last heard them (see age_ticks), its own as it is
+    age_ticks            int64 array: ticks since each was heard (0 = this tick; own = 0)
     heading, speed, omega  body heading (rad, from +x), speed (m/s), turn rate (rad/s)
     alive                bool array: False = that vehicle is flown by the world's failsafe
     cells                (M, 2) float64: the burning cells' centres, metres (suppress task),
@@ -172,6 +193,7 @@ class Observation:
         "speed",
         "omega",
         "alive",
+        "age_ticks",
         "cells",
         "cells_truncated",
         "front",
@@ -230,6 +252,7 @@ def observation(h: WorldToAgentHeader, cells_ptr: int, n_cells: int, agent_id: i
         speed=vs[:, 5],
         omega=vs[:, 6],
         alive=alive,
+        age_ticks=np.zeros(n, dtype=np.int64),
         cells=cells,
         cells_truncated=int(h.cells_truncated),
         front=Front(f.xc_m, f.yc_m, f.e_m, f.f_m, f.alpha_rad, f.valid != 0),
@@ -237,6 +260,17 @@ def observation(h: WorldToAgentHeader, cells_ptr: int, n_cells: int, agent_id: i
         task=scenario["task"],
         cell_m=cell_m,
     )
+
+
+def apply_views(obs: Observation, hv_ptr: int, n: int) -> None:
+    """Replaces the broadcast's states with what this UAV heard: its row of the views
+    (`docs/protocol.md` §3), `n` HeardVehicle at `hv_ptr`."""
+    row = np.frombuffer((ctypes.c_double * (8 * n)).from_address(hv_ptr), dtype=np.float64)
+    row = row.reshape(n, 8)
+    heard_tick = row[:, 7].view(np.uint64).astype(np.int64)
+    obs.x, obs.y, obs.vx, obs.vy = (row[:, k].copy() for k in range(4))
+    obs.heading, obs.speed, obs.omega = (row[:, k].copy() for k in range(4, 7))
+    obs.age_ticks = np.maximum(obs.tick - heard_tick, 0)
 
 
 def clamp_accel(ux: float, uy: float, max_mps2: float) -> tuple[float, float]:
@@ -330,6 +364,21 @@ class Agent:
         self.publisher = cmd.publisher_builder().create()
         self.notifier = cmd_ev.notifier_builder().create()
         self._services = (bc, bc_ev, cmd, cmd_ev)
+        # An imperfect radio (range limit, comm faults): the others' states come from our row
+        # of the views the world sends just before each broadcast.
+        self.views = None
+        if cfg.get("views"):
+            vs = self._open(
+                lambda: self.node.service_builder(
+                    iox2.ServiceName.new(s.get("views", "firefleet/world_to_agent/views"))
+                )
+                .publish_subscribe(iox2.Slice[HeardVehicle])
+                .user_header(ViewsHeader)
+                .open(),
+                "views",
+            )
+            self.views = vs.subscriber_builder().create()
+            self._services += (vs,)
         self.msg = AgentToWorld(
             agent_id=self.id,
             incarnation=int(cfg["incarnation"]),
@@ -401,8 +450,30 @@ class Agent:
                 break
         return latest
 
+    def read_views(self, obs: Observation, epoch: int) -> bool:
+        """Our row of the views for `obs.tick`, applied to `obs`; False if none arrived."""
+        found = False
+        for _ in range(MAX_DRAIN_ROUNDS):
+            if not self.views.has_samples():
+                break
+            v = self.views.receive()
+            try:
+                vh = v.user_header().contents
+                m = int(vh.agents)
+                ok = (int(vh.tick), int(vh.epoch)) == (obs.tick, epoch) and m == obs.n
+                if ok and int(v.header.number_of_elements) == m * m:
+                    ptr = v.payload_ptr + self.id * m * ctypes.sizeof(HeardVehicle)
+                    apply_views(obs, ptr, m)
+                    found = True
+            finally:
+                v.delete()
+        return found
+
     def close(self) -> None:
-        for port in (self.publisher, self.notifier, self.subscriber, self.listener):
+        ports = [self.publisher, self.notifier, self.subscriber, self.listener]
+        if self.views is not None:
+            ports.append(self.views)
+        for port in ports:
             port.delete()
         self._services = ()
         self.node = None
@@ -438,15 +509,22 @@ class Agent:
                         f"the world broadcasts protocol version {h.protocol_version}, this agent speaks {PROTOCOL_VERSION}"
                     )
                 tick = int(h.tick)
-                if tick == last_tick:
+                # A restored world broadcasts ticks again: a tick is new when (epoch, tick) is.
+                if (int(h.epoch), tick) == last_tick:
                     continue
                 # The cell count is the sample header's number_of_elements: the 0.10.0
                 # bindings' `sample.payload()` Slice reports the length in bytes.
                 n_cells = int(sample.header.number_of_elements)
                 obs = observation(h, sample.payload_ptr, n_cells, self.id, self.scenario)
+                epoch = int(h.epoch)
             finally:
                 sample.delete()
-            last_tick = tick
+            last_tick = (epoch, tick)
+            if self.views is not None and not self.read_views(obs, epoch):
+                # Never fly on what the radio did not deliver: the world's deadline policy
+                # takes over for this tick.
+                print(f"firefleet_agent {self.id}: no views for tick {tick}", file=sys.stderr)
+                continue
             ux, uy = control(obs)
             ux, uy = clamp_accel(float(ux), float(uy), self.max_accel)
             self.send(KIND_COMMAND, tick, ux, uy, received_ns)

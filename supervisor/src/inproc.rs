@@ -11,19 +11,20 @@
 use std::path::Path;
 
 use firefleet_agent::FlightComputer;
-use firefleet_agent::controller::{Observation, law};
+use firefleet_agent::controller::{Observation, heard_into, law};
 use firefleet_common::agent_to_world::{AgentMessageKind, AgentToWorld};
 use firefleet_common::rundir::{EndReason, FaultRecord, Processes, WorldOutcome};
 use firefleet_common::supervisor_to_world::ExitKind;
 use firefleet_common::world_to_supervisor::AgentLifeState;
 use firefleet_common::world_to_supervisor::{ProcessAction, WorldEvent};
-use firefleet_common::{Control, PROTOCOL_VERSION};
+use firefleet_common::{Control, PROTOCOL_VERSION, VehicleState};
 use firefleet_world::checkpoint;
 use firefleet_world::driver::{
     self, Checkpointing, Closed, Controllers, DriveOptions, Exit, Start,
 };
 use firefleet_world::faults::FaultTimeline;
 use firefleet_world::lockstep::{Deadlines, Heard, Lockstep, Probe, ProcState, Verdict};
+use firefleet_world::radio::Radio;
 use firefleet_world::record::{self, Recorder};
 use firefleet_world::sim::World;
 
@@ -54,6 +55,8 @@ struct InprocControllers<'a> {
     stop: &'a dyn Fn() -> bool,
     progress: &'a mut dyn FnMut(u64),
     ages: Vec<u32>,
+    /// One receiver's heard states (an imperfect radio).
+    heard: Vec<VehicleState>,
     sim_s: f64,
     /// Ticks count as nanoseconds of the simulated clock: every answer is instant, and a
     /// stopped process never answers, so the deadline policy decides on the process state.
@@ -179,12 +182,16 @@ impl Controllers for InprocControllers<'_> {
         Ok(vec![]) // hellos are instant
     }
 
-    fn exchange(&mut self, world: &World, lockstep: &mut Lockstep) -> anyhow::Result<Closed> {
+    fn exchange(
+        &mut self,
+        world: &World,
+        radio: &Radio,
+        lockstep: &mut Lockstep,
+    ) -> anyhow::Result<Closed> {
         let tick = world.tick();
         self.now_ns += 1;
         lockstep.begin_tick(tick, self.now_ns);
         let n = world.vehicles().len();
-        self.ages.resize(n, 0);
         let mut closed = Closed::default();
         for id in 0..n {
             let Proc::Running(fc) = &mut self.procs[id] else {
@@ -193,11 +200,19 @@ impl Controllers for InprocControllers<'_> {
             if lockstep.state(id) == firefleet_world::lockstep::SlotState::Down {
                 continue;
             }
+            if radio.is_perfect() {
+                self.heard.clear();
+                self.heard.extend_from_slice(world.vehicles());
+                self.ages.clear();
+                self.ages.resize(n, 0);
+            } else {
+                heard_into(radio.row(id), tick, &mut self.heard, &mut self.ages);
+            }
             let obs = Observation {
                 id,
                 tick,
                 sim_time_s: world.sim_time_s(),
-                vehicles: world.vehicles(),
+                vehicles: &self.heard,
                 alive: world.alive(),
                 age_ticks: &self.ages,
                 front: world.front(),
@@ -295,12 +310,18 @@ pub fn run(
         stop,
         progress,
         ages: Vec::new(),
+        heard: Vec::new(),
         sim_s: 0.0,
         now_ns: 0,
     };
-    let (mut world, mut timeline, mut lockstep, mut recorder, start) = match ck {
+    let (mut world, mut timeline, mut radio, mut lockstep, mut recorder, start) = match ck {
         None => {
             let world = World::new(sc)?;
+            let windows = plan
+                .faults
+                .comm_windows(sc.agents, sc.seed, sc.dt_s)
+                .map_err(anyhow::Error::msg)?;
+            let radio = Radio::new(sc, windows, world.vehicles());
             let timeline = FaultTimeline::new(
                 plan.schedule.clone(),
                 plan.faults.restart_rules(sc.dt_s),
@@ -317,6 +338,7 @@ pub fn run(
             (
                 world,
                 timeline,
+                radio,
                 lockstep,
                 Recorder::create(out_dir)?,
                 Start::Fresh,
@@ -339,7 +361,14 @@ pub fn run(
                 }
             }
             let recorder = Recorder::resume(out_dir, &ck.recorder)?;
-            (ck.world, ck.timeline, lockstep, recorder, Start::Restored)
+            (
+                ck.world,
+                ck.timeline,
+                ck.radio,
+                lockstep,
+                recorder,
+                Start::Restored,
+            )
         }
     };
     let checkpointing = plan.checkpoint_every_s.map(|every_s| Checkpointing {
@@ -350,6 +379,7 @@ pub fn run(
     let (end, _) = driver::drive(
         &mut world,
         &mut timeline,
+        &mut radio,
         &mut lockstep,
         &mut c,
         &mut recorder,
@@ -367,8 +397,10 @@ pub fn run(
     } else {
         end
     };
+    let mut outcome = record::outcome(&world, &lockstep.counters, end);
+    outcome.comm = radio.stats();
     Ok(InprocResult {
-        outcome: record::outcome(&world, &lockstep.counters, end),
+        outcome,
         processes: c.processes.clone(),
         faults: c.ledger.records(),
     })

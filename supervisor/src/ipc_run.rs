@@ -243,6 +243,7 @@ impl Executor<'_> {
                     token,
                     supervisor_pid: std::process::id(),
                     controller: law,
+                    views: !firefleet_world::radio::is_perfect(sc, &self.plan.faults),
                     scenario: sc.clone(),
                     fixture: self
                         .plan

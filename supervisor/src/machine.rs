@@ -707,6 +707,24 @@ impl Machine {
                 self.sim_s = sim_time_s;
                 self.on_act(tick, &actions, now, out);
             }
+            WorldEvent::CommWindow {
+                open,
+                fault,
+                action,
+                targets,
+                tick,
+                sim_time_s,
+            } => {
+                self.sim_s = sim_time_s;
+                out.push(Action::Log {
+                    event: if open {
+                        "comm-window-open"
+                    } else {
+                        "comm-window-close"
+                    },
+                    fields: json!({ "fault": fault, "action": action, "targets": targets, "tick": tick }),
+                });
+            }
             WorldEvent::FaultSkipped {
                 fault,
                 id,

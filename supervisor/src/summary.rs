@@ -48,6 +48,7 @@ pub fn summary(r: RunRecord) -> Summary {
         end_reason: o.end,
         run_id: r.run_id,
         faults: r.faults,
+        comm: o.comm.clone(),
         replay: r.replay,
     }
 }

@@ -34,12 +34,14 @@ use firefleet_common::Scenario;
 use crate::faults::{FaultPlan, FaultTimeline};
 use crate::latency::HistogramsState;
 use crate::lockstep::LockstepState;
+use crate::radio::Radio;
 use crate::record::RecorderState;
 use crate::sim::World;
 
 pub const CHECKPOINT_FILE: &str = "checkpoint.ckpt";
 const MAGIC: &[u8; 8] = b"FFCKPT01";
-const FORMAT_VERSION: u32 = 1;
+/// 2: the radio (views and comm counts) is part of the state.
+const FORMAT_VERSION: u32 = 2;
 const HEADER_BYTES: usize = 8 + 4 + 32 + 8 + 8 + 32;
 /// A checkpoint larger than this is refused before it is read (a 4096² grid burning
 /// everywhere is about 150 MB).
@@ -50,6 +52,7 @@ pub const MAX_CHECKPOINT_BYTES: u64 = 1 << 30;
 pub struct Checkpoint {
     pub world: World,
     pub timeline: FaultTimeline,
+    pub radio: Radio,
     pub lockstep: LockstepState,
     pub recorder: RecorderState,
     pub latency: Option<HistogramsState>,
@@ -61,6 +64,7 @@ pub struct Checkpoint {
 pub struct CheckpointRef<'a> {
     pub world: &'a World,
     pub timeline: &'a FaultTimeline,
+    pub radio: &'a Radio,
     pub lockstep: LockstepState,
     pub recorder: RecorderState,
     pub latency: Option<HistogramsState>,
@@ -196,13 +200,19 @@ mod tests {
             .collect()
     }
 
-    fn checkpoint_of<'a>(w: &'a World, sc: &Scenario, tl: &'a FaultTimeline) -> CheckpointRef<'a> {
+    fn checkpoint_of<'a>(
+        w: &'a World,
+        sc: &Scenario,
+        tl: &'a FaultTimeline,
+        radio: &'a Radio,
+    ) -> CheckpointRef<'a> {
         let bounds = Deadlines {
             tick_ns: 1,
             rejoin_ns: 1,
         };
         CheckpointRef {
             timeline: tl,
+            radio,
             lockstep: Lockstep::new(sc.agents, bounds, 1e6).checkpoint(),
             recorder: RecorderState {
                 ticks_bytes: 0,
@@ -235,7 +245,8 @@ mod tests {
             }
             let path = d.join(CHECKPOINT_FILE);
             let tl = timeline(&sc);
-            let bytes = write(&path, &digest, &checkpoint_of(&b, &sc, &tl)).unwrap();
+            let radio = Radio::new(&sc, vec![], b.vehicles());
+            let bytes = write(&path, &digest, &checkpoint_of(&b, &sc, &tl, &radio)).unwrap();
             let mut b = read(&path, &digest).unwrap().world;
             for _ in 0..300 {
                 let c = brake(&a);
@@ -255,7 +266,8 @@ mod tests {
         let digest = run_digest(&sc, &FaultPlan::default());
         let path = d.join(CHECKPOINT_FILE);
         let (w, tl) = (World::new(&sc).unwrap(), timeline(&sc));
-        write(&path, &digest, &checkpoint_of(&w, &sc, &tl)).unwrap();
+        let radio = Radio::new(&sc, vec![], w.vehicles());
+        write(&path, &digest, &checkpoint_of(&w, &sc, &tl, &radio)).unwrap();
         let good = std::fs::read(&path).unwrap();
         // Another run (another seed) is foreign.
         let mut other = sc.clone();
@@ -283,7 +295,7 @@ mod tests {
             Err(CheckpointError::NotACheckpoint { .. })
         ));
         let mut v2 = good.clone();
-        v2[8] = 2;
+        v2[8] = 99;
         std::fs::write(&path, &v2).unwrap();
         assert!(matches!(
             read(&path, &digest),

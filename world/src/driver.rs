@@ -21,6 +21,7 @@ use crate::checkpoint::{self, CheckpointRef};
 use crate::faults::{Action, AfterExit, FaultTimeline, Step};
 use crate::latency::HistogramsState;
 use crate::lockstep::Lockstep;
+use crate::radio::Radio;
 use crate::record::{self, Recorder};
 use crate::sim::World;
 
@@ -61,9 +62,15 @@ pub trait Controllers {
     /// agent is subscribed when its planned tick goes out. Returns the slots that gave up.
     fn attach(&mut self, lockstep: &mut Lockstep) -> Result<Vec<usize>, Self::Error>;
 
-    /// Broadcasts the world's tick and collects the agents' commands into `lockstep` until
-    /// the deadline policy closes the tick.
-    fn exchange(&mut self, world: &World, lockstep: &mut Lockstep) -> Result<Closed, Self::Error>;
+    /// Broadcasts the world's tick (and, when the radio is not perfect, what each agent
+    /// heard) and collects the agents' commands into `lockstep` until the deadline policy
+    /// closes the tick.
+    fn exchange(
+        &mut self,
+        world: &World,
+        radio: &Radio,
+        lockstep: &mut Lockstep,
+    ) -> Result<Closed, Self::Error>;
 
     /// Agent exits learnt since the last call (kills the transport performed, processes
     /// that died on their own).
@@ -117,10 +124,12 @@ pub struct DriveOptions {
 }
 
 /// Writes a checkpoint of the run as it stands (the top of tick `world.tick()`).
+#[allow(clippy::too_many_arguments)]
 fn write_checkpoint<C: Controllers>(
     cp: &Checkpointing,
     world: &World,
     timeline: &FaultTimeline,
+    radio: &Radio,
     lockstep: &Lockstep,
     recorder: &mut Recorder,
     controllers: &C,
@@ -130,6 +139,7 @@ fn write_checkpoint<C: Controllers>(
     let c = CheckpointRef {
         world,
         timeline,
+        radio,
         lockstep: lockstep.checkpoint(),
         recorder: recorder.checkpoint()?,
         latency: controllers.latency(),
@@ -142,9 +152,11 @@ fn write_checkpoint<C: Controllers>(
 
 /// Runs the world to its end (or a stop), recording every tick. Returns how it ended and
 /// what the checkpoints cost.
+#[allow(clippy::too_many_arguments)]
 pub fn drive<C: Controllers>(
     world: &mut World,
     timeline: &mut FaultTimeline,
+    radio: &mut Radio,
     lockstep: &mut Lockstep,
     controllers: &mut C,
     recorder: &mut Recorder,
@@ -201,6 +213,9 @@ pub fn drive<C: Controllers>(
                     Step::WorldFault { fault, action } => world_faults.push(match action {
                         Action::Term => ProcessAction::TermWorld { fault },
                         Action::Kill | Action::Hang => ProcessAction::KillWorld { fault },
+                        Action::Drop | Action::Delay | Action::Partition => {
+                            unreachable!("validated: the world has no radio")
+                        }
                     }),
                 }
             }
@@ -216,6 +231,7 @@ pub fn drive<C: Controllers>(
                         cp,
                         world,
                         timeline,
+                        radio,
                         lockstep,
                         recorder,
                         controllers,
@@ -234,6 +250,17 @@ pub fn drive<C: Controllers>(
         if controllers.stop_requested() {
             break;
         }
+        // What each UAV hears this tick, before any law sees anything.
+        for e in radio.listen(k, world.vehicles(), world.alive()) {
+            controllers.report(WorldEvent::CommWindow {
+                open: e.open,
+                fault: e.spec,
+                action: e.action.to_string(),
+                targets: e.targets,
+                tick: k,
+                sim_time_s: t,
+            });
+        }
         for id in controllers.attach(lockstep)? {
             controllers.report(WorldEvent::RejoinFailed {
                 id,
@@ -244,7 +271,7 @@ pub fn drive<C: Controllers>(
         for id in 0..lockstep.len() {
             world.set_alive(id, lockstep.is_member(id));
         }
-        let closed = controllers.exchange(world, lockstep)?;
+        let closed = controllers.exchange(world, radio, lockstep)?;
         if controllers.stop_requested() {
             break;
         }
@@ -272,7 +299,13 @@ pub fn drive<C: Controllers>(
         for id in 0..lockstep.len() {
             world.set_alive(id, lockstep.is_member(id));
         }
-        let commands = lockstep.end_tick();
+        let mut commands = lockstep.end_tick();
+        for (id, c) in commands.iter_mut().enumerate() {
+            // An up-link drop: the command was sent, and lost on its way.
+            if c.is_some() && radio.uplink_lost(id, k) {
+                *c = None;
+            }
+        }
         world.step(&commands);
         recorder.record(world, closed.misses.len() as u64)?;
     }

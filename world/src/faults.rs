@@ -36,6 +36,11 @@ use firefleet_common::world_to_supervisor::ProcessAction;
 
 /// Purpose tag of the fault-target random stream.
 pub const RNG_FAULT_TARGETS: u64 = 2;
+/// Purpose tag of the communication faults' random targets (their own stream: adding a comm
+/// fault never changes which agent a process fault picks).
+pub const RNG_COMM_TARGETS: u64 = 3;
+/// Longest `delay` a plan may ask for, ticks.
+pub const MAX_DELAY_TICKS: u32 = 600;
 /// Upper bound on scheduled faults (after `count` expansion).
 pub const MAX_FAULTS: usize = 10_000;
 /// Upper bound on `[[fault]]` tables in a plan.
@@ -73,6 +78,12 @@ pub enum Action {
     Kill,
     Term,
     Hang,
+    /// Radio: each message to (or from) the target is lost with `probability`.
+    Drop,
+    /// Radio: the target hears everything `ticks` ticks late.
+    Delay,
+    /// Radio: `targets` hear none of the others and the others none of them.
+    Partition,
 }
 
 impl Action {
@@ -81,8 +92,27 @@ impl Action {
             Action::Kill => "kill",
             Action::Term => "term",
             Action::Hang => "hang",
+            Action::Drop => "drop",
+            Action::Delay => "delay",
+            Action::Partition => "partition",
         }
     }
+
+    /// A communication fault (applied by the radio model), not a process fault.
+    pub fn is_comm(&self) -> bool {
+        matches!(self, Action::Drop | Action::Delay | Action::Partition)
+    }
+}
+
+/// Which way a drop loses messages.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Link {
+    /// What the UAV hears (the others' states): the default.
+    #[default]
+    Down,
+    /// Its command to the world: the failsafe flies it that tick.
+    Up,
 }
 
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
@@ -90,9 +120,23 @@ impl Action {
 pub struct FaultSpec {
     pub at_s: f64,
     pub action: Action,
+    /// Every action but `partition`; `drop` and `delay` also take `"all"`.
+    #[serde(default)]
     pub target: String,
+    /// `partition` only: the agents cut off from the others.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub targets: Option<Vec<String>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub duration_s: Option<f64>,
+    /// `drop`: the chance each message is lost, in [0, 1].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub probability: Option<f64>,
+    /// `drop`: `"down"` (what the target hears; the default) or `"up"` (its commands).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link: Option<Link>,
+    /// `delay`: how many ticks late the target hears.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ticks: Option<u32>,
     #[serde(default = "one")]
     pub count: u32,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -272,7 +316,107 @@ impl FaultPlan {
         for (i, f) in self.faults.iter().enumerate() {
             let key = |k: &str| format!("fault[{i}].{k}");
             in_range(&key("at_s"), f.at_s, false, 0.0, MAX_PLAN_S)?;
-            parse_target(&f.target).map_err(|m| (key("target"), m))?;
+            let only = |field: &str, present: bool, who: &str| -> Result<(), (String, String)> {
+                if present {
+                    return Err((key(field), format!("only {who} takes `{field}`")));
+                }
+                Ok(())
+            };
+            only(
+                "probability",
+                f.probability.is_some() && f.action != Action::Drop,
+                "a drop",
+            )?;
+            only(
+                "link",
+                f.link.is_some() && f.action != Action::Drop,
+                "a drop",
+            )?;
+            only(
+                "ticks",
+                f.ticks.is_some() && f.action != Action::Delay,
+                "a delay",
+            )?;
+            only(
+                "targets",
+                f.targets.is_some() && f.action != Action::Partition,
+                "a partition",
+            )?;
+            if f.action.is_comm() {
+                let d = f.duration_s.ok_or_else(|| {
+                    (
+                        key("duration_s"),
+                        format!("a {} needs duration_s (sim seconds)", f.action.as_str()),
+                    )
+                })?;
+                in_range(&key("duration_s"), d, true, 0.0, MAX_PLAN_S)?;
+                match f.action {
+                    Action::Drop => {
+                        let p = f.probability.ok_or_else(|| {
+                            (
+                                key("probability"),
+                                "a drop needs probability, in [0, 1]".into(),
+                            )
+                        })?;
+                        if !(0.0..=1.0).contains(&p) {
+                            return Err((
+                                key("probability"),
+                                format!("must be in [0, 1], found {p}"),
+                            ));
+                        }
+                    }
+                    Action::Delay => {
+                        let t = f.ticks.ok_or_else(|| {
+                            (
+                                key("ticks"),
+                                format!("a delay needs ticks, 1..={MAX_DELAY_TICKS}"),
+                            )
+                        })?;
+                        if !(1..=MAX_DELAY_TICKS).contains(&t) {
+                            return Err((
+                                key("ticks"),
+                                format!("must be 1..={MAX_DELAY_TICKS}, found {t}"),
+                            ));
+                        }
+                    }
+                    _ => {}
+                }
+                if f.action == Action::Partition {
+                    if !f.target.is_empty() {
+                        return Err((key("target"), "a partition names its `targets`".into()));
+                    }
+                    let ts = f.targets.as_deref().unwrap_or_default();
+                    if ts.is_empty() {
+                        return Err((
+                            key("targets"),
+                            "a partition needs targets = [\"agent:ID\", ...]".into(),
+                        ));
+                    }
+                    for t in ts {
+                        match parse_target(t).map_err(|m| (key("targets"), m))? {
+                            ParsedTarget::Agent(_) => {}
+                            _ => {
+                                return Err((
+                                    key("targets"),
+                                    format!("a partition names agents (\"agent:ID\"), found {t:?}"),
+                                ));
+                            }
+                        }
+                    }
+                } else {
+                    match parse_target(&f.target).map_err(|m| (key("target"), m))? {
+                        ParsedTarget::World => {
+                            return Err((key("target"), "the world has no radio".into()));
+                        }
+                        ParsedTarget::All | ParsedTarget::Agent(_) | ParsedTarget::Random => {}
+                    }
+                }
+            } else if matches!(
+                parse_target(&f.target).map_err(|m| (key("target"), m))?,
+                ParsedTarget::All
+            ) {
+                return Err((key("target"), "\"all\" is for drop and delay".into()));
+            }
             match (f.action, f.duration_s) {
                 (Action::Hang, None) => {
                     return Err((
@@ -282,7 +426,7 @@ impl FaultPlan {
                 }
                 (Action::Hang, Some(d)) => in_range(&key("duration_s"), d, true, 0.0, MAX_PLAN_S)?,
                 (Action::Kill | Action::Term, Some(_)) => {
-                    return Err((key("duration_s"), "only a hang has a duration".into()));
+                    return Err((key("duration_s"), "a kill or a term has no duration".into()));
                 }
                 _ => {}
             }
@@ -319,7 +463,11 @@ impl FaultPlan {
         let mut rng = SplitMix64::new(seed).fork(RNG_FAULT_TARGETS);
         let tick_of = |t_s: f64| (t_s / dt_s).round() as u64;
         let mut out = Vec::new();
+        self.comm_windows(agents, seed, dt_s)?;
         for (i, f) in self.faults.iter().enumerate() {
+            if f.action.is_comm() {
+                continue;
+            }
             for k in 0..f.count {
                 let at_s = f.at_s + f.every_s.unwrap_or(0.0) * k as f64;
                 let target = match parse_target(&f.target)? {
@@ -332,6 +480,7 @@ impl FaultPlan {
                     ParsedTarget::Agent(id) => Target::Agent(id),
                     ParsedTarget::Random => Target::Agent(rng.below(agents as u64) as usize),
                     ParsedTarget::World => Target::World,
+                    ParsedTarget::All => unreachable!("validated: all is for comm faults"),
                 };
                 out.push(Fault {
                     at_s,
@@ -348,6 +497,80 @@ impl FaultPlan {
         Ok(out)
     }
 
+    /// The communication faults, expanded like the process faults into windows of ticks
+    /// (random targets from their own stream of the seed), checked against the swarm size.
+    /// The plan has a drop, delay or partition: the radio is not perfect.
+    pub fn has_comm(&self) -> bool {
+        self.faults.iter().any(|f| f.action.is_comm())
+    }
+
+    pub fn comm_windows(
+        &self,
+        agents: usize,
+        seed: u64,
+        dt_s: f64,
+    ) -> Result<Vec<CommWindow>, String> {
+        let mut rng = SplitMix64::new(seed).fork(RNG_COMM_TARGETS);
+        let tick_of = |t_s: f64| (t_s / dt_s).round() as u64;
+        let agent = |i: usize, t: &str, rng: &mut SplitMix64| -> Result<Option<usize>, String> {
+            match parse_target(t)? {
+                ParsedTarget::Agent(id) if id >= agents => Err(format!(
+                    "fault[{i}]: agent {id} does not exist ({agents} agents: 0..{})",
+                    agents - 1
+                )),
+                ParsedTarget::Agent(id) => Ok(Some(id)),
+                ParsedTarget::Random => Ok(Some(rng.below(agents as u64) as usize)),
+                ParsedTarget::All => Ok(None),
+                ParsedTarget::World => Err(format!("fault[{i}]: the world has no radio")),
+            }
+        };
+        let mut out = Vec::new();
+        for (i, f) in self
+            .faults
+            .iter()
+            .enumerate()
+            .filter(|(_, f)| f.action.is_comm())
+        {
+            for k in 0..f.count {
+                let at_s = f.at_s + f.every_s.unwrap_or(0.0) * k as f64;
+                let start_tick = tick_of(at_s);
+                let end_tick = tick_of(at_s + f.duration_s.unwrap_or(0.0)).max(start_tick + 1);
+                let kind = match f.action {
+                    Action::Drop => CommKind::Drop {
+                        probability: f.probability.unwrap_or(0.0),
+                        link: f.link.unwrap_or_default(),
+                        who: agent(i, &f.target, &mut rng)?,
+                    },
+                    Action::Delay => CommKind::Delay {
+                        ticks: f.ticks.unwrap_or(1),
+                        who: agent(i, &f.target, &mut rng)?,
+                    },
+                    Action::Partition => {
+                        let mut members = Vec::new();
+                        for t in f.targets.as_deref().unwrap_or_default() {
+                            if let Some(id) = agent(i, t, &mut rng)?
+                                && !members.contains(&id)
+                            {
+                                members.push(id);
+                            }
+                        }
+                        members.sort_unstable();
+                        CommKind::Partition { members }
+                    }
+                    _ => unreachable!("comm actions only"),
+                };
+                out.push(CommWindow {
+                    spec: i,
+                    start_tick,
+                    end_tick,
+                    kind,
+                });
+            }
+        }
+        out.sort_by_key(|w| w.start_tick);
+        Ok(out)
+    }
+
     /// The restart rules in ticks.
     pub fn restart_rules(&self, dt_s: f64) -> RestartRules {
         RestartRules {
@@ -360,22 +583,76 @@ impl FaultPlan {
     }
 }
 
+/// A communication fault over its ticks `[start_tick, end_tick)`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CommWindow {
+    /// Which `[[fault]]` table it came from.
+    pub spec: usize,
+    pub start_tick: u64,
+    pub end_tick: u64,
+    pub kind: CommKind,
+}
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum CommKind {
+    /// `who` None: every agent.
+    Drop {
+        probability: f64,
+        link: Link,
+        who: Option<usize>,
+    },
+    Delay {
+        ticks: u32,
+        who: Option<usize>,
+    },
+    Partition {
+        members: Vec<usize>,
+    },
+}
+
+impl CommKind {
+    pub fn action(&self) -> &'static str {
+        match self {
+            CommKind::Drop { .. } => "drop",
+            CommKind::Delay { .. } => "delay",
+            CommKind::Partition { .. } => "partition",
+        }
+    }
+
+    /// Its targets as the event log names them.
+    pub fn targets(&self) -> Vec<String> {
+        match self {
+            CommKind::Drop { who, .. } | CommKind::Delay { who, .. } => match who {
+                Some(id) => vec![format!("agent:{id}")],
+                None => vec!["all".into()],
+            },
+            CommKind::Partition { members } => {
+                members.iter().map(|id| format!("agent:{id}")).collect()
+            }
+        }
+    }
+}
+
 enum ParsedTarget {
     Agent(usize),
     Random,
     World,
+    All,
 }
 
 fn parse_target(s: &str) -> Result<ParsedTarget, String> {
     match s {
         "world" => Ok(ParsedTarget::World),
+        "all" => Ok(ParsedTarget::All),
         "agent:random" => Ok(ParsedTarget::Random),
         _ => s
             .strip_prefix("agent:")
             .and_then(|id| id.parse().ok())
             .map(ParsedTarget::Agent)
             .ok_or_else(|| {
-                format!("must be \"agent:ID\", \"agent:random\" or \"world\", found {s:?}")
+                format!(
+                    "must be \"agent:ID\", \"agent:random\", \"world\" or (drop, delay) \"all\", found {s:?}"
+                )
             }),
     }
 }
@@ -544,6 +821,9 @@ impl FaultTimeline {
                         fault,
                     };
                     Step::Act(ProcessAction::Stop { id, fault })
+                }
+                (_, Action::Drop | Action::Delay | Action::Partition) => {
+                    unreachable!("the schedule holds process faults only; comm faults are windows")
                 }
             };
             steps.push(step);

@@ -12,6 +12,7 @@ pub mod geometry;
 pub mod latency;
 pub mod lockstep;
 pub mod process;
+pub mod radio;
 pub mod record;
 pub mod sim;
 pub mod snapshot;

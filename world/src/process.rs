@@ -28,7 +28,7 @@ use firefleet_common::limits::MAX_BROADCAST_CELLS;
 use firefleet_common::rundir::CheckpointCost;
 use firefleet_common::rundir::EndReason;
 use firefleet_common::supervisor_to_world::{SupervisorCommand, SupervisorToWorld};
-use firefleet_common::world_to_agent::WorldToAgentHeader;
+use firefleet_common::world_to_agent::{HeardVehicle, ViewsHeader, WorldToAgentHeader};
 use firefleet_common::world_to_supervisor::{
     AgentAtCheckpoint, AgentStatus, ProcessAction, WorldEvent,
 };
@@ -39,6 +39,7 @@ use crate::driver::{self, Checkpointing, Closed, Controllers, DriveOptions, Exit
 use crate::faults::{FaultPlan, FaultTimeline};
 use crate::latency::LinkHistograms;
 use crate::lockstep::{Deadlines, Heard, Lockstep, Probe, ProcState, Verdict};
+use crate::radio::Radio;
 use crate::record::{self, Recorder};
 use crate::sim::World;
 
@@ -180,12 +181,23 @@ impl Probe for ProcProbe {
 }
 
 type BroadcastPublisher = Publisher<ipc::Service, [CellIndex], WorldToAgentHeader>;
+type ViewsPublisher = Publisher<ipc::Service, [HeardVehicle], ViewsHeader>;
+
+/// Shared memory the views publisher may preallocate. The worst case iceoryx2 sizes for is
+/// every subscriber holding distinct samples (N × 2 × N² entries: 1 GiB at N = 256); an agent
+/// copies its row out and releases the sample at once, so only the current and previous
+/// tick's samples (and one per agent caught mid-copy) are ever live.
+pub const VIEWS_SEGMENT_BUDGET_BYTES: usize = 64 << 20;
+/// The fewest views samples preallocated, whatever their size.
+pub const MIN_VIEWS_SAMPLES: usize = 16;
 
 /// The world's iceoryx2 endpoints, behind what it does with them.
 struct Ports {
     _node: Node<ipc::Service>,
     broadcast: BroadcastPublisher,
     broadcast_notifier: Notifier<ipc::Service>,
+    /// Only when the radio is not perfect.
+    views: Option<ViewsPublisher>,
     commands: Subscriber<ipc::Service, AgentToWorld, ()>,
     command_listener: Listener<ipc::Service>,
     supervisor: Subscriber<ipc::Service, SupervisorToWorld, ()>,
@@ -193,7 +205,7 @@ struct Ports {
 }
 
 impl Ports {
-    fn open(c: &WorldConfig, max_cells: usize) -> Result<Self, WorldProcessError> {
+    fn open(c: &WorldConfig, max_cells: usize, radio: &Radio) -> Result<Self, WorldProcessError> {
         let cfg = c
             .ipc
             .config(false)
@@ -243,6 +255,34 @@ impl Ports {
                 .open_or_create()
         );
         let broadcast_notifier = ipc!("broadcast notifier", bc_ev.notifier_builder().create());
+        let views = if radio.is_perfect() {
+            None
+        } else {
+            let entries = (n * n).max(1);
+            let sample_bytes = entries * size_of::<HeardVehicle>();
+            let budget = (VIEWS_SEGMENT_BUDGET_BYTES / sample_bytes).max(MIN_VIEWS_SAMPLES);
+            let svc = ipc!(
+                "views service",
+                node.service_builder(&name(ffipc::SVC_VIEWS)?)
+                    .publish_subscribe::<[HeardVehicle]>()
+                    .user_header::<ViewsHeader>()
+                    .max_publishers(1)
+                    .max_subscribers(ports)
+                    .max_nodes(nodes)
+                    .history_size(0)
+                    .subscriber_max_buffer_size(1)
+                    .subscriber_max_borrowed_samples(1)
+                    .enable_safe_overflow(true)
+                    .open_or_create()
+            );
+            Some(ipc!(
+                "views publisher",
+                svc.publisher_builder()
+                    .initial_max_slice_len(entries)
+                    .override_sample_preallocation(move |worst| worst.min(budget))
+                    .create()
+            ))
+        };
         let cmd_svc = ipc!(
             "command service",
             node.service_builder(&name(ffipc::SVC_COMMAND)?)
@@ -288,11 +328,28 @@ impl Ports {
             _node: node,
             broadcast,
             broadcast_notifier,
+            views,
             commands,
             command_listener,
             supervisor,
             supervisor_listener,
         })
+    }
+
+    /// What each UAV heard this tick, sent (not yet notified) ahead of the broadcast of the
+    /// same tick: an agent woken by the broadcast finds its views already delivered.
+    fn publish_views(
+        &self,
+        h: ViewsHeader,
+        views: &[HeardVehicle],
+    ) -> Result<(), WorldProcessError> {
+        let Some(p) = &self.views else {
+            return Ok(());
+        };
+        let mut sample = ipc!("views loan", p.loan_slice_uninit(views.len()));
+        *sample.user_header_mut() = h;
+        ipc!("views send", sample.write_from_slice(views).send());
+        Ok(())
     }
 
     /// Loans a sample, writes header and cells, sends, notifies; returns the publish time.
@@ -644,10 +701,19 @@ impl Controllers for IpcControllers<'_> {
     fn exchange(
         &mut self,
         world: &World,
+        radio: &Radio,
         lockstep: &mut Lockstep,
     ) -> Result<Closed, WorldProcessError> {
         let t_pub = Instant::now();
         self.fill_header(world, false);
+        self.ports.publish_views(
+            ViewsHeader {
+                tick: world.tick(),
+                epoch: self.epoch,
+                agents: world.vehicles().len() as u32,
+            },
+            radio.views(),
+        )?;
         let cells: &[CellIndex] = match &self.synthetic {
             Some(c) => c,
             None => world.burning(),
@@ -738,6 +804,7 @@ fn synthetic_cells(n: usize) -> Vec<CellIndex> {
 struct Begin {
     world: World,
     timeline: FaultTimeline,
+    radio: Radio,
     lockstep: Lockstep,
     recorder: Recorder,
     hist: LinkHistograms,
@@ -760,6 +827,7 @@ fn begin(c: &WorldConfig, bounds: Deadlines) -> Result<Begin, WorldProcessError>
                 .unwrap_or_default(),
             world: ck.world,
             timeline: ck.timeline,
+            radio: ck.radio,
             lockstep,
             start: Start::Restored,
         });
@@ -769,7 +837,12 @@ fn begin(c: &WorldConfig, bounds: Deadlines) -> Result<Begin, WorldProcessError>
         .faults
         .schedule(sc.agents, sc.seed, sc.dt_s)
         .map_err(WorldProcessError::Config)?;
+    let windows = c
+        .faults
+        .comm_windows(sc.agents, sc.seed, sc.dt_s)
+        .map_err(WorldProcessError::Config)?;
     Ok(Begin {
+        radio: Radio::new(sc, windows, world.vehicles()),
         timeline: FaultTimeline::new(schedule, c.faults.restart_rules(sc.dt_s), sc.agents),
         lockstep: Lockstep::new(sc.agents, bounds, world.command_limit_mps2()),
         recorder: Recorder::create(&c.out_dir)?,
@@ -790,6 +863,7 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
     let Begin {
         mut world,
         mut timeline,
+        mut radio,
         mut lockstep,
         mut recorder,
         hist,
@@ -800,7 +874,7 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
         Some(s) => s.len().clamp(1, MAX_BROADCAST_CELLS),
         None => (sc.grid_cols() * sc.grid_rows()).clamp(1, MAX_BROADCAST_CELLS),
     };
-    let ports = Ports::open(c, max_cells)?;
+    let ports = Ports::open(c, max_cells, &radio)?;
     let waitset = ipc!("waitset", WaitSetBuilder::new().create::<ipc::Service>());
     let _commands_attached = ipc!(
         "waitset attach",
@@ -871,6 +945,7 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
     let (end, ck) = driver::drive(
         &mut world,
         &mut timeline,
+        &mut radio,
         &mut lockstep,
         &mut link,
         &mut recorder,
@@ -905,6 +980,7 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
     };
     let mut outcome = record::outcome(&world, &lockstep.counters, end);
     outcome.latency_us = Some(link.hist.summary());
+    outcome.comm = radio.stats();
     outcome.checkpoints = Some(CheckpointCost {
         written: ck.written,
         last_bytes: ck.last_bytes,

@@ -69,6 +69,7 @@ pub fn outcome(w: &World, counters: &crate::lockstep::Counters, end: EndReason) 
         end,
         latency_us: None,
         checkpoints: None,
+        comm: Default::default(),
     }
 }
 

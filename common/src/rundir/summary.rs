@@ -161,6 +161,9 @@ pub struct WorldOutcome {
     /// What checkpointing cost (none when the run took no checkpoint).
     #[serde(default)]
     pub checkpoints: Option<CheckpointCost>,
+    /// What the radio lost, delayed and cut (all zero with a perfect radio).
+    #[serde(default)]
+    pub comm: CommStats,
 }
 
 /// Checkpoints a run took: how many, the size of the last, the mean time to write one.
@@ -216,6 +219,9 @@ pub struct Summary {
     pub run_id: Option<String>,
     /// Injected faults and what was seen of them.
     pub faults: Vec<FaultRecord>,
+    /// What the radio lost, delayed and cut, and the ages of the neighbour information the
+    /// laws used.
+    pub comm: CommStats,
     /// The one command that replays this run (same scenario, seed, plan and transport).
     pub replay: String,
 }
