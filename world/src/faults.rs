@@ -885,6 +885,48 @@ mod tests {
     }
 
     #[test]
+    fn radio_faults_expand_into_windows_and_leave_the_process_schedule_alone() {
+        let p = plan(
+            "[[fault]]\nat_s = 5.0\naction = \"drop\"\ntarget = \"agent:random\"\nprobability = 0.3\nduration_s = 2.0\ncount = 3\nevery_s = 10.0\n\
+             [[fault]]\nat_s = 1.0\naction = \"partition\"\ntargets = [\"agent:4\", \"agent:1\"]\nduration_s = 0.5\n\
+             [[fault]]\nat_s = 2.0\naction = \"kill\"\ntarget = \"agent:0\"\n",
+        )
+        .unwrap();
+        assert!(p.has_comm());
+        let w = p.comm_windows(6, 4, 0.1).unwrap();
+        assert_eq!(w, p.comm_windows(6, 4, 0.1).unwrap(), "seeded targets");
+        assert_eq!(w.len(), 4, "three drops and a partition");
+        let drops: Vec<_> = w.iter().filter(|x| x.spec == 0).collect();
+        assert_eq!(
+            drops
+                .iter()
+                .map(|x| (x.start_tick, x.end_tick))
+                .collect::<Vec<_>>(),
+            vec![(50, 70), (150, 170), (250, 270)]
+        );
+        for d in &drops {
+            let CommKind::Drop { who, link, .. } = d.kind else {
+                panic!("{d:?}")
+            };
+            assert!(who.is_some_and(|id| id < 6) && link == Link::Down);
+        }
+        let part = w.iter().find(|x| x.spec == 1).unwrap();
+        assert_eq!(
+            part.kind,
+            CommKind::Partition {
+                members: vec![1, 4]
+            },
+            "sorted"
+        );
+        assert_eq!((part.start_tick, part.end_tick), (10, 15));
+        // The process schedule holds the kill only.
+        assert_eq!(p.schedule(6, 4, 0.1).unwrap().len(), 1);
+        // A partition of an agent the swarm does not have is refused with its table.
+        let e = p.comm_windows(3, 4, 0.1).unwrap_err();
+        assert!(e.contains("fault[1]") && e.contains("agent 4"), "{e}");
+    }
+
+    #[test]
     fn the_issue_plan_expands_with_a_seeded_random_target() {
         let p = plan(
             "restart = \"on-failure\"\n[[fault]]\nat_s = 20.0\naction = \"kill\"\ntarget = \"agent:3\"\n\
