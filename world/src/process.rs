@@ -183,6 +183,46 @@ impl Probe for ProcProbe {
 type BroadcastPublisher = Publisher<ipc::Service, [CellIndex], WorldToAgentHeader>;
 type ViewsPublisher = Publisher<ipc::Service, [HeardVehicle], ViewsHeader>;
 
+/// The broadcast's first data segment holds slices of this many cells (or the terrain's
+/// cell count, if smaller); it grows by powers of two as the fire does. Sizing it by the
+/// terrain up front cost 873 MB of sparse `/dev/shm` for 4 agents on a 2048² grid.
+pub const INITIAL_BROADCAST_CELLS: usize = 4096;
+
+/// Free bytes of the file system behind `/dev/shm` (`None` if it cannot be read).
+fn shm_free_bytes() -> Option<u64> {
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: a NUL-terminated path and a valid out-pointer.
+    let r = unsafe { libc::statvfs(c"/dev/shm".as_ptr(), &mut st) };
+    (r == 0).then(|| st.f_bavail as u64 * st.f_frsize as u64)
+}
+
+/// The broadcast's slice capacity after publishing `n` cells: unchanged if they fit, else
+/// the next power of two (what iceoryx2's `PowerOfTwo` strategy allocates) — refused with the
+/// numbers if the new segment would not fit in `/dev/shm`'s free space (a full tmpfs would
+/// otherwise SIGBUS the world when it writes the sample).
+fn broadcast_growth(
+    n: usize,
+    capacity: usize,
+    samples: usize,
+    shm_free: Option<u64>,
+) -> Result<usize, String> {
+    if n <= capacity {
+        return Ok(capacity);
+    }
+    let cap = n.next_power_of_two().min(MAX_BROADCAST_CELLS);
+    let need = (samples * (cap * size_of::<CellIndex>() + size_of::<WorldToAgentHeader>())) as u64;
+    match shm_free {
+        Some(free) if need > free => Err(format!(
+            "the broadcast of {n} burning cells needs a {} MB shared-memory segment ({samples} \
+             samples), and /dev/shm has {} MB free: fewer agents, a coarser terrain.cell_m, or \
+             a larger /dev/shm",
+            need >> 20,
+            free >> 20
+        )),
+        _ => Ok(cap),
+    }
+}
+
 /// Shared memory the views publisher may preallocate. The worst case iceoryx2 sizes for is
 /// every subscriber holding distinct samples (N × 2 × N² entries: 1 GiB at N = 256); an agent
 /// copies its row out and releases the sample at once, so only the current and previous
@@ -195,6 +235,11 @@ pub const MIN_VIEWS_SAMPLES: usize = 16;
 struct Ports {
     _node: Node<ipc::Service>,
     broadcast: BroadcastPublisher,
+    /// The slice length the broadcast's data segment holds now, and how many samples a
+    /// segment has: a growth is checked against `/dev/shm` before iceoryx2 makes it, so an
+    /// oversized fire is a clear error, not a SIGBUS on a full tmpfs.
+    broadcast_capacity: std::cell::Cell<usize>,
+    broadcast_samples: usize,
     broadcast_notifier: Notifier<ipc::Service>,
     /// Only when the radio is not perfect.
     views: Option<ViewsPublisher>,
@@ -238,13 +283,17 @@ impl Ports {
                 .enable_safe_overflow(true)
                 .open_or_create()
         );
+        let initial_cells = max_cells.min(INITIAL_BROADCAST_CELLS);
         let broadcast = ipc!(
             "broadcast publisher",
             bc_svc
                 .publisher_builder()
-                .initial_max_slice_len(max_cells)
+                .initial_max_slice_len(initial_cells)
+                .allocation_strategy(AllocationStrategy::PowerOfTwo)
                 .create()
         );
+        // iceoryx2's worst case: every subscriber buffering one and borrowing two, one loaned.
+        let broadcast_samples = ports * 3 + 1;
         let bc_ev = ipc!(
             "broadcast event",
             node.service_builder(&name(ffipc::SVC_BROADCAST_EVENT)?)
@@ -327,6 +376,8 @@ impl Ports {
         Ok(Ports {
             _node: node,
             broadcast,
+            broadcast_capacity: std::cell::Cell::new(initial_cells),
+            broadcast_samples,
             broadcast_notifier,
             views,
             commands,
@@ -360,6 +411,14 @@ impl Ports {
     ) -> Result<u64, WorldProcessError> {
         let n = cells.len().min(MAX_BROADCAST_CELLS);
         h.cells_truncated = (cells.len() - n) as u64;
+        let cap = broadcast_growth(
+            n,
+            self.broadcast_capacity.get(),
+            self.broadcast_samples,
+            shm_free_bytes(),
+        )
+        .map_err(WorldProcessError::Ipc)?;
+        self.broadcast_capacity.set(cap);
         let mut sample = ipc!("loan", self.broadcast.loan_slice_uninit(n));
         *sample.user_header_mut() = *h;
         let mut sample = sample.write_from_slice(&cells[..n]);
@@ -994,4 +1053,25 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
         outcome: Box::new(outcome),
     });
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_broadcast_grows_by_powers_of_two_and_never_past_dev_shm() {
+        assert_eq!(
+            broadcast_growth(100, 4096, 37, Some(0)),
+            Ok(4096),
+            "fits: no growth"
+        );
+        assert_eq!(broadcast_growth(5000, 4096, 37, None), Ok(8192));
+        assert_eq!(broadcast_growth(5000, 4096, 37, Some(1 << 30)), Ok(8192));
+        let e = broadcast_growth(3_000_000, 4096, 793, Some(1 << 30)).unwrap_err();
+        assert!(
+            e.contains("3000000 burning cells") && e.contains("1024 MB free"),
+            "{e}"
+        );
+    }
 }
