@@ -291,7 +291,7 @@ fn fault_marks(events: &[(usize, Value)], t_end_s: f64) -> (Vec<Value>, Vec<Valu
     // Open kill/term windows: (window index, agent id); hang windows by fault index.
     let mut down: Vec<(usize, Option<u64>)> = Vec::new();
     let mut hung: Vec<(usize, Option<u64>)> = Vec::new();
-    let mut comm: Vec<(usize, String, String)> = Vec::new();
+    let mut comm: Vec<(usize, String, String, Option<u64>)> = Vec::new();
     let mut marks = Vec::new();
     for (_, e) in events {
         let t = e["sim_s"].as_f64().filter(|t| t.is_finite()).unwrap_or(0.0);
@@ -331,13 +331,16 @@ fn fault_marks(events: &[(usize, Value)], t_end_s: f64) -> (Vec<Value>, Vec<Valu
                     "comm",
                     format!("comm {action} {targets}").trim().to_string(),
                 );
-                comm.push((w, action, targets));
+                comm.push((w, action, targets, e["fault"].as_u64()));
             }
             "comm-window-close" => {
                 let targets = label_of(&e["targets"]);
+                // The window's own fault index when the log has it; else action and targets.
+                let fault = e["fault"].as_u64();
                 let k = comm
                     .iter()
-                    .position(|c| c.1 == action && c.2 == targets)
+                    .position(|c| fault.is_some() && c.3 == fault)
+                    .or_else(|| comm.iter().position(|c| c.1 == action && c.2 == targets))
                     .or_else(|| comm.iter().position(|c| c.1 == action));
                 if let Some(k) = k {
                     let (w, ..) = comm.remove(k);
