@@ -41,6 +41,9 @@ pub enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Run every scenario × controller × seed (in parallel, in-process) into one table with
+    /// statistics, a report and a picture.
+    Eval(firefleet_supervisor::eval::EvalArgs),
     /// Validate a scenario file without running it.
     Check { file: PathBuf },
     /// Re-render a run directory's pictures (PNG) from its files alone.
@@ -233,6 +236,21 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         Cmd::Top { dir } => {
             crate::top::run(dir)?;
             Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Eval(args) => {
+            let exe = std::env::current_exe().context("locating the firefleet executable")?;
+            let command = std::env::args().collect::<Vec<_>>().join(" ");
+            let plan = firefleet_supervisor::eval::resolve(&args, exe, command)?;
+            let o = firefleet_supervisor::eval::run(&plan)?;
+            if let Err(e) = firefleet_plot::render_eval(&o.dir) {
+                eprintln!("firefleet: warning: drawing eval.png: {e:#}");
+            }
+            out!("{}", firefleet_supervisor::eval::ending(&o));
+            Ok(if o.failed.is_empty() && !o.interrupted {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
         }
         Cmd::World => {
             let c = firefleet_world::process::WorldConfig::from_env()?;

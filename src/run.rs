@@ -264,19 +264,8 @@ pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
     })
 }
 
-/// The built-in laws a scenario names exist (what `firefleet check` adds to the scenario's
-/// own validation, which cannot see the agent crate's registry).
-pub fn check_laws(sc: &Scenario) -> anyhow::Result<()> {
-    firefleet_agent::controller::law(&sc.control.controller)
-        .map_err(|e| anyhow::anyhow!("`control.controller`: {e}"))?;
-    for (i, o) in sc.control.agents.iter().enumerate() {
-        if let Some(l) = &o.controller {
-            firefleet_agent::controller::law(l)
-                .map_err(|e| anyhow::anyhow!("`control.agents[{i}].controller`: {e}"))?;
-        }
-    }
-    Ok(())
-}
+/// The built-in laws a scenario names exist (`firefleet check`, `firefleet eval`).
+pub use firefleet_supervisor::plan::check_laws;
 
 /// Who flies each agent: `--agent-cmd` (everyone), else the scenario's `[[control.agents]]`
 /// overrides over `--controller` or `control.controller`. Every law name is checked.

@@ -22,7 +22,9 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 
+mod eval;
 mod replay;
+pub use eval::render_eval;
 pub use replay::REPLAY_HTML;
 
 use firefleet_common::rundir::{

@@ -2,6 +2,7 @@
 //! watches and reaps the world and agent processes — a sans-IO state machine in a thin loop.
 
 pub mod bench;
+pub mod eval;
 pub mod events;
 pub mod floor;
 pub mod inproc;

@@ -129,3 +129,17 @@ pub fn check_tick_deadline_ms(ms: u64) -> Result<u64, String> {
         Err(format!("must be 1..={MAX_TICK_DEADLINE_MS} ms, found {ms}"))
     }
 }
+
+/// The built-in laws a scenario names exist (what `firefleet check` adds to the scenario's
+/// own validation, which cannot see the agent crate's registry).
+pub fn check_laws(sc: &Scenario) -> anyhow::Result<()> {
+    firefleet_agent::controller::law(&sc.control.controller)
+        .map_err(|e| anyhow::anyhow!("`control.controller`: {e}"))?;
+    for (i, o) in sc.control.agents.iter().enumerate() {
+        if let Some(l) = &o.controller {
+            firefleet_agent::controller::law(l)
+                .map_err(|e| anyhow::anyhow!("`control.agents[{i}].controller`: {e}"))?;
+        }
+    }
+    Ok(())
+}

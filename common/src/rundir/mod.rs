@@ -27,7 +27,9 @@ pub use asc::{AscError, AscGrid, NODATA, read_asc, write_asc};
 pub use create::{
     RunDirError, create_new_file, create_run_dir, utc_stamp, write_new_file, write_replace,
 };
-pub use rows::{ReadError, Row, SnapshotRow, TickRow, TrajectoryRow, read_rows};
+pub use rows::{
+    EvalRow, ReadError, Row, SnapshotRow, TickRow, TrajectoryRow, plain_field, read_rows,
+};
 pub use status::{AgentRow, RunStatus};
 pub use summary::{
     CheckpointCost, CommStats, EndReason, FaultRecord, LinkLatencies, Percentiles, Processes,
@@ -46,6 +48,15 @@ pub const STATUS_JSON: &str = "status.json";
 pub const SNAPSHOT_DIR: &str = "snapshots";
 /// One [`SnapshotRow`] per snapshot, in [`SNAPSHOT_DIR`].
 pub const SNAPSHOT_INDEX_CSV: &str = "index.csv";
+
+/// An eval directory (`firefleet eval --out DIR`): one [`EvalRow`] per run…
+pub const EVAL_RESULTS_CSV: &str = "results.csv";
+/// …the statistics per scenario and controller…
+pub const EVAL_SUMMARY_JSON: &str = "summary.json";
+/// …a short table, the picture, and each run's own directory under [`EVAL_RUNS_DIR`].
+pub const EVAL_REPORT_MD: &str = "report.md";
+pub const EVAL_PNG: &str = "eval.png";
+pub const EVAL_RUNS_DIR: &str = "runs";
 
 /// Name of the cell grid taken at sim time `t_s` (`fire_t00060.0.asc`): zero-padded, so the
 /// names sort by time.

@@ -298,6 +298,130 @@ impl Row for SnapshotRow {
     }
 }
 
+/// One row of an eval's `results.csv` (`firefleet eval`): one run of one scenario with one
+/// controller and one seed, with the numbers of its `summary.json`. Floats are written in
+/// Rust's shortest round-trip form, so a row reads back to exactly the run's values.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct EvalRow {
+    /// The preset name, or the scenario file's stem.
+    pub scenario: String,
+    pub controller: String,
+    pub seed: u64,
+    /// `suppress` or `track`.
+    pub task: String,
+    /// The run reached its end (fire out or duration), rather than being cut short.
+    pub completed: bool,
+    /// `fire-out`, `duration`, `interrupted` or `world-died`.
+    pub end_reason: String,
+    /// Empty when the fire was not out (or for a track scenario).
+    pub fire_out_time_s: Option<f64>,
+    pub sim_time_s: f64,
+    /// The scenario's `duration_s` (what a fire that is not out counts as in the statistics).
+    pub duration_s: f64,
+    pub affected_cells: usize,
+    /// `affected_cells` × the cell's area.
+    pub burnt_area_m2: f64,
+    pub burning_cells_final: usize,
+    pub edge_reached_s: Option<f64>,
+    pub separation_min_m: Option<f64>,
+    pub front_distance_mean_m: Option<f64>,
+    pub front_gap_ratio_max: Option<f64>,
+    pub wall_time_s: f64,
+    pub trajectory_sha256: String,
+    /// The run's own directory, relative to the eval directory.
+    pub run_dir: String,
+}
+
+fn opt_exact(out: &mut String, v: Option<f64>) {
+    if let Some(v) = v.filter(|v| v.is_finite()) {
+        let _ = write!(out, "{v}");
+    }
+}
+
+/// A text field of a CSV row: no separator, quote or line break (the writer refuses them, so
+/// the file needs no quoting).
+pub fn plain_field(s: &str) -> bool {
+    !s.chars().any(|c| c == ',' || c == '"' || c.is_control())
+}
+
+impl Row for EvalRow {
+    const HEADER: &'static str = "scenario,controller,seed,task,completed,end_reason,fire_out_time_s,\
+sim_time_s,duration_s,affected_cells,burnt_area_m2,burning_cells_final,edge_reached_s,separation_min_m,\
+front_distance_mean_m,front_gap_ratio_max,wall_time_s,trajectory_sha256,run_dir";
+
+    fn write(&self, out: &mut String) {
+        for s in [
+            &self.scenario,
+            &self.controller,
+            &self.task,
+            &self.end_reason,
+            &self.trajectory_sha256,
+            &self.run_dir,
+        ] {
+            assert!(plain_field(s), "a results.csv field must be plain: {s:?}");
+        }
+        let _ = write!(
+            out,
+            "{},{},{},{},{},{},",
+            self.scenario, self.controller, self.seed, self.task, self.completed, self.end_reason
+        );
+        opt_exact(out, self.fire_out_time_s);
+        let _ = write!(
+            out,
+            ",{},{},{},{},{},",
+            self.sim_time_s,
+            self.duration_s,
+            self.affected_cells,
+            self.burnt_area_m2,
+            self.burning_cells_final
+        );
+        for v in [
+            self.edge_reached_s,
+            self.separation_min_m,
+            self.front_distance_mean_m,
+            self.front_gap_ratio_max,
+        ] {
+            opt_exact(out, v);
+            out.push(',');
+        }
+        let _ = write!(
+            out,
+            "{},{},{}",
+            self.wall_time_s, self.trajectory_sha256, self.run_dir
+        );
+    }
+
+    fn parse(c: &Columns, f: &[&str]) -> Result<Self, String> {
+        let text = |col: &str| c.req(f, col).map(str::to_string);
+        let completed = match c.req(f, "completed")? {
+            "true" => true,
+            "false" => false,
+            s => return Err(format!("`completed`: `{s}` is not true or false")),
+        };
+        Ok(EvalRow {
+            scenario: text("scenario")?,
+            controller: text("controller")?,
+            seed: c.num(f, "seed")?,
+            task: text("task")?,
+            completed,
+            end_reason: text("end_reason")?,
+            fire_out_time_s: c.opt(f, "fire_out_time_s")?,
+            sim_time_s: c.num(f, "sim_time_s")?,
+            duration_s: c.num(f, "duration_s")?,
+            affected_cells: c.num(f, "affected_cells")?,
+            burnt_area_m2: c.num(f, "burnt_area_m2")?,
+            burning_cells_final: c.num(f, "burning_cells_final")?,
+            edge_reached_s: c.opt(f, "edge_reached_s")?,
+            separation_min_m: c.opt(f, "separation_min_m")?,
+            front_distance_mean_m: c.opt(f, "front_distance_mean_m")?,
+            front_gap_ratio_max: c.opt(f, "front_gap_ratio_max")?,
+            wall_time_s: c.num(f, "wall_time_s")?,
+            trajectory_sha256: text("trajectory_sha256")?,
+            run_dir: text("run_dir")?,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -346,6 +470,25 @@ mod tests {
             geojson: "front_t00001.0.geojson".into(),
         };
         assert_eq!(round_trip(&s), s);
+        let e = EvalRow {
+            scenario: "paper-suppress-single".into(),
+            controller: "paper".into(),
+            seed: 3,
+            task: "suppress".into(),
+            completed: true,
+            end_reason: "fire-out".into(),
+            fire_out_time_s: Some(315.4),
+            sim_time_s: 315.4,
+            duration_s: 600.0,
+            affected_cells: 755,
+            burnt_area_m2: 755.0,
+            separation_min_m: Some(5.894205413896733),
+            wall_time_s: 0.1 + 0.2,
+            trajectory_sha256: "21d2".into(),
+            run_dir: "runs/a/b/s3".into(),
+            ..EvalRow::default()
+        };
+        assert_eq!(round_trip(&e), e, "floats read back exactly");
     }
 
     #[test]

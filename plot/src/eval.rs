@@ -1,0 +1,274 @@
+//! `eval.png`: the picture of a `firefleet eval`, drawn from its `results.csv` alone.
+//!
+//! One row of panels per scenario, the controllers side by side in each: a box (quartiles,
+//! the median as a thick line, whiskers to the extremes) with every run as a point over it
+//! (spread sideways by its seed, so the picture is the same for the same file). Suppress
+//! scenarios show the affected area and the fire-out time — a run whose fire was not out is a
+//! hollow point at the duration (what the statistics count it as); track scenarios show the
+//! mean distance to the front and the largest gap ratio.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use plotters::prelude::*;
+
+use firefleet_common::rundir::{self, EvalRow, read_rows};
+
+use crate::{font, init_font};
+
+const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
+const WIDTH: u32 = 1400;
+const ROW_HEIGHT: u32 = 460;
+const HEAD_HEIGHT: u32 = 70;
+/// Rows drawn at most (a bigger eval draws its first scenarios; the table has them all).
+const MAX_ROWS: usize = 24;
+
+/// One point of a panel: the controller's column, the value, hollow or not, the seed.
+struct Point {
+    column: usize,
+    value: f64,
+    hollow: bool,
+    seed: u64,
+}
+
+/// Draws `eval.png` into `dir` from `dir/results.csv`; returns its path.
+pub fn render_eval(dir: &Path) -> Result<PathBuf> {
+    init_font();
+    let rows: Vec<EvalRow> = read_rows(&dir.join(rundir::EVAL_RESULTS_CSV))?;
+    let rows: Vec<&EvalRow> = rows.iter().filter(|r| r.completed).collect();
+    let mut scenarios: Vec<&str> = Vec::new();
+    let mut controllers: Vec<&str> = Vec::new();
+    for r in &rows {
+        if !scenarios.contains(&r.scenario.as_str()) {
+            scenarios.push(&r.scenario);
+        }
+        if !controllers.contains(&r.controller.as_str()) {
+            controllers.push(&r.controller);
+        }
+    }
+    if scenarios.is_empty() {
+        bail!("results.csv has no completed run to draw");
+    }
+    scenarios.truncate(MAX_ROWS);
+    let path = dir.join(rundir::EVAL_PNG);
+    let height = HEAD_HEIGHT + ROW_HEIGHT * scenarios.len() as u32;
+    {
+        let root = BitMapBackend::new(&path, (WIDTH, height)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let (head, body) = root.split_vertically(HEAD_HEIGHT);
+        let seeds = rows
+            .iter()
+            .filter(|r| r.scenario == scenarios[0] && r.controller == controllers[0])
+            .count();
+        head.draw_text(
+            &format!(
+                "firefleet eval: {} scenarios x {} controllers, {seeds} seeds each",
+                scenarios.len(),
+                controllers.len()
+            ),
+            &font(32.0),
+            (30, 18),
+        )?;
+        let bands = body.split_evenly((scenarios.len(), 1));
+        for (band, name) in bands.iter().zip(&scenarios) {
+            let of: Vec<&EvalRow> = rows
+                .iter()
+                .copied()
+                .filter(|r| r.scenario == *name)
+                .collect();
+            let track = of.first().is_some_and(|r| r.task == "track");
+            let column = |r: &EvalRow| {
+                controllers
+                    .iter()
+                    .position(|c| *c == r.controller)
+                    .unwrap_or(0)
+            };
+            let points = |f: &dyn Fn(&EvalRow) -> Option<(f64, bool)>| -> Vec<Point> {
+                of.iter()
+                    .filter_map(|r| {
+                        f(r).map(|(value, hollow)| Point {
+                            column: column(r),
+                            value,
+                            hollow,
+                            seed: r.seed,
+                        })
+                    })
+                    .filter(|p| p.value.is_finite())
+                    .collect()
+            };
+            let panels = band.split_evenly((1, 2));
+            if track {
+                strip_panel(
+                    &panels[0],
+                    &format!("{name}: mean distance to the front (m)"),
+                    &controllers,
+                    &points(&|r| r.front_distance_mean_m.map(|v| (v, false))),
+                    None,
+                )?;
+                strip_panel(
+                    &panels[1],
+                    &format!("{name}: largest gap / even gap"),
+                    &controllers,
+                    &points(&|r| r.front_gap_ratio_max.map(|v| (v, false))),
+                    None,
+                )?;
+            } else {
+                let duration = of.iter().map(|r| r.duration_s).fold(0.0, f64::max);
+                strip_panel(
+                    &panels[0],
+                    &format!("{name}: affected area (m²)"),
+                    &controllers,
+                    &points(&|r| Some((r.burnt_area_m2, false))),
+                    None,
+                )?;
+                strip_panel(
+                    &panels[1],
+                    &format!("{name}: fire-out time (s; hollow: not out)"),
+                    &controllers,
+                    &points(&|r| {
+                        Some((
+                            r.fire_out_time_s.unwrap_or(r.duration_s),
+                            r.fire_out_time_s.is_none(),
+                        ))
+                    }),
+                    Some(duration),
+                )?;
+            }
+        }
+        root.present()
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(path)
+}
+
+/// Linear-interpolation quantile of sorted values.
+fn q(sorted: &[f64], p: f64) -> f64 {
+    let h = (sorted.len() - 1) as f64 * p;
+    let lo = h.floor() as usize;
+    let hi = (lo + 1).min(sorted.len() - 1);
+    sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
+}
+
+/// A seed's sideways offset in [−0.22, 0.22] (golden-ratio spacing: neighbours differ).
+fn jitter(seed: u64) -> f64 {
+    let f = (seed as f64 * 0.618_033_988_749_895).fract();
+    (f - 0.5) * 0.44
+}
+
+fn strip_panel(
+    area: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
+    title: &str,
+    controllers: &[&str],
+    points: &[Point],
+    limit: Option<f64>,
+) -> Result<()> {
+    let n = controllers.len();
+    let (lo, hi) = points
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+            (a.min(p.value), b.max(p.value))
+        });
+    let (lo, hi) = if lo.is_finite() {
+        (lo, hi.max(limit.unwrap_or(hi)))
+    } else {
+        (0.0, 1.0)
+    };
+    let pad = ((hi - lo) * 0.08).max(hi.abs() * 0.02).max(1e-9);
+    let y0 = if lo >= 0.0 {
+        0.0f64.max(lo - pad)
+    } else {
+        lo - pad
+    };
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, font(22.0))
+        .margin(14)
+        .margin_right(30)
+        .x_label_area_size(46)
+        .y_label_area_size(90)
+        .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), y0..(hi + pad))?;
+    let names: Vec<String> = controllers.iter().map(|c| c.to_string()).collect();
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(n + 2)
+        .x_label_formatter(&|x| {
+            let k = x.round();
+            if (x - k).abs() < 1e-6 && k >= 0.0 && (k as usize) < names.len() {
+                names[k as usize].clone()
+            } else {
+                String::new()
+            }
+        })
+        .label_style(font(18.0))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()?;
+    if let Some(t) = limit {
+        chart.draw_series(DashedLineSeries::new(
+            vec![(-0.5, t), (n as f64 - 0.5, t)],
+            10,
+            6,
+            BLACK.mix(0.5).stroke_width(1),
+        ))?;
+    }
+    for c in 0..n {
+        let color = PALETTE[c % PALETTE.len()];
+        let mut v: Vec<f64> = points
+            .iter()
+            .filter(|p| p.column == c)
+            .map(|p| p.value)
+            .collect();
+        if v.is_empty() {
+            continue;
+        }
+        v.sort_by(f64::total_cmp);
+        let x = c as f64;
+        let (q1, med, q3) = (q(&v, 0.25), q(&v, 0.5), q(&v, 0.75));
+        let w = 0.3;
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(x - w, q1), (x + w, q3)],
+            color.mix(0.15).filled(),
+        )))?;
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(x - w, q1), (x + w, q3)],
+            color.stroke_width(2),
+        )))?;
+        for (a, b) in [(v[0], q1), (q3, v[v.len() - 1])] {
+            chart.draw_series(LineSeries::new(vec![(x, a), (x, b)], color.stroke_width(2)))?;
+        }
+        chart.draw_series(LineSeries::new(
+            vec![(x - w, med), (x + w, med)],
+            color.stroke_width(5),
+        ))?;
+        for p in points.iter().filter(|p| p.column == c) {
+            let at = (x + jitter(p.seed), p.value);
+            if p.hollow {
+                chart.draw_series(std::iter::once(Circle::new(at, 6, color.stroke_width(2))))?;
+            } else {
+                chart.draw_series(std::iter::once(Circle::new(at, 5, color.filled())))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jitter_stays_inside_the_column() {
+        for seed in 0..1000 {
+            let j = jitter(seed);
+            assert!((-0.22..=0.22).contains(&j), "{seed}: {j}");
+        }
+        assert_ne!(jitter(1), jitter(2));
+    }
+}
