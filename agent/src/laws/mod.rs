@@ -2,11 +2,12 @@
 //! [`crate::controller::Controller`] with a `pub const INFO: LawInfo`, and one line in [`LAWS`].
 
 pub mod paper;
+pub mod sweep;
 
 use crate::controller::LawInfo;
 
 /// Every built-in law, the default first.
-pub const LAWS: &[LawInfo] = &[paper::INFO];
+pub const LAWS: &[LawInfo] = &[paper::INFO, sweep::INFO];
 
 /// The law a run uses when neither `--controller` nor the scenario names one.
 pub const DEFAULT_LAW: &str = "paper";

@@ -1,0 +1,337 @@
+//! `sweep`: a decentralized law that splits the swarm among the fires and sweeps each fire's
+//! burning cells, instead of descending the paper's b·ln r potential.
+//!
+//! Every UAV computes, from its own observation only (the broadcast states and alive mask,
+//! the burning cells), the same three things, and then flies its own part:
+//!
+//! 1. **Tiles and fires.** The burning cells are binned into square tiles a UAV covers from
+//!    their centroid (side 0.7·R, R the suppression radius), and the tiles into fires
+//!    (connected within two tiles).
+//! 2. **Who goes to which fire.** Each fire gets a quota of the live UAVs proportional to its
+//!    burning cells (D'Hondt, at least one each while there are UAVs enough), and the UAVs
+//!    are matched to fires greedily by distance. The paper's swarm stays between fires;
+//!    here a fire far away gets its own UAV.
+//! 3. **Which part of the fire.** Within a fire, each tile belongs to the nearest UAV sent
+//!    there (a Voronoi split), and a UAV flies at full speed to the nearest tile of its own;
+//!    with none of its own, to the tile where it is least outdone.
+//!
+//! The command tracks the velocity toward the target with time constant `TAU_S`, plus a
+//! short-range push away from any vehicle closer than the safety distance.
+//!
+//! Deterministic and stateless: the output is a pure function of the observation (every
+//! loop in index order, ties by index, no hash maps); the law's fields are scratch buffers
+//! rebuilt every tick, so a restarted agent or a restored world replays it exactly.
+//!
+//! Track task: the paper's law (the growing front's spacing is its own problem).
+
+use firefleet_common::scenario::{Gains, Task};
+use firefleet_common::{Control, Scenario};
+
+use crate::controller::{Controller, LawInfo, Observation};
+use crate::laws::paper;
+
+pub const INFO: LawInfo = LawInfo {
+    name: "sweep",
+    description: "splits the swarm among the fires (quota by size, matched by distance) and sweeps each fire's burning cells in a Voronoi split, at full speed",
+    recommended: true,
+    make: |sc| Box::new(SweepLaw::new(sc)),
+};
+
+/// Velocity tracking time constant.
+const TAU_S: f64 = 0.5;
+/// Speed when the scenario sets no limit.
+const DEFAULT_SPEED_MPS: f64 = 5.0;
+/// Tiles within this many tiles (Chebyshev) belong to one fire.
+const LINK_TILES: i64 = 2;
+const NONE: u32 = u32::MAX;
+
+#[derive(Clone, Copy, Debug)]
+struct Tile {
+    idx: u32,
+    x: f64,
+    y: f64,
+    cells: u32,
+    fire: u32,
+}
+
+pub struct SweepLaw {
+    task: Task,
+    gains: Gains,
+    v_max: f64,
+    tile_m: f64,
+    cols: usize,
+    rows: usize,
+    safe_m: f64,
+    // Scratch, rebuilt every tick.
+    slot: Vec<u32>,
+    tiles: Vec<Tile>,
+    live: Vec<usize>,
+}
+
+impl SweepLaw {
+    pub fn new(sc: &Scenario) -> Self {
+        let r = sc.vehicle.suppress_radius_m;
+        let cell = sc.terrain.cell_m;
+        let tile_m = (0.7 * r).max(cell);
+        let cols = (sc.terrain.width_m / tile_m).ceil().max(1.0) as usize;
+        let rows = (sc.terrain.height_m / tile_m).ceil().max(1.0) as usize;
+        let v_max = if sc.vehicle.max_speed_mps > 0.0 {
+            sc.vehicle.max_speed_mps
+        } else {
+            DEFAULT_SPEED_MPS
+        };
+        SweepLaw {
+            task: sc.task,
+            gains: sc.control.clone(),
+            v_max,
+            tile_m,
+            cols,
+            rows,
+            safe_m: (r / 3.0).clamp(1.5, 4.0),
+            slot: vec![NONE; cols * rows],
+            tiles: Vec::new(),
+            live: Vec::new(),
+        }
+    }
+
+    /// Bins the burning cells into tiles (sorted by tile index) and numbers the fires.
+    fn build_tiles(&mut self, obs: &Observation) -> usize {
+        for t in &self.tiles {
+            self.slot[t.idx as usize] = NONE;
+        }
+        self.tiles.clear();
+        let (cols, rows) = (self.cols, self.rows);
+        for c in obs.burning {
+            let [x, y] = c.centre_m(obs.cell_m);
+            let tx = ((x / self.tile_m) as usize).min(cols - 1);
+            let ty = ((y / self.tile_m) as usize).min(rows - 1);
+            let idx = ty * cols + tx;
+            let s = self.slot[idx];
+            if s == NONE {
+                self.slot[idx] = self.tiles.len() as u32;
+                self.tiles.push(Tile {
+                    idx: idx as u32,
+                    x,
+                    y,
+                    cells: 1,
+                    fire: NONE,
+                });
+            } else {
+                let t = &mut self.tiles[s as usize];
+                t.x += x;
+                t.y += y;
+                t.cells += 1;
+            }
+        }
+        self.tiles.sort_by_key(|t| t.idx);
+        for (k, t) in self.tiles.iter_mut().enumerate() {
+            t.x /= t.cells as f64;
+            t.y /= t.cells as f64;
+            self.slot[t.idx as usize] = k as u32;
+        }
+        // Fires: connected components, tiles within LINK_TILES of each other.
+        let mut fires = 0u32;
+        let mut stack: Vec<usize> = Vec::new();
+        for start in 0..self.tiles.len() {
+            if self.tiles[start].fire != NONE {
+                continue;
+            }
+            self.tiles[start].fire = fires;
+            stack.push(start);
+            while let Some(k) = stack.pop() {
+                let idx = self.tiles[k].idx as usize;
+                let (tx, ty) = ((idx % cols) as i64, (idx / cols) as i64);
+                for dy in -LINK_TILES..=LINK_TILES {
+                    for dx in -LINK_TILES..=LINK_TILES {
+                        let (nx, ny) = (tx + dx, ty + dy);
+                        if nx < 0 || ny < 0 || nx >= cols as i64 || ny >= rows as i64 {
+                            continue;
+                        }
+                        let s = self.slot[ny as usize * cols + nx as usize];
+                        if s != NONE && self.tiles[s as usize].fire == NONE {
+                            self.tiles[s as usize].fire = fires;
+                            stack.push(s as usize);
+                        }
+                    }
+                }
+            }
+            fires += 1;
+        }
+        fires as usize
+    }
+
+    fn suppress(&mut self, obs: &Observation) -> Control {
+        let me = obs.me();
+        let q = me.pos();
+        let fires = self.build_tiles(obs);
+        let target = if fires == 0 {
+            None
+        } else {
+            self.live.clear();
+            self.live.extend(
+                (0..obs.vehicles.len()).filter(|&j| j == obs.id || obs.alive.get(j) == Some(&true)),
+            );
+            self.target(obs, fires)
+        };
+        let mut want = match target {
+            Some([tx, ty]) => {
+                let (dx, dy) = (tx - q[0], ty - q[1]);
+                let d = dx.hypot(dy);
+                if d > 1e-9 {
+                    [self.v_max * dx / d, self.v_max * dy / d]
+                } else {
+                    [0.0, 0.0]
+                }
+            }
+            None => [0.0, 0.0],
+        };
+        self.avoid(obs, &mut want);
+        Control {
+            ux_mps2: (want[0] - me.vx_mps) / TAU_S,
+            uy_mps2: (want[1] - me.vy_mps) / TAU_S,
+        }
+    }
+
+    /// Pushes the wanted velocity away from vehicles closer than the safety distance.
+    fn avoid(&self, obs: &Observation, want: &mut [f64; 2]) {
+        let q = obs.me().pos();
+        for (j, v) in obs.vehicles.iter().enumerate() {
+            if j == obs.id {
+                continue;
+            }
+            let (e, r) = firefleet_common::potential::away_from(obs.id, q, j, v.pos());
+            if r < self.safe_m {
+                let k = self.v_max * (self.safe_m - r) / self.safe_m * 2.0;
+                want[0] += k * e[0];
+                want[1] += k * e[1];
+            }
+        }
+    }
+
+    /// Where this UAV flies: its share of its fire.
+    fn target(&self, obs: &Observation, fires: usize) -> Option<[f64; 2]> {
+        let live = &self.live;
+        let n = live.len();
+        let pos = |j: usize| obs.vehicles[j].pos();
+        // Distance from each live UAV to each fire's nearest tile, and each fire's cells.
+        let mut near = vec![f64::INFINITY; n * fires];
+        let mut cells = vec![0u64; fires];
+        for t in &self.tiles {
+            cells[t.fire as usize] += t.cells as u64;
+        }
+        for (a, &j) in live.iter().enumerate() {
+            let p = pos(j);
+            for t in &self.tiles {
+                let d = (t.x - p[0]).hypot(t.y - p[1]);
+                let e = &mut near[a * fires + t.fire as usize];
+                if d < *e {
+                    *e = d;
+                }
+            }
+        }
+        // Quotas: one each while there are UAVs, then D'Hondt on the burning cells.
+        let mut quota = vec![0usize; fires];
+        let mut left = n;
+        if n >= fires {
+            quota.iter_mut().for_each(|q| *q = 1);
+            left -= fires;
+        } else {
+            quota.iter_mut().for_each(|q| *q = 1);
+            left = 0;
+        }
+        for _ in 0..left {
+            let mut best = 0;
+            let mut best_v = -1.0;
+            for (f, &c) in cells.iter().enumerate() {
+                let v = c as f64 / (quota[f] + 1) as f64;
+                if v > best_v {
+                    best_v = v;
+                    best = f;
+                }
+            }
+            quota[best] += 1;
+        }
+        // Greedy matching by distance.
+        let mut pairs: Vec<(f64, usize, usize)> = Vec::with_capacity(n * fires);
+        for a in 0..n {
+            for f in 0..fires {
+                pairs.push((near[a * fires + f], a, f));
+            }
+        }
+        pairs.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)).then(x.2.cmp(&y.2)));
+        let mut fire_of = vec![NONE; n];
+        let mut assigned = 0;
+        for &(_, a, f) in &pairs {
+            if fire_of[a] != NONE || quota[f] == 0 {
+                continue;
+            }
+            fire_of[a] = f as u32;
+            quota[f] -= 1;
+            assigned += 1;
+            if assigned == n {
+                break;
+            }
+        }
+        let me_a = live.iter().position(|&j| j == obs.id)?;
+        let my_fire = fire_of[me_a];
+        if my_fire == NONE {
+            // More fires than UAVs and none left for me: the nearest fire.
+            let f = (0..fires)
+                .min_by(|&x, &y| near[me_a * fires + x].total_cmp(&near[me_a * fires + y]))?;
+            return self.nearest_tile_of(obs.me().pos(), f as u32);
+        }
+        // Voronoi split of my fire among the UAVs sent there.
+        let mates: Vec<usize> = (0..n).filter(|&a| fire_of[a] == my_fire).collect();
+        let q = pos(obs.id);
+        let mut best_own: Option<(f64, [f64; 2])> = None;
+        let mut best_other: Option<(f64, [f64; 2])> = None;
+        for t in self.tiles.iter().filter(|t| t.fire == my_fire) {
+            let d_me = (t.x - q[0]).hypot(t.y - q[1]);
+            let mut d_rival = f64::INFINITY;
+            for &a in &mates {
+                let j = live[a];
+                if j == obs.id {
+                    continue;
+                }
+                let p = pos(j);
+                let d = (t.x - p[0]).hypot(t.y - p[1]);
+                // Ties go to the lower id.
+                let d = if d == d_me && j > obs.id {
+                    d + 1e-12
+                } else {
+                    d
+                };
+                d_rival = d_rival.min(d);
+            }
+            if d_me < d_rival {
+                if best_own.is_none_or(|b| d_me < b.0) {
+                    best_own = Some((d_me, [t.x, t.y]));
+                }
+            } else {
+                let c = d_me - d_rival;
+                if best_other.is_none_or(|b| c < b.0) {
+                    best_other = Some((c, [t.x, t.y]));
+                }
+            }
+        }
+        best_own.or(best_other).map(|b| b.1)
+    }
+
+    fn nearest_tile_of(&self, q: [f64; 2], fire: u32) -> Option<[f64; 2]> {
+        self.tiles
+            .iter()
+            .filter(|t| t.fire == fire)
+            .map(|t| ((t.x - q[0]).hypot(t.y - q[1]), [t.x, t.y]))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|b| b.1)
+    }
+}
+
+impl Controller for SweepLaw {
+    fn control(&mut self, obs: &Observation) -> Control {
+        match self.task {
+            Task::Track => paper::control(Task::Track, &self.gains, obs),
+            Task::Suppress => self.suppress(obs),
+        }
+    }
+}
