@@ -9,12 +9,12 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use plotters::prelude::*;
 
 use firefleet_common::rundir::{self, EvalRow, read_rows};
 
-use crate::{font, init_font};
+use crate::{draw_into, font, init_font};
 
 const PALETTE: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
@@ -58,10 +58,9 @@ pub fn render_eval(dir: &Path) -> Result<PathBuf> {
         bail!("results.csv has no completed run to draw");
     }
     scenarios.truncate(MAX_ROWS);
-    let path = dir.join(rundir::EVAL_PNG);
     let height = HEAD_HEIGHT + ROW_HEIGHT * scenarios.len() as u32;
-    {
-        let root = BitMapBackend::new(&path, (WIDTH, height)).into_drawing_area();
+    draw_into(&dir.join(rundir::EVAL_PNG), |path| {
+        let root = BitMapBackend::new(path, (WIDTH, height)).into_drawing_area();
         root.fill(&WHITE)?;
         let (head, body) = root.split_vertically(HEAD_HEIGHT);
         let seeds = rows
@@ -143,10 +142,9 @@ pub fn render_eval(dir: &Path) -> Result<PathBuf> {
                 )?;
             }
         }
-        root.present()
-            .with_context(|| format!("writing {}", path.display()))?;
-    }
-    Ok(path)
+        root.present()?;
+        Ok(())
+    })
 }
 
 /// Linear-interpolation quantile of sorted values.
