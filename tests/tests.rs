@@ -6,6 +6,7 @@
 
 mod cli;
 mod comm;
+mod eval;
 mod faults;
 mod outputs;
 mod python;
