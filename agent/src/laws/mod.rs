@@ -7,7 +7,14 @@ pub mod sweep;
 use crate::controller::LawInfo;
 
 /// Every built-in law, the default first.
-pub const LAWS: &[LawInfo] = &[paper::INFO, sweep::INFO];
+pub const LAWS: &[LawInfo] = &[
+    paper::INFO,
+    sweep::INFO,
+    sweep::VARIANTS[0],
+    sweep::VARIANTS[1],
+    sweep::VARIANTS[2],
+    sweep::VARIANTS[3],
+];
 
 /// The law a run uses when neither `--controller` nor the scenario names one.
 pub const DEFAULT_LAW: &str = "paper";

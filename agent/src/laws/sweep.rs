@@ -37,6 +37,67 @@ pub const INFO: LawInfo = LawInfo {
     make: |sc| Box::new(SweepLaw::new(sc)),
 };
 
+/// Variants under comparison (development only).
+pub const VARIANTS: &[LawInfo] = &[
+    LawInfo {
+        name: "sweep-plain",
+        description: "sweep, nearest tile first, fires by burning cells",
+        recommended: false,
+        make: |sc| {
+            Box::new(SweepLaw::with(
+                sc,
+                Params {
+                    rim_first: false,
+                    head: 0.0,
+                    demand_by_rim: false,
+                },
+            ))
+        },
+    },
+    LawInfo {
+        name: "sweep-head1",
+        description: "sweep, rim first, head weight 1",
+        recommended: false,
+        make: |sc| {
+            Box::new(SweepLaw::with(
+                sc,
+                Params {
+                    head: 1.0,
+                    ..PARAMS
+                },
+            ))
+        },
+    },
+    LawInfo {
+        name: "sweep-head3",
+        description: "sweep, rim first, head weight 3",
+        recommended: false,
+        make: |sc| {
+            Box::new(SweepLaw::with(
+                sc,
+                Params {
+                    head: 3.0,
+                    ..PARAMS
+                },
+            ))
+        },
+    },
+    LawInfo {
+        name: "sweep-rimcells",
+        description: "sweep, rim first, fires by burning cells",
+        recommended: false,
+        make: |sc| {
+            Box::new(SweepLaw::with(
+                sc,
+                Params {
+                    demand_by_rim: false,
+                    ..PARAMS
+                },
+            ))
+        },
+    },
+];
+
 /// Velocity tracking time constant.
 const TAU_S: f64 = 0.5;
 /// Speed when the scenario sets no limit.
@@ -45,6 +106,64 @@ const DEFAULT_SPEED_MPS: f64 = 5.0;
 const LINK_TILES: i64 = 2;
 const NONE: u32 = u32::MAX;
 
+/// The law's choices (one set per registered variant while they are compared).
+#[derive(Clone, Copy, Debug)]
+pub struct Params {
+    /// Target the fire's outer rim (where it spreads) before its interior.
+    pub rim_first: bool,
+    /// How much the head is preferred: a rim tile's cost is d·(1 + head·(1 − threat)).
+    pub head: f64,
+    /// Fires are given UAVs by their rim's threat (else by their burning cells).
+    pub demand_by_rim: bool,
+}
+
+pub const PARAMS: Params = Params {
+    rim_first: true,
+    head: 0.0,
+    demand_by_rim: true,
+};
+
+/// The fire's spread model as a UAV carries it (design.md §3): Anderson's length-to-breadth
+/// ratio from the wind, the head-to-back ratio, and the Huygens wavelet's radius per second
+/// in a direction ψ from the direction of maximum spread, as a fraction of the head rate.
+#[derive(Clone, Copy, Debug)]
+struct Spread {
+    /// Unit vector of maximum spread (x east, y north).
+    dir: [f64; 2],
+    a: f64,
+    b: f64,
+    c: f64,
+}
+
+impl Spread {
+    fn new(wind_mps: f64, dir_deg: f64) -> Self {
+        let u = wind_mps.clamp(0.0, 8.0);
+        let lb = (0.936 * (0.2566 * u).exp() + 0.461 * (-0.1548 * u).exp() - 0.397).max(1.0);
+        let sq = (lb * lb - 1.0).max(0.0).sqrt();
+        let hb = (lb + sq) / (lb - sq);
+        let back = 1.0 / hb;
+        let b = 0.5 * (1.0 + back);
+        let t = dir_deg.to_radians();
+        Spread {
+            dir: [t.sin(), t.cos()],
+            a: b / lb,
+            b,
+            c: 0.5 * (1.0 - back),
+        }
+    }
+
+    /// Spread rate outward along the unit vector `e`, over the head rate (1 at the head).
+    fn threat(&self, e: [f64; 2]) -> f64 {
+        let co = (e[0] * self.dir[0] + e[1] * self.dir[1]).clamp(-1.0, 1.0);
+        let si2 = (1.0 - co * co).max(0.0);
+        let (a, b, c) = (self.a, self.b, self.c);
+        let ss = si2 / (a * a) + co * co / (b * b);
+        let k = c * co / (b * b);
+        let disc = k * k + ss * (1.0 - c * c / (b * b));
+        (k + disc.max(0.0).sqrt()) / ss
+    }
+}
+
 #[derive(Clone, Copy, Debug)]
 struct Tile {
     idx: u32,
@@ -52,9 +171,15 @@ struct Tile {
     y: f64,
     cells: u32,
     fire: u32,
+    /// On the fire's outer rim (no burning tile farther out from the fire's centre).
+    rim: bool,
+    /// Outward spread rate over the head rate (rim tiles).
+    threat: f64,
 }
 
 pub struct SweepLaw {
+    params: Params,
+    spread: Spread,
     task: Task,
     gains: Gains,
     v_max: f64,
@@ -70,6 +195,10 @@ pub struct SweepLaw {
 
 impl SweepLaw {
     pub fn new(sc: &Scenario) -> Self {
+        Self::with(sc, PARAMS)
+    }
+
+    pub fn with(sc: &Scenario, params: Params) -> Self {
         let r = sc.vehicle.suppress_radius_m;
         let cell = sc.terrain.cell_m;
         let tile_m = (0.7 * r).max(cell);
@@ -81,6 +210,8 @@ impl SweepLaw {
             DEFAULT_SPEED_MPS
         };
         SweepLaw {
+            params,
+            spread: Spread::new(sc.fire.wind_speed_mps, sc.fire.wind_dir_deg),
             task: sc.task,
             gains: sc.control.clone(),
             v_max,
@@ -115,6 +246,8 @@ impl SweepLaw {
                     y,
                     cells: 1,
                     fire: NONE,
+                    rim: true,
+                    threat: 1.0,
                 });
             } else {
                 let t = &mut self.tiles[s as usize];
@@ -157,7 +290,69 @@ impl SweepLaw {
             }
             fires += 1;
         }
+        self.find_rims(fires as usize);
         fires as usize
+    }
+
+    /// Marks each fire's rim: per angular sector around the fire's centre, the tiles within
+    /// one tile of the farthest one. A fire grows outward from its ignition, so its rim is
+    /// where it spreads; what lies inside burns out by itself.
+    fn find_rims(&mut self, fires: usize) {
+        let mut centre = vec![[0.0f64; 3]; fires];
+        for t in &self.tiles {
+            let c = &mut centre[t.fire as usize];
+            let w = t.cells as f64;
+            c[0] += w * t.x;
+            c[1] += w * t.y;
+            c[2] += w;
+        }
+        for c in &mut centre {
+            c[0] /= c[2];
+            c[1] /= c[2];
+        }
+        let mut reach = vec![0.0f64; fires];
+        for t in &self.tiles {
+            let c = centre[t.fire as usize];
+            let r = (t.x - c[0]).hypot(t.y - c[1]);
+            let e = &mut reach[t.fire as usize];
+            *e = e.max(r);
+        }
+        const MAX_SECTORS: usize = 256;
+        let sectors: Vec<usize> = reach
+            .iter()
+            .map(|r| {
+                ((std::f64::consts::TAU * r / self.tile_m).round() as usize).clamp(8, MAX_SECTORS)
+            })
+            .collect();
+        let mut far = vec![0.0f64; fires * MAX_SECTORS];
+        let sector = |x: f64, y: f64, n: usize| -> usize {
+            let a = y.atan2(x) + std::f64::consts::PI;
+            ((a / std::f64::consts::TAU * n as f64) as usize).min(n - 1)
+        };
+        for t in &self.tiles {
+            let f = t.fire as usize;
+            let c = centre[f];
+            let (dx, dy) = (t.x - c[0], t.y - c[1]);
+            let k = f * MAX_SECTORS + sector(dx, dy, sectors[f]);
+            far[k] = far[k].max(dx.hypot(dy));
+        }
+        for t in &mut self.tiles {
+            let f = t.fire as usize;
+            let c = centre[f];
+            let (dx, dy) = (t.x - c[0], t.y - c[1]);
+            let r = dx.hypot(dy);
+            if reach[f] < 2.0 * self.tile_m {
+                t.rim = true;
+            } else {
+                let k = f * MAX_SECTORS + sector(dx, dy, sectors[f]);
+                t.rim = r >= far[k] - self.tile_m;
+            }
+            t.threat = if r > 1e-9 {
+                self.spread.threat([dx / r, dy / r])
+            } else {
+                1.0
+            };
+        }
     }
 
     fn suppress(&mut self, obs: &Observation) -> Control {
@@ -216,9 +411,18 @@ impl SweepLaw {
         // Distance from each live UAV to each fire's nearest tile, and each fire's cells.
         let mut near = vec![f64::INFINITY; n * fires];
         let mut cells = vec![0u64; fires];
+        let mut rim_demand = vec![0.0f64; fires];
         for t in &self.tiles {
             cells[t.fire as usize] += t.cells as u64;
+            if t.rim {
+                rim_demand[t.fire as usize] += t.threat * t.cells as f64;
+            }
         }
+        let demand: Vec<f64> = if self.params.demand_by_rim {
+            rim_demand
+        } else {
+            cells.iter().map(|&c| c as f64).collect()
+        };
         for (a, &j) in live.iter().enumerate() {
             let p = pos(j);
             for t in &self.tiles {
@@ -242,8 +446,8 @@ impl SweepLaw {
         for _ in 0..left {
             let mut best = 0;
             let mut best_v = -1.0;
-            for (f, &c) in cells.iter().enumerate() {
-                let v = c as f64 / (quota[f] + 1) as f64;
+            for (f, &c) in demand.iter().enumerate() {
+                let v = c / (quota[f] + 1) as f64;
                 if v > best_v {
                     best_v = v;
                     best = f;
@@ -285,8 +489,19 @@ impl SweepLaw {
         let q = pos(obs.id);
         let mut best_own: Option<(f64, [f64; 2])> = None;
         let mut best_other: Option<(f64, [f64; 2])> = None;
-        for t in self.tiles.iter().filter(|t| t.fire == my_fire) {
+        let rim_only =
+            self.params.rim_first && self.tiles.iter().any(|t| t.fire == my_fire && t.rim);
+        for t in self
+            .tiles
+            .iter()
+            .filter(|t| t.fire == my_fire && (t.rim || !rim_only))
+        {
             let d_me = (t.x - q[0]).hypot(t.y - q[1]);
+            let w = if rim_only {
+                1.0 + self.params.head * (1.0 - t.threat)
+            } else {
+                1.0
+            };
             let mut d_rival = f64::INFINITY;
             for &a in &mates {
                 let j = live[a];
@@ -304,8 +519,8 @@ impl SweepLaw {
                 d_rival = d_rival.min(d);
             }
             if d_me < d_rival {
-                if best_own.is_none_or(|b| d_me < b.0) {
-                    best_own = Some((d_me, [t.x, t.y]));
+                if best_own.is_none_or(|b| d_me * w < b.0) {
+                    best_own = Some((d_me * w, [t.x, t.y]));
                 }
             } else {
                 let c = d_me - d_rival;
