@@ -423,16 +423,19 @@ impl SweepLaw {
         } else {
             cells.iter().map(|&c| c as f64).collect()
         };
+        // (Over the rim tiles only: a fire's nearest point to a UAV outside it is on its rim.)
         for (a, &j) in live.iter().enumerate() {
             let p = pos(j);
-            for t in &self.tiles {
-                let d = (t.x - p[0]).hypot(t.y - p[1]);
+            for t in self.tiles.iter().filter(|t| t.rim) {
+                let (dx, dy) = (t.x - p[0], t.y - p[1]);
+                let d2 = dx * dx + dy * dy;
                 let e = &mut near[a * fires + t.fire as usize];
-                if d < *e {
-                    *e = d;
+                if d2 < *e {
+                    *e = d2;
                 }
             }
         }
+        near.iter_mut().for_each(|d| *d = d.sqrt());
         // Quotas: one each while there are UAVs, then D'Hondt on the burning cells.
         let mut quota = vec![0usize; fires];
         let mut left = n;
