@@ -105,6 +105,10 @@ const DEFAULT_SPEED_MPS: f64 = 5.0;
 /// Tiles within this many tiles (Chebyshev) belong to one fire.
 const LINK_TILES: i64 = 2;
 const NONE: u32 = u32::MAX;
+/// Another UAV not heard for this long is left out of the split (its share is taken over).
+const STALE_S: f64 = 20.0;
+/// A state heard a while ago is carried on at its velocity for at most this long.
+const COAST_S: f64 = 3.0;
 
 /// The law's choices (one set per registered variant while they are compared).
 #[derive(Clone, Copy, Debug)]
@@ -191,6 +195,9 @@ pub struct SweepLaw {
     slot: Vec<u32>,
     tiles: Vec<Tile>,
     live: Vec<usize>,
+    /// Where each of `live` is reckoned to be.
+    seen: Vec<[f64; 2]>,
+    dt_s: f64,
 }
 
 impl SweepLaw {
@@ -222,6 +229,8 @@ impl SweepLaw {
             slot: vec![NONE; cols * rows],
             tiles: Vec::new(),
             live: Vec::new(),
+            seen: Vec::new(),
+            dt_s: sc.dt_s,
         }
     }
 
@@ -363,9 +372,13 @@ impl SweepLaw {
             None
         } else {
             self.live.clear();
-            self.live.extend(
-                (0..obs.vehicles.len()).filter(|&j| j == obs.id || obs.alive.get(j) == Some(&true)),
-            );
+            self.seen.clear();
+            for j in 0..obs.vehicles.len() {
+                if let Some(p) = self.seen_at(obs, j) {
+                    self.live.push(j);
+                    self.seen.push(p);
+                }
+            }
             self.target(obs, fires)
         };
         let mut want = match target {
@@ -385,6 +398,25 @@ impl SweepLaw {
             ux_mps2: (want[0] - me.vx_mps) / TAU_S,
             uy_mps2: (want[1] - me.vy_mps) / TAU_S,
         }
+    }
+
+    /// Where this UAV reckons UAV `j` is: its own position; another's as last heard, carried on
+    /// at its last velocity for at most `COAST_S`; `None` for a UAV that is not alive or not
+    /// heard for `STALE_S` (it may be gone: its share is taken over).
+    fn seen_at(&self, obs: &Observation, j: usize) -> Option<[f64; 2]> {
+        let v = &obs.vehicles[j];
+        if j == obs.id {
+            return Some(v.pos());
+        }
+        if obs.alive.get(j) != Some(&true) {
+            return None;
+        }
+        let age_s = obs.age_ticks.get(j).copied().unwrap_or(0) as f64 * self.dt_s;
+        if age_s > STALE_S {
+            return None;
+        }
+        let t = age_s.min(COAST_S);
+        Some([v.x_m + v.vx_mps * t, v.y_m + v.vy_mps * t])
     }
 
     /// Pushes the wanted velocity away from vehicles closer than the safety distance.
@@ -407,7 +439,7 @@ impl SweepLaw {
     fn target(&self, obs: &Observation, fires: usize) -> Option<[f64; 2]> {
         let live = &self.live;
         let n = live.len();
-        let pos = |j: usize| obs.vehicles[j].pos();
+        let seen = &self.seen;
         // Distance from each live UAV to each fire's nearest tile, and each fire's cells.
         let mut near = vec![f64::INFINITY; n * fires];
         let mut cells = vec![0u64; fires];
@@ -424,8 +456,7 @@ impl SweepLaw {
             cells.iter().map(|&c| c as f64).collect()
         };
         // (Over the rim tiles only: a fire's nearest point to a UAV outside it is on its rim.)
-        for (a, &j) in live.iter().enumerate() {
-            let p = pos(j);
+        for (a, &p) in seen.iter().enumerate() {
             for t in self.tiles.iter().filter(|t| t.rim) {
                 let (dx, dy) = (t.x - p[0], t.y - p[1]);
                 let d2 = dx * dx + dy * dy;
@@ -489,7 +520,7 @@ impl SweepLaw {
         }
         // Voronoi split of my fire among the UAVs sent there.
         let mates: Vec<usize> = (0..n).filter(|&a| fire_of[a] == my_fire).collect();
-        let q = pos(obs.id);
+        let q = seen[me_a];
         let mut best_own: Option<(f64, [f64; 2])> = None;
         let mut best_other: Option<(f64, [f64; 2])> = None;
         let rim_only =
@@ -511,7 +542,7 @@ impl SweepLaw {
                 if j == obs.id {
                     continue;
                 }
-                let p = pos(j);
+                let p = seen[a];
                 let d = (t.x - p[0]).hypot(t.y - p[1]);
                 // Ties go to the lower id.
                 let d = if d == d_me && j > obs.id {
