@@ -171,6 +171,8 @@ impl Spread {
 #[derive(Clone, Copy, Debug)]
 struct Tile {
     idx: u32,
+    sum_ix: u64,
+    sum_iy: u64,
     x: f64,
     y: f64,
     cells: u32,
@@ -251,8 +253,10 @@ impl SweepLaw {
                 self.slot[idx] = self.tiles.len() as u32;
                 self.tiles.push(Tile {
                     idx: idx as u32,
-                    x,
-                    y,
+                    sum_ix: c.ix as u64,
+                    sum_iy: c.iy as u64,
+                    x: 0.0,
+                    y: 0.0,
                     cells: 1,
                     fire: NONE,
                     rim: true,
@@ -260,15 +264,16 @@ impl SweepLaw {
                 });
             } else {
                 let t = &mut self.tiles[s as usize];
-                t.x += x;
-                t.y += y;
+                t.sum_ix += c.ix as u64;
+                t.sum_iy += c.iy as u64;
                 t.cells += 1;
             }
         }
         self.tiles.sort_by_key(|t| t.idx);
         for (k, t) in self.tiles.iter_mut().enumerate() {
-            t.x /= t.cells as f64;
-            t.y /= t.cells as f64;
+            // Integer sums: the centroid does not depend on the order of the cells.
+            t.x = (t.sum_ix as f64 / t.cells as f64 + 0.5) * obs.cell_m;
+            t.y = (t.sum_iy as f64 / t.cells as f64 + 0.5) * obs.cell_m;
             self.slot[t.idx as usize] = k as u32;
         }
         // Fires: connected components, tiles within LINK_TILES of each other.
@@ -364,23 +369,27 @@ impl SweepLaw {
         }
     }
 
+    /// The point this UAV flies to (`None`: nothing burns in view).
+    pub fn aim(&mut self, obs: &Observation) -> Option<[f64; 2]> {
+        let fires = self.build_tiles(obs);
+        if fires == 0 {
+            return None;
+        }
+        self.live.clear();
+        self.seen.clear();
+        for j in 0..obs.vehicles.len() {
+            if let Some(p) = self.seen_at(obs, j) {
+                self.live.push(j);
+                self.seen.push(p);
+            }
+        }
+        self.target(obs, fires)
+    }
+
     fn suppress(&mut self, obs: &Observation) -> Control {
         let me = obs.me();
         let q = me.pos();
-        let fires = self.build_tiles(obs);
-        let target = if fires == 0 {
-            None
-        } else {
-            self.live.clear();
-            self.seen.clear();
-            for j in 0..obs.vehicles.len() {
-                if let Some(p) = self.seen_at(obs, j) {
-                    self.live.push(j);
-                    self.seen.push(p);
-                }
-            }
-            self.target(obs, fires)
-        };
+        let target = self.aim(obs);
         let mut want = match target {
             Some([tx, ty]) => {
                 let (dx, dy) = (tx - q[0], ty - q[1]);
@@ -582,5 +591,210 @@ impl Controller for SweepLaw {
             Task::Track => paper::control(Task::Track, &self.gains, obs),
             Task::Suppress => self.suppress(obs),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use firefleet_common::{CellIndex, FrontEllipse, VehicleState};
+
+    /// 200 x 200 m, 1 m cells, R = 7 m, 4 m/s, a 2 m/s wind toward the north-east.
+    fn scenario(agents: usize) -> Scenario {
+        let mut sc = Scenario::preset("paper-suppress-double").unwrap();
+        sc.agents = agents;
+        sc.terrain.width_m = 200.0;
+        sc.terrain.height_m = 200.0;
+        sc.vehicle.max_speed_mps = 4.0;
+        sc.vehicle.suppress_radius_m = 7.0;
+        sc.fire.wind_speed_mps = 2.0;
+        sc.fire.wind_dir_deg = 45.0;
+        sc
+    }
+
+    fn at(x_m: f64, y_m: f64) -> VehicleState {
+        VehicleState {
+            x_m,
+            y_m,
+            ..Default::default()
+        }
+    }
+
+    /// Burning cells of the annulus r_in ≤ r < r_out around (cx, cy).
+    fn ring(cx: f64, cy: f64, r_in: f64, r_out: f64) -> Vec<CellIndex> {
+        let mut out = Vec::new();
+        for iy in 0..200u32 {
+            for ix in 0..200u32 {
+                let r = (ix as f64 + 0.5 - cx).hypot(iy as f64 + 0.5 - cy);
+                if (r_in..r_out).contains(&r) {
+                    out.push(CellIndex { ix, iy });
+                }
+            }
+        }
+        out
+    }
+
+    struct World {
+        vs: Vec<VehicleState>,
+        alive: Vec<bool>,
+        ages: Vec<u32>,
+        burning: Vec<CellIndex>,
+    }
+
+    impl World {
+        fn new(vs: Vec<VehicleState>, burning: Vec<CellIndex>) -> Self {
+            let n = vs.len();
+            World {
+                vs,
+                alive: vec![true; n],
+                ages: vec![0; n],
+                burning,
+            }
+        }
+        fn obs(&self, id: usize) -> Observation<'_> {
+            Observation {
+                id,
+                tick: 0,
+                sim_time_s: 0.0,
+                vehicles: &self.vs,
+                alive: &self.alive,
+                age_ticks: &self.ages,
+                front: FrontEllipse::default(),
+                burning: &self.burning,
+                cell_m: 1.0,
+            }
+        }
+        fn aims(&self, sc: &Scenario) -> Vec<Option<[f64; 2]>> {
+            (0..self.vs.len())
+                .map(|id| SweepLaw::new(sc).aim(&self.obs(id)))
+                .collect()
+        }
+    }
+
+    fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+        (a[0] - b[0]).hypot(a[1] - b[1])
+    }
+
+    #[test]
+    fn a_far_fire_gets_its_own_uav() {
+        // Four UAVs beside a big fire at (50, 50), a small one at (160, 160) far from all.
+        let sc = scenario(4);
+        let mut burning = ring(50.0, 50.0, 0.0, 20.0);
+        burning.extend(ring(160.0, 160.0, 0.0, 5.0));
+        let w = World::new(
+            vec![
+                at(20.0, 20.0),
+                at(25.0, 20.0),
+                at(20.0, 25.0),
+                at(80.0, 80.0),
+            ],
+            burning,
+        );
+        let aims = w.aims(&sc);
+        let to_far = aims
+            .iter()
+            .filter(|a| a.is_some_and(|p| dist(p, [160.0, 160.0]) < 10.0))
+            .count();
+        assert_eq!(to_far, 1, "{aims:?}");
+        // The one sent is the nearest to it.
+        assert!(dist(aims[3].unwrap(), [160.0, 160.0]) < 10.0, "{aims:?}");
+    }
+
+    #[test]
+    fn uavs_on_one_ring_take_its_rim_apart() {
+        // A burning ring 8 m deep (a burnt core inside): its outer tiles are the rim, its inner
+        // ones not; two UAVs inside, on opposite sides, each go to the rim on their own side.
+        let sc = scenario(2);
+        let w = World::new(
+            vec![at(85.0, 100.0), at(115.0, 100.0)],
+            ring(100.0, 100.0, 22.0, 30.0),
+        );
+        let mut law = SweepLaw::new(&sc);
+        assert_eq!(law.build_tiles(&w.obs(0)), 1, "one fire");
+        let (mut inner, mut inner_rim) = (0, 0);
+        for t in &law.tiles {
+            let r = dist([t.x, t.y], [100.0, 100.0]);
+            if r < 24.0 {
+                inner += 1;
+                inner_rim += t.rim as usize;
+            }
+            if r > 27.5 {
+                assert!(t.rim, "outer tile at r = {r} not on the rim");
+            }
+        }
+        // The rim is one tile (4.9 m) deep from the farthest tile of each sector.
+        assert!(
+            inner > 10 && inner_rim * 5 < inner,
+            "{inner_rim} of {inner} inner tiles taken for the rim"
+        );
+        let aims = w.aims(&sc);
+        let (a, b) = (aims[0].unwrap(), aims[1].unwrap());
+        assert!(a[0] < 100.0 && b[0] > 100.0, "{aims:?}");
+        for p in [a, b] {
+            let r = dist(p, [100.0, 100.0]);
+            assert!(r > 23.5, "aimed at the inner edge: {p:?} (r = {r})");
+        }
+    }
+
+    #[test]
+    fn the_command_is_a_pure_function_of_the_observation() {
+        // A used law and a fresh one, and the cells in another order: bit-identical commands.
+        let sc = scenario(5);
+        let mut burning = ring(60.0, 70.0, 10.0, 18.0);
+        burning.extend(ring(150.0, 40.0, 0.0, 9.0));
+        let vs = vec![
+            at(10.0, 10.0),
+            at(90.0, 30.0),
+            at(120.0, 150.0),
+            at(40.0, 180.0),
+            at(100.0, 100.0),
+        ];
+        let w = World::new(vs.clone(), burning.clone());
+        let mut used = SweepLaw::new(&sc);
+        for id in 0..5 {
+            used.control(&w.obs(id));
+        }
+        let mut shuffled = burning;
+        shuffled.reverse();
+        shuffled.rotate_left(37);
+        let w2 = World::new(vs, shuffled);
+        for id in 0..5 {
+            let a = used.control(&w.obs(id));
+            let b = SweepLaw::new(&sc).control(&w.obs(id));
+            let c = SweepLaw::new(&sc).control(&w2.obs(id));
+            assert_eq!(a, b, "agent {id}: state leaked between ticks");
+            assert_eq!(b, c, "agent {id}: the order of the cells mattered");
+            assert!(a.is_finite());
+        }
+    }
+
+    #[test]
+    fn a_dead_or_long_unheard_uav_is_left_out() {
+        let sc = scenario(2);
+        let mut w = World::new(
+            vec![at(60.0, 100.0), at(95.0, 100.0)],
+            ring(100.0, 100.0, 0.0, 6.0),
+        );
+        // UAV 1 is nearer: UAV 0 has no tile of its own and aims where it is least outdone.
+        let alone = SweepLaw::new(&sc).aim(&w.obs(0)).unwrap();
+        w.alive[1] = false;
+        let dead = SweepLaw::new(&sc).aim(&w.obs(0)).unwrap();
+        w.alive[1] = true;
+        w.ages[1] = (STALE_S / sc.dt_s) as u32 + 10;
+        let stale = SweepLaw::new(&sc).aim(&w.obs(0)).unwrap();
+        // Without UAV 1, UAV 0 takes the nearest tile of the fire: on its own (west) side.
+        assert_eq!(dead, stale);
+        assert!(dead[0] < 100.0, "{dead:?}");
+        assert!(alone[0].is_finite());
+    }
+
+    #[test]
+    fn nothing_burning_brakes() {
+        let sc = scenario(1);
+        let mut v = at(10.0, 10.0);
+        v.vx_mps = 2.0;
+        let w = World::new(vec![v], vec![]);
+        let u = SweepLaw::new(&sc).control(&w.obs(0));
+        assert!(u.ux_mps2 < 0.0 && u.uy_mps2 == 0.0, "{u:?}");
     }
 }
