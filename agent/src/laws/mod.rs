@@ -14,6 +14,7 @@ pub const LAWS: &[LawInfo] = &[
     sweep::VARIANTS[1],
     sweep::VARIANTS[2],
     sweep::VARIANTS[3],
+    sweep::VARIANTS[4],
 ];
 
 /// The law a run uses when neither `--controller` nor the scenario names one.

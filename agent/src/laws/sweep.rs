@@ -40,6 +40,20 @@ pub const INFO: LawInfo = LawInfo {
 /// Variants under comparison (development only).
 pub const VARIANTS: &[LawInfo] = &[
     LawInfo {
+        name: "sweep-nosplit",
+        description: "sweep without the split among fires: one Voronoi split of every rim",
+        recommended: false,
+        make: |sc| {
+            Box::new(SweepLaw::with(
+                sc,
+                Params {
+                    split: false,
+                    ..PARAMS
+                },
+            ))
+        },
+    },
+    LawInfo {
         name: "sweep-plain",
         description: "sweep, nearest tile first, fires by burning cells",
         recommended: false,
@@ -50,6 +64,7 @@ pub const VARIANTS: &[LawInfo] = &[
                     rim_first: false,
                     head: 0.0,
                     demand_by_rim: false,
+                    split: true,
                 },
             ))
         },
@@ -119,12 +134,15 @@ pub struct Params {
     pub head: f64,
     /// Fires are given UAVs by their rim's threat (else by their burning cells).
     pub demand_by_rim: bool,
+    /// Split the swarm among the fires (else one Voronoi split over every fire's tiles).
+    pub split: bool,
 }
 
 pub const PARAMS: Params = Params {
     rim_first: true,
     head: 0.0,
     demand_by_rim: true,
+    split: true,
 };
 
 /// The fire's spread model as a UAV carries it (design.md §3): Anderson's length-to-breadth
@@ -528,16 +546,19 @@ impl SweepLaw {
             return self.nearest_tile_of(obs.me().pos(), f as u32);
         }
         // Voronoi split of my fire among the UAVs sent there.
-        let mates: Vec<usize> = (0..n).filter(|&a| fire_of[a] == my_fire).collect();
+        let split = self.params.split;
+        let mates: Vec<usize> = (0..n)
+            .filter(|&a| !split || fire_of[a] == my_fire)
+            .collect();
+        let mine = |t: &Tile| !split || t.fire == my_fire;
         let q = seen[me_a];
         let mut best_own: Option<(f64, [f64; 2])> = None;
         let mut best_other: Option<(f64, [f64; 2])> = None;
-        let rim_only =
-            self.params.rim_first && self.tiles.iter().any(|t| t.fire == my_fire && t.rim);
+        let rim_only = self.params.rim_first && self.tiles.iter().any(|t| mine(t) && t.rim);
         for t in self
             .tiles
             .iter()
-            .filter(|t| t.fire == my_fire && (t.rim || !rim_only))
+            .filter(|t| mine(t) && (t.rim || !rim_only))
         {
             let d_me = (t.x - q[0]).hypot(t.y - q[1]);
             let w = if rim_only {
