@@ -44,11 +44,13 @@ pub fn render_eval(dir: &Path) -> Result<PathBuf> {
     init_font();
     let rows: Vec<EvalRow> = read_rows(&dir.join(rundir::EVAL_RESULTS_CSV))?;
     let rows: Vec<&EvalRow> = rows.iter().filter(|r| r.completed).collect();
+    // One band per scenario (and fault plan, with `--faults`).
+    let labels: Vec<String> = rows.iter().map(|r| r.label()).collect();
     let mut scenarios: Vec<&str> = Vec::new();
     let mut controllers: Vec<&str> = Vec::new();
-    for r in &rows {
-        if !scenarios.contains(&r.scenario.as_str()) {
-            scenarios.push(&r.scenario);
+    for (r, l) in rows.iter().zip(&labels) {
+        if !scenarios.contains(&l.as_str()) {
+            scenarios.push(l);
         }
         if !controllers.contains(&r.controller.as_str()) {
             controllers.push(&r.controller);
@@ -65,12 +67,18 @@ pub fn render_eval(dir: &Path) -> Result<PathBuf> {
         let (head, body) = root.split_vertically(HEAD_HEIGHT);
         let seeds = rows
             .iter()
-            .filter(|r| r.scenario == scenarios[0] && r.controller == controllers[0])
+            .zip(&labels)
+            .filter(|(r, l)| l.as_str() == scenarios[0] && r.controller == controllers[0])
             .count();
         head.draw_text(
             &format!(
-                "firefleet eval: {} scenarios x {} controllers, {seeds} seeds each",
+                "firefleet eval: {} {} x {} controllers, {seeds} seeds each",
                 scenarios.len(),
+                if rows.iter().any(|r| !r.faults.is_empty()) {
+                    "scenario / fault plan pairs"
+                } else {
+                    "scenarios"
+                },
                 controllers.len()
             ),
             &font(32.0),
@@ -80,8 +88,9 @@ pub fn render_eval(dir: &Path) -> Result<PathBuf> {
         for (band, name) in bands.iter().zip(&scenarios) {
             let of: Vec<&EvalRow> = rows
                 .iter()
-                .copied()
-                .filter(|r| r.scenario == *name)
+                .zip(&labels)
+                .filter(|(_, l)| l.as_str() == *name)
+                .map(|(r, _)| *r)
                 .collect();
             let track = of.first().is_some_and(|r| r.task == "track");
             let column = |r: &EvalRow| {

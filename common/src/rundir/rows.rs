@@ -305,6 +305,8 @@ impl Row for SnapshotRow {
 pub struct EvalRow {
     /// The preset name, or the scenario file's stem.
     pub scenario: String,
+    /// The fault plan's name (its file's stem, or `none`); empty without `--faults`.
+    pub faults: String,
     pub controller: String,
     pub seed: u64,
     /// `suppress` or `track`.
@@ -326,10 +328,26 @@ pub struct EvalRow {
     pub separation_min_m: Option<f64>,
     pub front_distance_mean_m: Option<f64>,
     pub front_gap_ratio_max: Option<f64>,
+    /// Radio messages lost (`summary.json` `comm.dropped`).
+    pub comm_dropped: u64,
+    /// Mean age of the neighbour states the laws were given (`comm.age_mean_ticks`).
+    pub comm_age_mean_ticks: f64,
     pub wall_time_s: f64,
     pub trajectory_sha256: String,
     /// The run's own directory, relative to the eval directory.
     pub run_dir: String,
+}
+
+impl EvalRow {
+    /// The group a row belongs to in the tables and the picture: "scenario", or
+    /// "scenario / plan" with a fault plan.
+    pub fn label(&self) -> String {
+        if self.faults.is_empty() {
+            self.scenario.clone()
+        } else {
+            format!("{} / {}", self.scenario, self.faults)
+        }
+    }
 }
 
 fn opt_exact(out: &mut String, v: Option<f64>) {
@@ -345,13 +363,14 @@ pub fn plain_field(s: &str) -> bool {
 }
 
 impl Row for EvalRow {
-    const HEADER: &'static str = "scenario,controller,seed,task,completed,end_reason,fire_out_time_s,\
+    const HEADER: &'static str = "scenario,faults,controller,seed,task,completed,end_reason,fire_out_time_s,\
 sim_time_s,duration_s,affected_cells,burnt_area_m2,burning_cells_final,edge_reached_s,separation_min_m,\
-front_distance_mean_m,front_gap_ratio_max,wall_time_s,trajectory_sha256,run_dir";
+front_distance_mean_m,front_gap_ratio_max,comm_dropped,comm_age_mean_ticks,wall_time_s,trajectory_sha256,run_dir";
 
     fn write(&self, out: &mut String) {
         for s in [
             &self.scenario,
+            &self.faults,
             &self.controller,
             &self.task,
             &self.end_reason,
@@ -362,8 +381,14 @@ front_distance_mean_m,front_gap_ratio_max,wall_time_s,trajectory_sha256,run_dir"
         }
         let _ = write!(
             out,
-            "{},{},{},{},{},{},",
-            self.scenario, self.controller, self.seed, self.task, self.completed, self.end_reason
+            "{},{},{},{},{},{},{},",
+            self.scenario,
+            self.faults,
+            self.controller,
+            self.seed,
+            self.task,
+            self.completed,
+            self.end_reason
         );
         opt_exact(out, self.fire_out_time_s);
         let _ = write!(
@@ -386,8 +411,12 @@ front_distance_mean_m,front_gap_ratio_max,wall_time_s,trajectory_sha256,run_dir"
         }
         let _ = write!(
             out,
-            "{},{},{}",
-            self.wall_time_s, self.trajectory_sha256, self.run_dir
+            "{},{},{},{},{}",
+            self.comm_dropped,
+            self.comm_age_mean_ticks,
+            self.wall_time_s,
+            self.trajectory_sha256,
+            self.run_dir
         );
     }
 
@@ -400,6 +429,8 @@ front_distance_mean_m,front_gap_ratio_max,wall_time_s,trajectory_sha256,run_dir"
         };
         Ok(EvalRow {
             scenario: text("scenario")?,
+            // Columns an older file lacks: no plan, nothing lost.
+            faults: c.get(f, "faults").unwrap_or("").to_string(),
             controller: text("controller")?,
             seed: c.num(f, "seed")?,
             task: text("task")?,
@@ -415,6 +446,8 @@ front_distance_mean_m,front_gap_ratio_max,wall_time_s,trajectory_sha256,run_dir"
             separation_min_m: c.opt(f, "separation_min_m")?,
             front_distance_mean_m: c.opt(f, "front_distance_mean_m")?,
             front_gap_ratio_max: c.opt(f, "front_gap_ratio_max")?,
+            comm_dropped: c.opt(f, "comm_dropped")?.map_or(0, |v| v as u64),
+            comm_age_mean_ticks: c.opt(f, "comm_age_mean_ticks")?.unwrap_or(0.0),
             wall_time_s: c.num(f, "wall_time_s")?,
             trajectory_sha256: text("trajectory_sha256")?,
             run_dir: text("run_dir")?,

@@ -3,8 +3,8 @@
 //!
 //! * **Resolved once, checked before anything runs** ([`resolve`]): every controller is a
 //!   built-in law, every scenario a preset or a file that passes `firefleet check`, the seeds
-//!   a non-empty list, the fault plan valid for every scenario and seed, the output directory
-//!   new or empty (or `--force`). An error names what is wrong; nothing has been created.
+//!   a non-empty list, every fault plan valid for every scenario and seed, the output
+//!   directory new or empty (or `--force`). An error names what is wrong; nothing has been created.
 //! * **In-process runs on threads** ([`run`]): a run of [`inproc::run`] is a pure function of
 //!   its plan — no global state, no clock in the trajectory — so `--jobs` worker threads take
 //!   runs off one queue and the numbers are those of `firefleet run --transport inproc`, bit
@@ -15,9 +15,9 @@
 //!   isolated memory corruption too — and the built-in laws are safe Rust. `--transport ipc`
 //!   flies real swarms (a process per UAV), one run at a time.
 //! * **Files** in the output directory: [`EVAL_RESULTS_CSV`] (one [`EvalRow`] per run),
-//!   [`EVAL_SUMMARY_JSON`] (per scenario and controller: the statistics of [`stats`] and the
+//!   [`EVAL_SUMMARY_JSON`] (per scenario, fault plan and controller: the statistics of [`stats`] and the
 //!   paired comparison against the first controller), [`EVAL_REPORT_MD`] (a table), and
-//!   `runs/SCENARIO/CONTROLLER/sSEED/` per run: its `scenario.toml` (runnable with
+//!   `runs/SCENARIO/[PLAN/]CONTROLLER/sSEED/` per run: its `scenario.toml` (runnable with
 //!   `firefleet run --scenario`) and `summary.json` (with `--keep-runs` also its per-tick logs).
 //!   The picture (`eval.png`) is drawn by the plot crate from `results.csv`.
 
@@ -89,9 +89,11 @@ pub struct EvalArgs {
     pub jobs: Option<usize>,
     #[arg(long, value_enum, default_value_t = EvalTransport::Inproc)]
     pub transport: EvalTransport,
-    /// A fault plan (TOML, docs/faults.md) applied to every run.
-    #[arg(long, value_name = "PLAN")]
-    pub faults: Option<PathBuf>,
+    /// Fault plans (TOML, docs/faults.md), comma-separated; `none` is the plan without
+    /// faults. Every scenario × controller × seed runs under each plan: one more axis of the
+    /// table (a `faults` column, a group per plan).
+    #[arg(long, value_name = "PLAN[,PLAN...]")]
+    pub faults: Option<String>,
     /// Keep every run's per-tick logs and snapshots (by default a run keeps its scenario.toml
     /// and summary.json).
     #[arg(long)]
@@ -108,6 +110,16 @@ pub struct NamedScenario {
     pub scenario: Scenario,
 }
 
+/// One fault plan of the eval, under its name (the file's stem; `none`: no faults; empty:
+/// `--faults` not given).
+#[derive(Clone, Debug, Default)]
+pub struct NamedPlan {
+    pub name: String,
+    pub plan: FaultPlan,
+    /// The plan file's text (copied beside every run under it).
+    pub text: Option<String>,
+}
+
 /// An eval, resolved: everything checked, nothing created.
 #[derive(Clone, Debug)]
 pub struct EvalPlan {
@@ -116,9 +128,8 @@ pub struct EvalPlan {
     pub seeds: Vec<u64>,
     pub jobs: usize,
     pub transport: EvalTransport,
-    pub faults: FaultPlan,
-    /// The fault plan file's text (copied beside every run).
-    pub faults_text: Option<String>,
+    /// At least one (without `--faults`: one unnamed empty plan).
+    pub plans: Vec<NamedPlan>,
     pub out: PathBuf,
     pub force: bool,
     pub keep_runs: bool,
@@ -133,51 +144,75 @@ pub struct EvalPlan {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Job {
     pub scenario: usize,
+    /// Index into [`EvalPlan::plans`].
+    pub faults: usize,
     pub controller: usize,
     pub seed: u64,
 }
 
 impl EvalPlan {
-    /// Every run, scenario-major, then controller, then seed (the order of `results.csv`).
+    /// Every run, scenario-major, then fault plan, then controller, then seed (the order of
+    /// `results.csv`).
     pub fn jobs(&self) -> Vec<Job> {
         let mut out = Vec::new();
         for scenario in 0..self.scenarios.len() {
-            for controller in 0..self.controllers.len() {
-                for &seed in &self.seeds {
-                    out.push(Job {
-                        scenario,
-                        controller,
-                        seed,
-                    });
+            for faults in 0..self.plans.len() {
+                for controller in 0..self.controllers.len() {
+                    for &seed in &self.seeds {
+                        out.push(Job {
+                            scenario,
+                            faults,
+                            controller,
+                            seed,
+                        });
+                    }
                 }
             }
         }
         out
     }
 
+    /// The fault plans have names (`--faults` was given).
+    pub fn named_plans(&self) -> bool {
+        self.plans.iter().any(|p| !p.name.is_empty())
+    }
+
+    /// "scenario", or "scenario / plan" with `--faults`.
+    fn label(&self, job: &Job) -> String {
+        let p = &self.plans[job.faults].name;
+        let s = &self.scenarios[job.scenario].name;
+        if p.is_empty() {
+            s.clone()
+        } else {
+            format!("{s} / {p}")
+        }
+    }
+
     /// The run's plan: the scenario with this seed, every UAV flying this controller, the
-    /// eval's fault plan — exactly what `firefleet run --scenario S --seed N --controller C
+    /// run's fault plan — exactly what `firefleet run --scenario S --seed N --controller C
     /// [--faults P]` resolves to.
     pub fn swarm(&self, job: &Job) -> anyhow::Result<SwarmPlan> {
         let mut sc = self.scenarios[job.scenario].scenario.clone();
         let law = &self.controllers[job.controller];
         sc.seed = job.seed;
         sc.control.controller = law.clone();
-        let schedule = self
-            .faults
+        let faults = &self.plans[job.faults].plan;
+        let schedule = faults
             .schedule(sc.agents, sc.seed, sc.dt_s)
             .map_err(|e| anyhow::anyhow!("fault plan: {e}"))?;
         let mut plan = SwarmPlan::new(sc, self.exe.clone(), law);
-        plan.faults = self.faults.clone();
+        plan.faults = faults.clone();
         plan.schedule = schedule;
         Ok(plan)
     }
 
     /// Where a run's own files go, relative to the eval directory.
     pub fn run_dir(&self, job: &Job) -> PathBuf {
-        Path::new(EVAL_RUNS_DIR)
-            .join(&self.scenarios[job.scenario].name)
-            .join(&self.controllers[job.controller])
+        let mut d = Path::new(EVAL_RUNS_DIR).join(&self.scenarios[job.scenario].name);
+        if self.named_plans() {
+            d.push(&self.plans[job.faults].name);
+        }
+        d.join(&self.controllers[job.controller])
             .join(format!("s{}", job.seed))
     }
 }
@@ -280,6 +315,35 @@ fn scenario_item(item: &str) -> anyhow::Result<NamedScenario> {
     Ok(NamedScenario { name, scenario: sc })
 }
 
+/// One item of `--faults`: `none`, else a fault plan file.
+fn plan_item(item: &str) -> anyhow::Result<NamedPlan> {
+    if item == "none" {
+        return Ok(NamedPlan {
+            name: "none".into(),
+            ..NamedPlan::default()
+        });
+    }
+    let path = Path::new(item);
+    let plan = FaultPlan::from_file(path).map_err(|e| anyhow::anyhow!("--faults: {e}"))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let name = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_default();
+    if !plain_name(&name) || name == "none" {
+        bail!(
+            "--faults: {}: the file's name `{name}` names the plan in results.csv and a directory; use letters, digits and . _ + - only (and not `none`)",
+            path.display()
+        );
+    }
+    Ok(NamedPlan {
+        name,
+        plan,
+        text: Some(text),
+    })
+}
+
 /// Every flag, checked and resolved. Creates nothing.
 pub fn resolve(args: &EvalArgs, exe: PathBuf, command: String) -> anyhow::Result<EvalPlan> {
     let controllers = parse_list("--controllers", &args.controllers)?;
@@ -303,31 +367,36 @@ pub fn resolve(args: &EvalArgs, exe: PathBuf, command: String) -> anyhow::Result
         }
         scenarios.push(s);
     }
-    let runs = scenarios.len() * controllers.len() * seeds.len();
+    let mut plans: Vec<NamedPlan> = Vec::new();
+    match &args.faults {
+        None => plans.push(NamedPlan::default()),
+        Some(list) => {
+            for item in parse_list("--faults", list)? {
+                let p = plan_item(&item)?;
+                if plans.iter().any(|o| o.name == p.name) {
+                    bail!(
+                        "--faults: two plans are named `{}` (two files of one name)",
+                        p.name
+                    );
+                }
+                plans.push(p);
+            }
+        }
+    }
+    let runs = scenarios.len() * plans.len() * controllers.len() * seeds.len();
     if runs > MAX_RUNS {
         bail!("{runs} runs asked for; an eval runs at most {MAX_RUNS}");
     }
-    let (faults, faults_text) = match &args.faults {
-        Some(p) => {
-            let plan = FaultPlan::from_file(p)?;
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            (plan, Some(text))
-        }
-        None => (FaultPlan::default(), None),
-    };
-    // The plan is validated once; its targets must exist in every scenario, for every seed.
-    for s in &scenarios {
-        for &seed in &seeds {
-            faults
-                .schedule(s.scenario.agents, seed, s.scenario.dt_s)
-                .map_err(|e| {
-                    anyhow::anyhow!(
-                        "--faults {}: scenario `{}`: {e}",
-                        args.faults.as_deref().unwrap_or(Path::new("")).display(),
-                        s.name
-                    )
-                })?;
+    // Each plan is validated once; its targets must exist in every scenario, for every seed.
+    for p in &plans {
+        for s in &scenarios {
+            for &seed in &seeds {
+                p.plan
+                    .schedule(s.scenario.agents, seed, s.scenario.dt_s)
+                    .map_err(|e| {
+                        anyhow::anyhow!("--faults: plan `{}`: scenario `{}`: {e}", p.name, s.name)
+                    })?;
+            }
         }
     }
     let jobs = match (args.transport, args.jobs) {
@@ -363,8 +432,7 @@ pub fn resolve(args: &EvalArgs, exe: PathBuf, command: String) -> anyhow::Result
         seeds,
         jobs,
         transport: args.transport,
-        faults,
-        faults_text,
+        plans,
         out: args.out.clone(),
         force: args.force,
         keep_runs: args.keep_runs,
@@ -421,7 +489,7 @@ pub fn run(plan: &EvalPlan) -> anyhow::Result<EvalOutcome> {
         let what = format!(
             "[{n}/{}] {} {} seed {}",
             jobs.len(),
-            plan.scenarios[job.scenario].name,
+            plan.label(job),
             plan.controllers[job.controller],
             job.seed
         );
@@ -484,7 +552,9 @@ pub fn run(plan: &EvalPlan) -> anyhow::Result<EvalOutcome> {
             Some(Ok(row)) => rows.push(row),
             Some(Err(e)) => failed.push(format!(
                 "{} {} seed {}: {e}",
-                plan.scenarios[job.scenario].name, plan.controllers[job.controller], job.seed
+                plan.label(job),
+                plan.controllers[job.controller],
+                job.seed
             )),
             None => missing += 1,
         }
@@ -518,7 +588,7 @@ pub fn ending(o: &EvalOutcome) -> String {
         let line = match g.task.as_str() {
             "suppress" => format!(
                 "  {} / {}: {} runs, out {}, affected cells median {}{}, fire-out median {} s{}",
-                g.scenario,
+                g.label(),
                 g.controller,
                 g.runs,
                 g.out_fraction
@@ -532,7 +602,7 @@ pub fn ending(o: &EvalOutcome) -> String {
             ),
             _ => format!(
                 "  {} / {}: {} runs, front distance median {} m, gap ratio median {}",
-                g.scenario,
+                g.label(),
                 g.controller,
                 g.runs,
                 fmt_stats(&g.front_distance_mean_m, 3),
@@ -643,7 +713,7 @@ fn one_run_inner(
         run_dir.join(rundir::SCENARIO_TOML).display(),
         plan.transport.as_str()
     );
-    if let Some(text) = &plan.faults_text {
+    if let Some(text) = &plan.plans[job.faults].text {
         let p = run_dir.join(FAULTS_TOML);
         rundir::write_new_file(&p, text.as_bytes()).context("writing faults.toml")?;
         replay += &format!(" --faults {}", p.display());
@@ -712,6 +782,7 @@ fn one_run_inner(
     }
     Ok(row_of(
         &plan.scenarios[job.scenario].name,
+        &plan.plans[job.faults].name,
         &plan.controllers[job.controller],
         sc,
         &s,
@@ -723,13 +794,21 @@ fn one_run_inner(
 pub const FAULTS_TOML: &str = "faults.toml";
 
 /// A run's row, from its summary.
-pub fn row_of(scenario: &str, controller: &str, sc: &Scenario, s: &Summary, rel: &Path) -> EvalRow {
+pub fn row_of(
+    scenario: &str,
+    faults: &str,
+    controller: &str,
+    sc: &Scenario,
+    s: &Summary,
+    rel: &Path,
+) -> EvalRow {
     let end_reason = serde_json::to_value(s.end_reason)
         .ok()
         .and_then(|v| v.as_str().map(str::to_string))
         .unwrap_or_default();
     EvalRow {
         scenario: scenario.to_string(),
+        faults: faults.to_string(),
         controller: controller.to_string(),
         seed: s.seed,
         task: s.task.clone(),
@@ -745,6 +824,8 @@ pub fn row_of(scenario: &str, controller: &str, sc: &Scenario, s: &Summary, rel:
         separation_min_m: s.separation_min_m,
         front_distance_mean_m: s.front_distance_mean_m,
         front_gap_ratio_max: s.front_gap_ratio_max,
+        comm_dropped: s.comm.dropped,
+        comm_age_mean_ticks: s.comm.age_mean_ticks,
         wall_time_s: s.wall_time_s,
         trajectory_sha256: s.trajectory_sha256.clone(),
         run_dir: rel.display().to_string(),
@@ -769,7 +850,8 @@ pub struct EvalSummary {
     pub scenarios: Vec<String>,
     pub controllers: Vec<String>,
     pub seeds: Vec<u64>,
-    pub faults: bool,
+    /// The fault plans' names (empty without `--faults`).
+    pub faults: Vec<String>,
     /// How the numbers below were computed.
     pub method: Method,
     pub groups: Vec<Group>,
@@ -792,10 +874,12 @@ const METHOD: Method = Method {
     runs_counted: "only completed runs (fire out or duration) enter the statistics",
 };
 
-/// One scenario × controller.
+/// One scenario × fault plan × controller.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Group {
     pub scenario: String,
+    /// The fault plan's name (`None` without `--faults`).
+    pub faults: Option<String>,
     pub controller: String,
     pub task: String,
     /// Completed runs (the statistics are over these).
@@ -811,8 +895,21 @@ pub struct Group {
     pub front_distance_mean_m: Option<Stats>,
     pub front_gap_ratio_max: Option<Stats>,
     pub wall_time_s: Option<Stats>,
-    /// Against the first controller on the same scenario and seeds (`None` for the first).
+    /// Messages lost per run (radio faults).
+    pub comm_dropped: Option<Stats>,
+    /// Against the first controller on the same scenario, plan and seeds (`None` for the
+    /// first).
     pub vs_first: Option<Comparison>,
+}
+
+impl Group {
+    /// "scenario", or "scenario / plan".
+    pub fn label(&self) -> String {
+        match &self.faults {
+            Some(p) => format!("{} / {p}", self.scenario),
+            None => self.scenario.clone(),
+        }
+    }
 }
 
 #[derive(Clone, Debug, serde::Serialize)]
@@ -846,11 +943,17 @@ fn metric(rows: &[&EvalRow], f: impl Fn(&EvalRow) -> Option<f64>) -> Option<Stat
 /// The statistics of every group, and the paired comparisons. Pure.
 pub fn summarize(plan: &EvalPlan, rows: &[EvalRow]) -> EvalSummary {
     let mut groups = Vec::new();
-    for s in &plan.scenarios {
+    for (s, p) in plan
+        .scenarios
+        .iter()
+        .flat_map(|s| plan.plans.iter().map(move |p| (s, p)))
+    {
         let suppress = s.scenario.task == Task::Suppress;
         let of = |c: &str| -> Vec<&EvalRow> {
             rows.iter()
-                .filter(|r| r.scenario == s.name && r.controller == c && r.completed)
+                .filter(|r| {
+                    r.scenario == s.name && r.faults == p.name && r.controller == c && r.completed
+                })
                 .collect()
         };
         let first = of(&plan.controllers[0]);
@@ -859,6 +962,7 @@ pub fn summarize(plan: &EvalPlan, rows: &[EvalRow]) -> EvalSummary {
             let vs_first = (ci > 0).then(|| compare(&plan.controllers[0], &first, &g, suppress));
             groups.push(Group {
                 scenario: s.name.clone(),
+                faults: (!p.name.is_empty()).then(|| p.name.clone()),
                 controller: c.clone(),
                 task: s.scenario.task.as_str().to_string(),
                 runs: g.len(),
@@ -879,6 +983,10 @@ pub fn summarize(plan: &EvalPlan, rows: &[EvalRow]) -> EvalSummary {
                 front_distance_mean_m: metric(&g, |r| r.front_distance_mean_m),
                 front_gap_ratio_max: metric(&g, |r| r.front_gap_ratio_max),
                 wall_time_s: metric(&g, |r| Some(r.wall_time_s)),
+                comm_dropped: plan
+                    .named_plans()
+                    .then(|| metric(&g, |r| Some(r.comm_dropped as f64)))
+                    .flatten(),
                 vs_first,
             });
         }
@@ -889,7 +997,12 @@ pub fn summarize(plan: &EvalPlan, rows: &[EvalRow]) -> EvalSummary {
         scenarios: plan.scenarios.iter().map(|s| s.name.clone()).collect(),
         controllers: plan.controllers.clone(),
         seeds: plan.seeds.clone(),
-        faults: plan.faults_text.is_some(),
+        faults: plan
+            .plans
+            .iter()
+            .filter(|p| !p.name.is_empty())
+            .map(|p| p.name.clone())
+            .collect(),
         method: METHOD,
         groups,
     }
@@ -958,34 +1071,60 @@ fn fmt_ratio(r: Option<&Ratio>) -> String {
 /// `report.md`: one table for the suppress scenarios, one for the track scenarios.
 pub fn report_md(plan: &EvalPlan, s: &EvalSummary) -> String {
     let first = &plan.controllers[0];
+    let named = plan.named_plans();
     let mut out = format!(
-        "# firefleet eval\n\n    {}\n\n{} scenarios × {} controllers × {} seeds ({}), transport {}{}.\n\n\
+        "# firefleet eval\n\n    {}\n\n{} scenarios × {}{} controllers × {} seeds ({}), transport {}.\n\n\
 Medians over the completed runs with their exact 95 % order-statistic interval; `× {first}` is the \
 ratio of medians against `{first}` over the same seeds, with a paired-bootstrap 95 % interval. \
 A fire that is not out counts as out at the scenario's duration.\n\n![eval](eval.png)\n",
         plan.command,
         plan.scenarios.len(),
+        if named {
+            format!(
+                "{} fault plans ({}) × ",
+                s.faults.len(),
+                s.faults.join(", ")
+            )
+        } else {
+            String::new()
+        },
         plan.controllers.len(),
         plan.seeds.len(),
         seed_text(&plan.seeds),
         plan.transport.as_str(),
-        if s.faults {
-            ", every run with the fault plan"
-        } else {
-            ""
-        },
     );
+    // With fault plans, a column for the plan and one for the messages lost.
+    let (fh, fl) = if named {
+        (" faults |", " --- |")
+    } else {
+        ("", "")
+    };
+    let fcol = |g: &Group| match &g.faults {
+        Some(p) => format!(" {p} |"),
+        None => String::new(),
+    };
     let suppress: Vec<&Group> = s.groups.iter().filter(|g| g.task == "suppress").collect();
     if !suppress.is_empty() {
+        let (dh, dl) = if named {
+            (" dropped |", " --- |")
+        } else {
+            ("", "")
+        };
         out += &format!(
-            "\n| scenario | controller | runs | fire out | affected cells | × {first} | fire-out time (s) | × {first} |\n\
-| --- | --- | --- | --- | --- | --- | --- | --- |\n"
+            "\n| scenario |{fh} controller | runs | fire out | affected cells | × {first} | fire-out time (s) | × {first} |{dh}\n\
+| --- |{fl} --- | --- | --- | --- | --- | --- | --- |{dl}\n"
         );
         for g in suppress {
             let v = g.vs_first.as_ref();
+            let dropped = if named {
+                format!(" {} |", fmt_stats(&g.comm_dropped, 0))
+            } else {
+                String::new()
+            };
             out += &format!(
-                "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                "| {} |{} {} | {} | {} | {} | {} | {} | {} |{dropped}\n",
                 g.scenario,
+                fcol(g),
                 g.controller,
                 g.runs,
                 g.out_fraction
@@ -1000,14 +1139,15 @@ A fire that is not out counts as out at the scenario's duration.\n\n![eval](eval
     let track: Vec<&Group> = s.groups.iter().filter(|g| g.task == "track").collect();
     if !track.is_empty() {
         out += &format!(
-            "\n| scenario | controller | runs | front distance (m) | × {first} | gap ratio | × {first} |\n\
-| --- | --- | --- | --- | --- | --- | --- |\n"
+            "\n| scenario |{fh} controller | runs | front distance (m) | × {first} | gap ratio | × {first} |\n\
+| --- |{fl} --- | --- | --- | --- | --- | --- |\n"
         );
         for g in track {
             let v = g.vs_first.as_ref();
             out += &format!(
-                "| {} | {} | {} | {} | {} | {} | {} |\n",
+                "| {} |{} {} | {} | {} | {} | {} | {} |\n",
                 g.scenario,
+                fcol(g),
                 g.controller,
                 g.runs,
                 fmt_stats(&g.front_distance_mean_m, 3),
