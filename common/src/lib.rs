@@ -8,6 +8,8 @@
 //! run and the multi-process run produce bit-identical trajectories.
 
 pub mod agent_to_world;
+pub mod farfield;
+pub mod fuel;
 pub mod ipc;
 pub mod limits;
 pub mod potential;

@@ -20,3 +20,12 @@ pub const MAX_TICKS: u64 = 10_000_000;
 /// Largest number of burning cells one broadcast carries; a larger fire is truncated and the
 /// truncation counted, never written past the shared-memory segment.
 pub const MAX_BROADCAST_CELLS: usize = 4 * 1024 * 1024;
+
+/// Largest number of refill bases (`[[bases]]`).
+pub const MAX_BASES: usize = 64;
+
+/// Largest tank (`vehicle.tank_cells`); it travels as a u32 in the broadcast.
+pub const MAX_TANK_CELLS: u64 = 1_000_000_000;
+
+/// Largest number of entries in `[[fire.wind_schedule]]`.
+pub const MAX_WIND_CHANGES: usize = 1024;

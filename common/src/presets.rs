@@ -25,7 +25,8 @@
 //!   within 1.4 % of the analytic ellipse (radius 3: −10 %).
 
 use crate::scenario::{
-    EllipseSpec, Fire, FireModel, Gains, Scenario, Start, Task, Terrain, Vehicle, VehicleModel,
+    EllipseSpec, Fire, FireModel, Gains, Scenario, Sensing, Start, Task, Terrain, Vehicle,
+    VehicleModel,
 };
 
 /// Name and one-line description of each built-in preset.
@@ -60,6 +61,15 @@ pub const SUPPRESS_HEAD_RATE_MPS: f64 = 0.0042;
 /// scale as its inverse, with the fire's rates scaled alike).
 pub const SUPPRESS_MAX_SPEED_MPS: f64 = 0.0667;
 
+/// The far field's opening angle by default (`control.far_field_theta`): the error against
+/// the exact sum stays below 1 % (`common::farfield` tests it).
+pub const FAR_FIELD_THETA: f64 = 0.5;
+/// Cells within this distance are always summed exactly (`control.far_field_near_m`).
+pub const FAR_FIELD_NEAR_M: f64 = 20.0;
+/// The far field is used only above this many observed cells (`control.far_field_min_cells`):
+/// the paper presets burn at most 536 at once, so they always sum exactly, as before.
+pub const FAR_FIELD_MIN_CELLS: usize = 2000;
+
 /// The default run (`firefleet run` with no flags).
 pub const DEFAULT_PRESET: &str = "paper-suppress-single";
 
@@ -92,6 +102,8 @@ fn paper_vehicle() -> Vehicle {
         offset_m: 0.5,
         suppress_radius_m: 10.0,
         suppress_rate_cells_per_s: 0.0,
+        tank_cells: 0,
+        refill_s: 30.0,
     }
 }
 
@@ -106,6 +118,9 @@ fn paper_gains() -> Gains {
         suppress_a: 2.0,
         suppress_d0_m: 40.0,
         dead_repulsion_m: 3.0,
+        far_field_theta: FAR_FIELD_THETA,
+        far_field_near_m: FAR_FIELD_NEAR_M,
+        far_field_min_cells: FAR_FIELD_MIN_CELLS,
         controller: "paper".into(),
         agents: Vec::new(),
     }
@@ -131,6 +146,9 @@ fn paper_fire(model: FireModel, ignitions: Vec<[f64; 2]>) -> Fire {
             f_m: 18.0,
             alpha_deg: 30.0,
         },
+        fuel_map: String::new(),
+        wind_schedule: Vec::new(),
+        fuel_data: Default::default(),
     }
 }
 
@@ -177,6 +195,8 @@ fn suppress_single() -> Scenario {
             region_m: [0.0, 0.0, 100.0, 100.0],
             min_separation_m: 3.0,
         },
+        sensing: Sensing { range_m: 0.0 },
+        bases: Vec::new(),
     }
 }
 

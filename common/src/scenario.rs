@@ -10,7 +10,11 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::limits::{MAX_AGENTS, MAX_GRID_SIDE_CELLS, MAX_IGNITIONS, MAX_TICKS};
+use crate::fuel::{self, FuelData};
+use crate::limits::{
+    MAX_AGENTS, MAX_BASES, MAX_GRID_SIDE_CELLS, MAX_IGNITIONS, MAX_TANK_CELLS, MAX_TICKS,
+    MAX_WIND_CHANGES,
+};
 use crate::presets;
 
 /// What the swarm does (the paper's two tasks).
@@ -74,6 +78,47 @@ pub struct Scenario {
     pub vehicle: Vehicle,
     pub control: Gains,
     pub start: Start,
+    /// What a UAV's control may see of the fire (`[sensing]`).
+    pub sensing: Sensing,
+    /// `[[bases]]`: where UAVs refill their suppressant (`vehicle.tank_cells`). Empty: none.
+    pub bases: Vec<Base>,
+}
+
+/// `[[bases]]`: a refill base, a point on the terrain. A UAV within its suppression radius of
+/// a base for `vehicle.refill_s` leaves it with a full tank.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Base {
+    pub x_m: f64,
+    pub y_m: f64,
+}
+
+impl Base {
+    pub fn pos(&self) -> [f64; 2] {
+        [self.x_m, self.y_m]
+    }
+}
+
+/// `[sensing]`: the paper assumes perfect information; a real UAV sees the fire around it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Sensing {
+    /// A UAV's control uses only the burning cells whose centres lie within this distance of
+    /// its controlled point (filtered on the agent side, from the broadcast, before the law
+    /// sees it); 0 = unlimited (the paper).
+    pub range_m: f64,
+}
+
+/// `[[fire.wind_schedule]]`: from sim time `at_s` on, the wind blows `speed_mps` toward
+/// `dir_deg` (replacing `fire.wind_speed_mps` and `fire.wind_dir_deg`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WindChange {
+    /// Sim time of the change (0 = the UAVs' start; negative: during the pre-burn).
+    pub at_s: f64,
+    pub speed_mps: f64,
+    /// Direction the fire is pushed toward, degrees clockwise from north.
+    pub dir_deg: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -112,6 +157,16 @@ pub struct Fire {
     pub vertex_spacing_m: f64,
     /// Static-ellipse model: the fixed front.
     pub ellipse: EllipseSpec,
+    /// Grid model: an ESRI ASCII grid (`.asc`) whose values multiply the spread rates, 0 and
+    /// NODATA unburnable; its path is relative to the scenario file (`builtin:NAME` for a map
+    /// a preset ships). Empty: uniform fuel (the paper).
+    pub fuel_map: String,
+    /// Wind changes at given sim times, in order; the spread rates and the ellipse shape
+    /// follow from each change on.
+    pub wind_schedule: Vec<WindChange>,
+    /// The map `fuel_map` names, once read (not serialised).
+    #[serde(skip)]
+    pub fuel_data: FuelData,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -146,6 +201,11 @@ pub struct Vehicle {
     /// Suppress task: at most this many cells per second per UAV (its suppressant flow),
     /// nearest first; 0 = every burning cell within the radius at once (the paper).
     pub suppress_rate_cells_per_s: f64,
+    /// Suppress task: cells a full tank puts out; an empty UAV puts out nothing until it
+    /// refills at a base (`[[bases]]`). 0 = unlimited (the paper). Every UAV starts full.
+    pub tank_cells: u64,
+    /// Sim seconds a UAV must stay within its suppression radius of a base to refill.
+    pub refill_s: f64,
 }
 
 /// Gains of the control laws (paper eqs. 13–15, 28–31).
@@ -174,6 +234,15 @@ pub struct Gains {
     /// The built-in law every agent flies (`firefleet controllers` lists them), unless
     /// `agents` gives some of them another law or another program.
     pub controller: String,
+    /// Task 2, the far field: burning cells farther than `far_field_near_m` are summed as
+    /// groups (a quadtree of cell moments, Barnes–Hut style) when a group of side s at
+    /// distance r has s/r ≤ this opening angle; 0 = every cell summed exactly (the paper).
+    pub far_field_theta: f64,
+    /// Cells within this distance of the UAV are always summed one by one.
+    pub far_field_near_m: f64,
+    /// Groups are used only when more cells than this are observed (the paper's presets never
+    /// burn this many at once: they sum exactly, bit for bit as before).
+    pub far_field_min_cells: usize,
     /// Heterogeneous swarms: these agents fly another built-in law, or an external program.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub agents: Vec<AgentOverride>,
@@ -230,6 +299,7 @@ default_from_base!(Fire, fire);
 default_from_base!(Vehicle, vehicle);
 default_from_base!(Gains, control);
 default_from_base!(Start, start);
+default_from_base!(Sensing, sensing);
 
 impl Default for Scenario {
     fn default() -> Self {
@@ -317,14 +387,79 @@ impl Scenario {
                 key,
                 message,
             })?;
+        let base_dir = path.parent().unwrap_or(Path::new(""));
+        sc.load_files(base_dir)
+            .map_err(|(key, message)| ScenarioError::Invalid {
+                path: path.to_owned(),
+                key,
+                message,
+            })?;
         Ok(sc)
     }
 
-    /// A preset by name, validated.
+    /// A preset by name, validated, its shipped files (a fuel map) loaded.
     pub fn preset(name: &str) -> Result<Self, ScenarioError> {
-        presets::by_name(name).ok_or_else(|| ScenarioError::UnknownPreset {
+        let mut sc = presets::by_name(name).ok_or_else(|| ScenarioError::UnknownPreset {
             name: name.into(),
             known: presets::names().join(", "),
+        })?;
+        sc.load_files(Path::new(""))
+            .map_err(|(key, message)| ScenarioError::Invalid {
+                path: PathBuf::from(format!("preset {name}")),
+                key,
+                message,
+            })?;
+        Ok(sc)
+    }
+
+    /// Reads the files the scenario names (its fuel map), relative to `base_dir` (the scenario
+    /// file's directory; the run directory for a resolved scenario), and checks them against
+    /// the scenario: the map covers the terrain, no ignition lies on unburnable fuel. On
+    /// failure returns the key and why.
+    pub fn load_files(&mut self, base_dir: &Path) -> Result<(), (String, String)> {
+        let f = &mut self.fire;
+        if f.fuel_map.is_empty() {
+            f.fuel_data = FuelData(None);
+            return Ok(());
+        }
+        let key = "fire.fuel_map".to_string();
+        let loaded = fuel::load(&f.fuel_map, base_dir).map_err(|m| (key.clone(), m))?;
+        if let Some(gap) =
+            fuel::coverage_gap(&loaded.grid, self.terrain.width_m, self.terrain.height_m)
+        {
+            return Err((key, format!("{}: {gap}", f.fuel_map)));
+        }
+        let (cols, rows, cell_m) = (self.grid_cols(), self.grid_rows(), self.terrain.cell_m);
+        let f = &mut self.fire;
+        for (i, p) in f.ignitions.iter().enumerate() {
+            let ix = ((p[0] / cell_m) as usize).min(cols - 1);
+            let iy = ((p[1] / cell_m) as usize).min(rows - 1);
+            let centre = [(ix as f64 + 0.5) * cell_m, (iy as f64 + 0.5) * cell_m];
+            let m = fuel::resample_at(&loaded.grid, centre);
+            if m <= 0.0 {
+                return Err((
+                    format!("fire.ignitions[{i}]"),
+                    format!(
+                        "[{}, {}] lies on unburnable fuel (0 or NODATA in {}): it would never burn",
+                        p[0], p[1], f.fuel_map
+                    ),
+                ));
+            }
+        }
+        f.fuel_data = FuelData(Some(std::sync::Arc::new(loaded)));
+        Ok(())
+    }
+
+    /// The fuel multipliers per fire cell (row-major from the south-west), if the scenario
+    /// has a fuel map and it was loaded ([`Scenario::load_files`]).
+    pub fn fuel_multipliers(&self) -> Option<Vec<f32>> {
+        self.fire.fuel_data.0.as_ref().map(|l| {
+            fuel::resample(
+                &l.grid,
+                self.grid_cols(),
+                self.grid_rows(),
+                self.terrain.cell_m,
+            )
         })
     }
 
@@ -484,6 +619,69 @@ impl Scenario {
                 format!("must be > 0 m, found {}", f.vertex_spacing_m),
             );
         }
+        if !f.fuel_map.is_empty() {
+            if f.model != FireModel::Grid {
+                return bad(
+                    "fire.fuel_map",
+                    format!(
+                        "a fuel map needs fire.model = \"grid\", found {:?}",
+                        f.model
+                    ),
+                );
+            }
+            if f.fuel_map.len() > 4096 || f.fuel_map.contains('\0') {
+                return bad(
+                    "fire.fuel_map",
+                    "must be a path of 1..=4096 characters".into(),
+                );
+            }
+        }
+        if f.wind_schedule.len() > MAX_WIND_CHANGES {
+            return bad(
+                "fire.wind_schedule",
+                format!(
+                    "at most {MAX_WIND_CHANGES} changes, found {}",
+                    f.wind_schedule.len()
+                ),
+            );
+        }
+        let mut prev: Option<f64> = None;
+        for (i, w) in f.wind_schedule.iter().enumerate() {
+            let key = |k: &str| format!("fire.wind_schedule[{i}].{k}");
+            if w.at_s < -f.preburn_s || w.at_s > MAX_TICKS as f64 * self.dt_s {
+                return bad(
+                    &key("at_s"),
+                    format!(
+                        "must be in [-fire.preburn_s, duration] = [{}, {}] s, found {}",
+                        -f.preburn_s, self.duration_s, w.at_s
+                    ),
+                );
+            }
+            if let Some(p) = prev
+                && w.at_s <= p
+            {
+                return bad(
+                    &key("at_s"),
+                    format!(
+                        "the schedule must be in order: {} s does not come after the entry before it ({p} s)",
+                        w.at_s
+                    ),
+                );
+            }
+            prev = Some(w.at_s);
+            if !(0.0..=50.0).contains(&w.speed_mps) {
+                return bad(
+                    &key("speed_mps"),
+                    format!("must be in [0, 50] m/s, found {}", w.speed_mps),
+                );
+            }
+            if !(-360.0..=360.0).contains(&w.dir_deg) {
+                return bad(
+                    &key("dir_deg"),
+                    format!("must be in [-360, 360] degrees, found {}", w.dir_deg),
+                );
+            }
+        }
         if f.model == FireModel::StaticEllipse && !(f.ellipse.e_m > 0.0 && f.ellipse.f_m > 0.0) {
             return bad("fire.ellipse", "semi-axes e_m and f_m must be > 0 m".into());
         }
@@ -534,6 +732,49 @@ impl Scenario {
                 format!("must be >= 0 m, found {}", v.suppress_radius_m),
             );
         }
+        if v.tank_cells > MAX_TANK_CELLS {
+            return bad(
+                "vehicle.tank_cells",
+                format!(
+                    "must be in 0..={MAX_TANK_CELLS} cells (0 = unlimited), found {}",
+                    v.tank_cells
+                ),
+            );
+        }
+        if !(0.0..=86_400.0).contains(&v.refill_s) {
+            return bad(
+                "vehicle.refill_s",
+                format!("must be in [0, 86400] s, found {}", v.refill_s),
+            );
+        }
+        if self.bases.len() > MAX_BASES {
+            return bad(
+                "bases",
+                format!("at most {MAX_BASES} bases, found {}", self.bases.len()),
+            );
+        }
+        for (i, b) in self.bases.iter().enumerate() {
+            for (axis, v, side) in [("x_m", b.x_m, t.width_m), ("y_m", b.y_m, t.height_m)] {
+                if !(0.0..=side).contains(&v) {
+                    return bad(
+                        &format!("bases[{i}].{axis}"),
+                        format!(
+                            "{v} m is off the terrain: a base must lie in [0, {}] x [0, {}] m",
+                            t.width_m, t.height_m
+                        ),
+                    );
+                }
+            }
+        }
+        if !(0.0..=1.0e6).contains(&self.sensing.range_m) {
+            return bad(
+                "sensing.range_m",
+                format!(
+                    "must be in [0, 1e6] m (0 = unlimited), found {}",
+                    self.sensing.range_m
+                ),
+            );
+        }
         let g = &self.control;
         for (key, x) in [
             ("control.c_damping", g.c_damping),
@@ -544,10 +785,20 @@ impl Scenario {
             ("control.suppress_a", g.suppress_a),
             ("control.suppress_d0_m", g.suppress_d0_m),
             ("control.dead_repulsion_m", g.dead_repulsion_m),
+            ("control.far_field_near_m", g.far_field_near_m),
         ] {
             if x < 0.0 {
                 return bad(key, format!("must be >= 0, found {x}"));
             }
+        }
+        if !(0.0..=1.0).contains(&g.far_field_theta) {
+            return bad(
+                "control.far_field_theta",
+                format!(
+                    "must be in [0, 1] (0 = every cell summed exactly), found {}",
+                    g.far_field_theta
+                ),
+            );
         }
         if g.controller.is_empty() || g.controller.len() > 64 {
             return bad(
@@ -683,7 +934,20 @@ impl Scenario {
             ("control.suppress_d0_m".into(), g.suppress_d0_m),
             ("control.dead_repulsion_m".into(), g.dead_repulsion_m),
             ("start.min_separation_m".into(), self.start.min_separation_m),
+            ("vehicle.refill_s".into(), v.refill_s),
+            ("control.far_field_theta".into(), g.far_field_theta),
+            ("control.far_field_near_m".into(), g.far_field_near_m),
+            ("sensing.range_m".into(), self.sensing.range_m),
         ];
+        for (i, b) in self.bases.iter().enumerate() {
+            out.push((format!("bases[{i}].x_m"), b.x_m));
+            out.push((format!("bases[{i}].y_m"), b.y_m));
+        }
+        for (i, w) in f.wind_schedule.iter().enumerate() {
+            out.push((format!("fire.wind_schedule[{i}].at_s"), w.at_s));
+            out.push((format!("fire.wind_schedule[{i}].speed_mps"), w.speed_mps));
+            out.push((format!("fire.wind_schedule[{i}].dir_deg"), w.dir_deg));
+        }
         for (i, p) in f.ignitions.iter().enumerate() {
             out.push((format!("fire.ignitions[{i}]"), p[0]));
             out.push((format!("fire.ignitions[{i}]"), p[1]));
@@ -869,6 +1133,163 @@ mod tests {
                 other => panic!("{text}: expected Invalid, got {other}"),
             }
         }
+    }
+
+    /// The harder-world keys round-trip through TOML (bases, a wind schedule, tanks,
+    /// sensing, the far field), and every one appears in the serialised form.
+    #[test]
+    fn harder_world_keys_round_trip_and_show() {
+        let text = "preset = \"paper-suppress-double\"\n\
+            [vehicle]\ntank_cells = 300\nrefill_s = 20.0\n\
+            [sensing]\nrange_m = 40.0\n\
+            [[bases]]\nx_m = 5.0\ny_m = 5.0\n\
+            [[bases]]\nx_m = 95.0\ny_m = 100.0\n\
+            [[fire.wind_schedule]]\nat_s = 60.0\nspeed_mps = 3.0\ndir_deg = 90.0\n\
+            [[fire.wind_schedule]]\nat_s = 120.0\nspeed_mps = 1.0\ndir_deg = 180.0\n";
+        let sc = parse(text).unwrap();
+        assert_eq!(sc.vehicle.tank_cells, 300);
+        assert_eq!(sc.bases.len(), 2);
+        assert_eq!(sc.fire.wind_schedule[1].dir_deg, 180.0);
+        assert_eq!(sc.sensing.range_m, 40.0);
+        let back = parse(&sc.to_toml()).unwrap();
+        assert_eq!(back, sc);
+        let paper = Scenario::preset("paper-suppress-single").unwrap().to_toml();
+        for key in [
+            "tank_cells",
+            "refill_s",
+            "fuel_map",
+            "wind_schedule",
+            "range_m",
+            "bases",
+            "far_field_theta",
+            "far_field_near_m",
+            "far_field_min_cells",
+        ] {
+            assert!(paper.contains(key), "{key} not shown:\n{paper}");
+        }
+    }
+
+    /// Each bad harder-world input is refused with its key named and what is allowed.
+    #[test]
+    fn bad_harder_world_inputs_name_their_key() {
+        for (text, key, needle) in [
+            (
+                "[[bases]]\nx_m = 150.0\ny_m = 5.0",
+                "bases[0].x_m",
+                "off the terrain",
+            ),
+            (
+                "[[bases]]\nx_m = 5.0\ny_m = -1.0",
+                "bases[0].y_m",
+                "off the terrain",
+            ),
+            (
+                "[[fire.wind_schedule]]\nat_s = 60.0\nspeed_mps = 1.0\ndir_deg = 0.0\n\
+                 [[fire.wind_schedule]]\nat_s = 30.0\nspeed_mps = 1.0\ndir_deg = 0.0",
+                "fire.wind_schedule[1].at_s",
+                "in order",
+            ),
+            (
+                "[[fire.wind_schedule]]\nat_s = 60.0\nspeed_mps = -1.0\ndir_deg = 0.0",
+                "fire.wind_schedule[0].speed_mps",
+                "[0, 50]",
+            ),
+            (
+                "[vehicle]\ntank_cells = 5000000000",
+                "vehicle.tank_cells",
+                "0 = unlimited",
+            ),
+            (
+                "[vehicle]\nrefill_s = -3.0",
+                "vehicle.refill_s",
+                "[0, 86400]",
+            ),
+            (
+                "[sensing]\nrange_m = -3.0",
+                "sensing.range_m",
+                "0 = unlimited",
+            ),
+            (
+                "[control]\nfar_field_theta = 2.0",
+                "control.far_field_theta",
+                "[0, 1]",
+            ),
+            (
+                "[fire]\nfuel_map = \"nope.asc\"",
+                "fire.fuel_map",
+                "nope.asc",
+            ),
+        ] {
+            match parse(text) {
+                Err(ScenarioError::Invalid {
+                    key: k, message, ..
+                }) => {
+                    assert_eq!(k, key, "{text}: {message}");
+                    assert!(message.contains(needle), "{text}: {message}");
+                }
+                other => panic!("{text}: expected Invalid, got {other:?}"),
+            }
+        }
+        // A negative tank does not even parse as a cell count: the key and line are named.
+        let e = parse("[vehicle]\ntank_cells = -5").unwrap_err().to_string();
+        assert!(
+            e.contains("`vehicle.tank_cells`") && e.contains("line 2") && e.contains("-5"),
+            "{e}"
+        );
+    }
+
+    /// A fuel map beside the scenario file is read relative to it; one with a bad line or one
+    /// that does not cover the terrain is refused naming the key, the file and the line.
+    #[test]
+    fn fuel_maps_are_read_beside_the_scenario_and_checked() {
+        let dir = std::env::temp_dir().join(format!("ff-scn-fuel-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("maps")).unwrap();
+        let map = |cols: usize, cell: f64, body: &str| {
+            format!(
+                "ncols {cols}\nnrows {cols}\nxllcorner 0\nyllcorner 0\ncellsize {cell}\n\
+                 NODATA_value -9999\n{body}"
+            )
+        };
+        let row = |v: &str, n: usize| vec![v; n].join(" ") + "\n";
+        std::fs::write(
+            dir.join("maps/ok.asc"),
+            map(4, 25.0, &row("1", 4).repeat(4)),
+        )
+        .unwrap();
+        std::fs::write(
+            dir.join("maps/small.asc"),
+            map(4, 20.0, &row("1", 4).repeat(4)),
+        )
+        .unwrap();
+        std::fs::write(
+            dir.join("maps/bad.asc"),
+            map(
+                4,
+                25.0,
+                &(row("1", 4).repeat(2) + "1 1 oops 1\n" + &row("1", 4)),
+            ),
+        )
+        .unwrap();
+        let scn = dir.join("s.toml");
+        let with = |name: &str| {
+            std::fs::write(&scn, format!("[fire]\nfuel_map = \"maps/{name}\"\n")).unwrap();
+            Scenario::from_file(&scn)
+        };
+        let sc = with("ok.asc").unwrap();
+        assert_eq!(sc.fuel_multipliers().unwrap().len(), 100 * 100);
+        for (name, needle) in [
+            ("bad.asc", "line 9"),
+            ("small.asc", "does not cover the terrain"),
+            ("none.asc", "cannot read"),
+        ] {
+            let e = with(name).unwrap_err().to_string();
+            assert!(
+                e.contains("fire.fuel_map") && e.contains(needle),
+                "{name}: {e}"
+            );
+            assert!(e.contains(name), "{name}: {e}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
