@@ -108,6 +108,11 @@ pub fn load(value: &str, base_dir: &Path) -> Result<LoadedFuel, String> {
             std::fs::read_to_string(&path).map_err(|e| format!("{shown}: cannot read: {e}"))?;
         (shown, Arc::from(text))
     };
+    parse(&name, text)
+}
+
+/// Parses and checks a fuel map's text (`name` only names it in errors).
+pub fn parse(name: &str, text: Arc<str>) -> Result<LoadedFuel, String> {
     let grid = read_asc(&text).map_err(|e| format!("{name}: {e}"))?;
     for iy in (0..grid.rows).rev() {
         for ix in 0..grid.cols {

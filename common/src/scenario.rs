@@ -450,6 +450,21 @@ impl Scenario {
         Ok(())
     }
 
+    /// Gives the scenario a fuel map from its text (`name` goes into `fire.fuel_map`), checked
+    /// as a file would be. For tests and for programs that build scenarios.
+    pub fn set_fuel_map_text(&mut self, name: &str, text: &str) -> Result<(), (String, String)> {
+        let loaded = fuel::parse(name, std::sync::Arc::from(text))
+            .map_err(|m| ("fire.fuel_map".to_string(), m))?;
+        if let Some(gap) =
+            fuel::coverage_gap(&loaded.grid, self.terrain.width_m, self.terrain.height_m)
+        {
+            return Err(("fire.fuel_map".into(), format!("{name}: {gap}")));
+        }
+        self.fire.fuel_map = name.to_string();
+        self.fire.fuel_data = FuelData(Some(std::sync::Arc::new(loaded)));
+        Ok(())
+    }
+
     /// The fuel multipliers per fire cell (row-major from the south-west), if the scenario
     /// has a fuel map and it was loaded ([`Scenario::load_files`]).
     pub fn fuel_multipliers(&self) -> Option<Vec<f32>> {

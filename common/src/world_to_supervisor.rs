@@ -113,6 +113,13 @@ pub enum WorldEvent {
     NeverAttached { id: usize },
     /// A message claiming to be agent `id` was refused (wrong token, protocol version, …).
     AgentRejected { id: usize, why: String },
+    /// Agent `id`'s UAV refilled its tank at base `base` (its index in `[[bases]]`) in `tick`.
+    Refill {
+        id: usize,
+        base: usize,
+        tick: u64,
+        sim_time_s: f64,
+    },
     /// The run is over: agents exiting from now on are the run ending, not failures.
     Ending { tick: u64, sim_time_s: f64 },
     /// The world wrote its files; this is what it measured. It exits next.
@@ -148,6 +155,12 @@ mod tests {
                         incarnation: 2,
                     },
                 ],
+            },
+            WorldEvent::Refill {
+                id: 4,
+                base: 1,
+                tick: 900,
+                sim_time_s: 90.0,
             },
             WorldEvent::Done {
                 outcome: Box::default(),

@@ -27,6 +27,7 @@ use firefleet_world::lockstep::{Deadlines, Heard, Lockstep, Probe, ProcState, Ve
 use firefleet_world::record::{self, Recorder};
 use firefleet_world::sim::World;
 
+use crate::events::EventLog;
 use crate::machine::FaultLedger;
 use crate::plan::{AgentProgram, SwarmPlan};
 
@@ -58,6 +59,8 @@ struct InprocControllers<'a> {
     /// Ticks count as nanoseconds of the simulated clock: every answer is instant, and a
     /// stopped process never answers, so the deadline policy decides on the process state.
     now_ns: u64,
+    /// `events.jsonl`: the world's events as the ipc supervisor logs them.
+    events: EventLog,
 }
 
 /// The simulated process table's probe: a stopped agent is not running.
@@ -248,15 +251,65 @@ impl Controllers for InprocControllers<'_> {
                 (self.progress)(tick);
             }
             WorldEvent::FaultSkipped {
-                fault, sim_time_s, ..
-            } => self.ledger.skipped(fault, sim_time_s),
-            WorldEvent::DeadlineMiss { id, .. } => {
-                self.ledger.missed(id, now);
+                fault,
+                id,
+                tick,
+                sim_time_s,
+            } => {
+                self.ledger.skipped(fault, sim_time_s);
+                self.events.log(
+                    sim_time_s,
+                    "fault-skipped",
+                    serde_json::json!({ "fault": fault, "target": format!("agent:{id}"), "tick": tick, "why": "not running (down or restarting)" }),
+                );
             }
-            WorldEvent::Rejoin { id, tick, .. } => {
+            WorldEvent::DeadlineMiss {
+                id,
+                tick,
+                sim_time_s,
+            } => {
+                self.ledger.missed(id, now);
+                self.events.log(
+                    sim_time_s,
+                    "deadline-miss",
+                    serde_json::json!({ "id": id, "tick": tick }),
+                );
+            }
+            WorldEvent::Rejoin {
+                id,
+                tick,
+                incarnation,
+            } => {
                 self.ledger.rejoined(id, tick, now);
+                self.events.log(
+                    self.sim_s,
+                    "rejoin",
+                    serde_json::json!({ "id": id, "tick": tick, "incarnation": incarnation }),
+                );
             }
             WorldEvent::RejoinFailed { id, .. } => self.ledger.rejoin_failed(id),
+            WorldEvent::RestartLimit {
+                id,
+                tick,
+                max_restarts,
+            } => self.events.log(
+                self.sim_s,
+                "restart-limit",
+                serde_json::json!({ "id": id, "tick": tick, "max_restarts": max_restarts }),
+            ),
+            WorldEvent::Refill {
+                id,
+                base,
+                tick,
+                sim_time_s,
+            } => {
+                self.sim_s = sim_time_s;
+                self.events.log(
+                    sim_time_s,
+                    "refill",
+                    serde_json::json!({ "id": id, "base": base, "tick": tick }),
+                );
+            }
             _ => {}
         }
     }
@@ -286,6 +339,12 @@ pub fn run(
     } else {
         None
     };
+    let events_path = out_dir.join(firefleet_common::rundir::EVENTS_JSONL);
+    let events = if plan.resume && events_path.exists() {
+        EventLog::append(&events_path)?
+    } else {
+        EventLog::create(&events_path)?
+    };
     let mut c = InprocControllers {
         plan,
         procs: Vec::new(),
@@ -297,6 +356,7 @@ pub fn run(
         ages: Vec::new(),
         sim_s: 0.0,
         now_ns: 0,
+        events,
     };
     let (mut world, mut timeline, mut lockstep, mut recorder, start) = match ck {
         None => {

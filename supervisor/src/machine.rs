@@ -723,6 +723,18 @@ impl Machine {
                     fields: json!({ "id": id }),
                 });
             }
+            WorldEvent::Refill {
+                id,
+                base,
+                tick,
+                sim_time_s,
+            } => {
+                self.sim_s = sim_time_s;
+                out.push(Action::Log {
+                    event: "refill",
+                    fields: json!({ "id": id, "base": base, "tick": tick }),
+                });
+            }
             WorldEvent::Ending { sim_time_s, .. } => {
                 self.sim_s = sim_time_s;
                 if self.phase != Phase::Stopping {

@@ -218,12 +218,16 @@ mod tests {
     }
 
     /// The round trip that matters: a world stepped to tick k, checkpointed, read back and
-    /// stepped on gives the hash of the world that was never stopped — for the grid fire and
-    /// for the envelope front.
+    /// stepped on gives the hash of the world that was never stopped — for the grid fire, for
+    /// the envelope front, and for a harder world (fuel map, wind schedule, tanks and bases:
+    /// the fuel, the tanks, the refill counts and the next wind change are in the checkpoint).
     #[test]
     fn a_restored_world_continues_bit_for_bit() {
-        for preset in ["paper-suppress-double", "paper-track-growing"] {
-            let sc = Scenario::preset(preset).unwrap();
+        for preset in ["paper-suppress-double", "paper-track-growing", "harder"] {
+            let sc = match preset {
+                "harder" => crate::sim::tests::harder(3),
+                p => Scenario::preset(p).unwrap(),
+            };
             let d = dir(preset);
             let digest = run_digest(&sc, &FaultPlan::default());
             let mut a = World::new(&sc).unwrap();
@@ -243,6 +247,16 @@ mod tests {
                 assert_eq!(b.step(&c), a.last_record(), "{preset}");
             }
             assert_eq!(a.trajectory_sha256(), b.trajectory_sha256(), "{preset}");
+            assert_eq!(a.tank_left(), b.tank_left(), "{preset}");
+            assert_eq!(a.refills(), b.refills(), "{preset}");
+            assert_eq!(a.suppressant_used_cells(), b.suppressant_used_cells());
+            assert_eq!(a.fire_rates(), b.fire_rates(), "{preset}");
+            if preset == "harder" {
+                assert!(
+                    a.suppressant_used_cells() > 0
+                        && a.fire_rates().theta_rad != 90f64.to_radians()
+                );
+            }
             eprintln!("{preset}: checkpoint {bytes} bytes");
             let _ = std::fs::remove_dir_all(&d);
         }

@@ -274,6 +274,14 @@ pub fn drive<C: Controllers>(
         }
         let commands = lockstep.end_tick();
         world.step(&commands);
+        for r in world.take_refills() {
+            controllers.report(WorldEvent::Refill {
+                id: r.agent,
+                base: r.base,
+                tick: r.tick,
+                sim_time_s: r.sim_time_s,
+            });
+        }
         recorder.record(world, closed.misses.len() as u64)?;
     }
     // A stopped run is resumed from its last checkpoint (taken at a tick's top, the one point

@@ -69,6 +69,9 @@ pub fn outcome(w: &World, counters: &crate::lockstep::Counters, end: EndReason) 
         end,
         latency_us: None,
         checkpoints: None,
+        refills: w.refills(),
+        suppressant_used_cells: w.suppressant_used_cells(),
+        burnt_area_m2: w.affected_cells() as f64 * w.cell_m() * w.cell_m(),
     }
 }
 

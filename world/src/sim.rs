@@ -5,18 +5,24 @@
 //! stages over the world's state, in this order (`docs/design.md` §3):
 //!
 //! 1. [`integrate`](World::integrate): every vehicle under its command (or the failsafe brake);
-//! 2. [`suppress`](World::suppress): the live UAVs put out the burning cells beneath them;
-//! 3. [`advance_fire`](World::advance_fire): the fire spreads, when a fire step falls due;
-//! 4. [`refit_front`](World::refit_front): the track task's ellipse is fitted again;
-//! 5. [`measure`](World::measure): Ψ and its parts, ∂U/∂t, separation, the front fit, the
-//!    edge contact; the new state is hashed.
+//! 2. [`suppress`](World::suppress): the live UAVs put out the burning cells beneath them, as
+//!    far as their suppressant flow and tank allow;
+//! 3. [`refill`](World::refill): UAVs that have stayed at a base long enough leave it full;
+//! 4. [`advance_fire`](World::advance_fire): the fire spreads, when a fire step falls due,
+//!    under the wind the schedule gives at each moment;
+//! 5. [`refit_front`](World::refit_front): the track task's ellipse is fitted again;
+//! 6. [`measure`](World::measure): Ψ and its parts, ∂U/∂t, separation, the front fit, the
+//!    edge contact, the suppressant left; the new state is hashed.
 //!
 //! Invariants are checked at the step's entry and exit.
 
-use firefleet_common::potential::{psi_parts, task_potential};
+use std::cell::OnceCell;
+
+use firefleet_common::farfield::{CellTree, FarField};
+use firefleet_common::potential::{R_MIN_M, ln_plus_inverse, psi_parts, task_potential};
 use firefleet_common::rng::SplitMix64;
 use firefleet_common::rundir::TickRow;
-use firefleet_common::scenario::{FireModel, Scenario, Task};
+use firefleet_common::scenario::{FireModel, Scenario, Task, WindChange};
 use firefleet_common::{CellIndex, Control, FrontEllipse, VehicleState};
 use sha2::{Digest, Sha256};
 
@@ -49,6 +55,17 @@ pub enum WorldError {
         sep_m: f64,
         tries: usize,
     },
+    #[error("`fire.fuel_map` = {0:?} was not loaded (Scenario::load_files)")]
+    FuelNotLoaded(String),
+}
+
+/// A UAV refilled its tank at a base (reported through the tick driver to `events.jsonl`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Refill {
+    pub agent: usize,
+    pub base: usize,
+    pub tick: u64,
+    pub sim_time_s: f64,
 }
 
 /// The whole state of a run's physics: everything a checkpoint must hold to continue the
@@ -81,15 +98,31 @@ pub struct World {
     /// Per UAV: cells it may still put out this tick under `suppress_rate_cells_per_s`
     /// (fractional credit carries over, capped at one tick's worth plus one cell).
     suppress_credit: Vec<f64>,
+    /// Next entry of `fire.wind_schedule` to apply.
+    wind_next: usize,
+    /// Per UAV: cells left in its tank (`vehicle.tank_cells`; unused when unlimited).
+    tank_left: Vec<u32>,
+    /// Per UAV: consecutive ticks spent at a base while not full.
+    at_base_ticks: Vec<u64>,
+    refills: u64,
+    /// Cells put out over the run (a cell of suppressant each).
+    suppressant_used: u64,
+    /// Refills of the last step, for the driver to report.
+    refill_events: Vec<Refill>,
+    /// The far-field index of the burning cells as they are now (built on first use after
+    /// each change of the fire; derived, never checkpointed).
+    #[serde(skip)]
+    far: OnceCell<Option<CellTree>>,
 }
 
 impl World {
     /// Builds the world at sim time 0: the fire has burnt freely for `preburn_s`, the UAVs
     /// sit at rest at seeded random positions.
     pub fn new(sc: &Scenario) -> Result<Self, WorldError> {
-        let rates = SpreadRates::from_fire(&sc.fire);
+        let mut rates = SpreadRates::from_fire(&sc.fire);
         let preburn_s = sc.fire.preburn_s;
         let mut edge_reached_s = None;
+        let mut wind_next = 0;
         let fire = match sc.fire.model {
             FireModel::Grid => {
                 let mut g = FireGrid::new(
@@ -100,14 +133,21 @@ impl World {
                     sc.fire.residence_s,
                     sc.fire.neighbourhood_cells,
                 );
+                if !sc.fire.fuel_map.is_empty() {
+                    let m = sc
+                        .fuel_multipliers()
+                        .ok_or_else(|| WorldError::FuelNotLoaded(sc.fire.fuel_map.clone()))?;
+                    g = g.with_fuel(&m);
+                }
                 for p in &sc.fire.ignitions {
                     g.ignite_at(p[0], p[1], 0.0);
                 }
                 let mut t = 0.0;
                 while t < preburn_s {
                     t = (t + sc.fire.step_s).min(preburn_s);
-                    g.advance_to(t);
+                    advance_grid(&mut g, t, sc, &mut wind_next);
                 }
+                let _ = g.take_changes();
                 Fire::Grid(Box::new(g))
             }
             FireModel::Envelope => {
@@ -119,6 +159,10 @@ impl World {
                 let mut t = 0.0;
                 while t < preburn_s {
                     let dt = sc.fire.step_s.min(preburn_s - t);
+                    while let Some(w) = due_wind(sc, wind_next, t) {
+                        rates = wind_rates(sc, w);
+                        wind_next += 1;
+                    }
                     f.step(&rates, dt);
                     t += dt;
                     if edge_reached_s.is_none() && front_at_edge(f.vertices(), sc) {
@@ -147,6 +191,13 @@ impl World {
             last: TickRow::default(),
             last_alive: vec![true; sc.agents],
             suppress_credit: vec![0.0; sc.agents],
+            wind_next,
+            tank_left: vec![sc.vehicle.tank_cells as u32; sc.agents],
+            at_base_ticks: vec![0; sc.agents],
+            refills: 0,
+            suppressant_used: 0,
+            refill_events: Vec::new(),
+            far: OnceCell::new(),
         };
         w.refit_front();
         w.hash_state();
@@ -174,6 +225,10 @@ impl World {
     }
     pub fn fire(&self) -> &Fire {
         &self.fire
+    }
+    /// The spread rates in force now (the wind schedule changes them).
+    pub fn fire_rates(&self) -> &SpreadRates {
+        &self.rates
     }
     pub fn cell_m(&self) -> f64 {
         self.sc.terrain.cell_m
@@ -203,6 +258,55 @@ impl World {
             Fire::Grid(g) => g.affected_count(),
             _ => 0,
         }
+    }
+
+    /// The tank's capacity in cells; `None`: unlimited (the paper).
+    pub fn tank_capacity(&self) -> Option<u32> {
+        (self.sc.vehicle.tank_cells > 0).then_some(self.sc.vehicle.tank_cells as u32)
+    }
+
+    /// Cells left in each UAV's tank (meaningful only with a finite tank).
+    pub fn tank_left(&self) -> &[u32] {
+        &self.tank_left
+    }
+
+    /// Refills over the run so far.
+    pub fn refills(&self) -> u64 {
+        self.refills
+    }
+
+    /// Cells put out over the run so far.
+    pub fn suppressant_used_cells(&self) -> u64 {
+        self.suppressant_used
+    }
+
+    /// The refills of the last step (the driver reports them, once).
+    pub fn take_refills(&mut self) -> Vec<Refill> {
+        std::mem::take(&mut self.refill_events)
+    }
+
+    /// How the suppress task's sums over burning cells are taken: the scenario's far field,
+    /// when more cells than `control.far_field_min_cells` burn (else exactly).
+    pub fn far_field_setting(&self) -> Option<FarField> {
+        let g = &self.sc.control;
+        (g.far_field_theta > 0.0).then_some(FarField {
+            theta: g.far_field_theta,
+            near_m: g.far_field_near_m,
+        })
+    }
+
+    /// The far-field index of the burning cells now, if the sums use one (more cells burn
+    /// than `control.far_field_min_cells` and `control.far_field_theta` > 0). An agent that
+    /// builds the index from the broadcast gets the very same tree.
+    pub fn far_field(&self) -> Option<&CellTree> {
+        self.far
+            .get_or_init(|| {
+                let cells = self.burning();
+                (self.far_field_setting().is_some()
+                    && cells.len() > self.sc.control.far_field_min_cells)
+                    .then(|| CellTree::build(cells, self.sc.terrain.cell_m))
+            })
+            .as_ref()
     }
 
     /// Largest |u| the world accepts from an agent (the scenario's limit, else
@@ -239,7 +343,10 @@ impl World {
         // U at the tick's start positions and fire, under the mask this tick flies with.
         let u_total_before = self.last.psi_u;
         let held = self.vehicles.clone();
-        let u_held_before = if self.alive == self.last_alive {
+        // A large fire's U is summed in groups (the far field): ∂U/∂t is then taken from the
+        // cells that changed, exactly, not as the difference of two approximations.
+        let grouped_before = self.far_field().is_some();
+        let u_held_before = if grouped_before || self.alive == self.last_alive {
             u_total_before
         } else {
             self.task_potential_at(&held)
@@ -247,17 +354,50 @@ impl World {
         let failsafe = self.integrate(commands);
         self.tick += 1;
         self.suppress();
+        self.refill();
         self.advance_fire();
         if self.tick.is_multiple_of(self.fire_step_ticks) {
             self.refit_front();
         }
+        let changes = match &mut self.fire {
+            Fire::Grid(g) => g.take_changes(),
+            _ => Vec::new(),
+        };
+        if !changes.is_empty() {
+            // The same cells in the same order give the same tree: rebuilt only on a change.
+            self.far = OnceCell::new();
+        }
         self.hash_state();
-        let u_held_after = self.task_potential_at(&held);
         let dt = self.sc.dt_s;
+        let du_dt = if grouped_before || self.far_field().is_some() {
+            self.potential_change(&held, &changes) / dt
+        } else {
+            (self.task_potential_at(&held) - u_held_before) / dt
+        };
         self.measure(failsafe, u_total_before);
-        self.last.du_dt = (u_held_after - u_held_before) / dt;
+        self.last.du_dt = du_dt;
         self.check_invariants();
         &self.last
+    }
+
+    /// Σ over the live UAVs at `held` of the potential of the cells that started burning,
+    /// minus that of the cells that stopped: U(fire after) − U(fire before), positions held.
+    fn potential_change(&self, held: &[VehicleState], changes: &[(CellIndex, i8)]) -> f64 {
+        let (b, d) = (self.sc.control.suppress_b, self.sc.control.suppress_d_m);
+        let cell_m = self.sc.terrain.cell_m;
+        let mut du = 0.0;
+        for (v, &alive) in held.iter().zip(&self.alive) {
+            if !alive {
+                continue;
+            }
+            let q = v.pos();
+            for (c, sign) in changes {
+                let p = c.centre_m(cell_m);
+                let r = (p[0] - q[0]).hypot(p[1] - q[1]);
+                du += *sign as f64 * ln_plus_inverse(b, d, r.max(R_MIN_M)).0;
+            }
+        }
+        du
     }
 
     /// Stage 1: every vehicle under its command, or the failsafe brake. Returns how many
@@ -286,21 +426,76 @@ impl World {
         let radius_m = self.sc.vehicle.suppress_radius_m;
         let rate = self.sc.vehicle.suppress_rate_cells_per_s;
         let per_tick = rate * self.sc.dt_s;
-        for ((v, alive), credit) in self
+        let tank = self.sc.vehicle.tank_cells > 0;
+        for (((v, alive), credit), left) in self
             .vehicles
             .iter()
             .zip(&self.alive)
             .zip(&mut self.suppress_credit)
+            .zip(&mut self.tank_left)
         {
             if !*alive || radius_m <= 0.0 {
                 continue;
             }
-            if rate > 0.0 {
+            // An empty tank puts out nothing (its flow credit waits, capped as always).
+            let cap = if tank { *left as usize } else { usize::MAX };
+            let n = if rate > 0.0 {
                 *credit = (*credit + per_tick).min(per_tick + 1.0);
-                let n = g.suppress_disc_limited(v.pos(), radius_m, credit.floor() as usize);
+                let n =
+                    g.suppress_disc_limited(v.pos(), radius_m, (credit.floor() as usize).min(cap));
                 *credit -= n as f64;
+                n
+            } else if tank {
+                g.suppress_disc_limited(v.pos(), radius_m, cap)
             } else {
-                g.suppress_disc(v.pos(), radius_m);
+                g.suppress_disc(v.pos(), radius_m)
+            };
+            if tank {
+                *left -= n as u32;
+            }
+            self.suppressant_used += n as u64;
+        }
+    }
+
+    /// Stage 3: a live UAV that is not full and stays within its suppression radius of a base
+    /// for `vehicle.refill_s` (at least one tick) leaves it full. Leaving the base before then
+    /// starts the count again.
+    fn refill(&mut self) {
+        let Some(cap) = self.tank_capacity() else {
+            return;
+        };
+        if self.sc.task != Task::Suppress {
+            return;
+        }
+        let need = ((self.sc.vehicle.refill_s / self.sc.dt_s).round() as u64).max(1);
+        let r2 = self.sc.vehicle.suppress_radius_m.powi(2);
+        for (i, v) in self.vehicles.iter().enumerate() {
+            let q = v.pos();
+            let base = self
+                .sc
+                .bases
+                .iter()
+                .enumerate()
+                .map(|(k, b)| (k, (b.x_m - q[0]).powi(2) + (b.y_m - q[1]).powi(2)))
+                .filter(|(_, d2)| *d2 <= r2)
+                .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
+                .map(|(k, _)| k);
+            match base {
+                Some(k) if self.alive[i] && self.tank_left[i] < cap => {
+                    self.at_base_ticks[i] += 1;
+                    if self.at_base_ticks[i] >= need {
+                        self.tank_left[i] = cap;
+                        self.at_base_ticks[i] = 0;
+                        self.refills += 1;
+                        self.refill_events.push(Refill {
+                            agent: i,
+                            base: k,
+                            tick: self.tick,
+                            sim_time_s: self.sim_time_s(),
+                        });
+                    }
+                }
+                _ => self.at_base_ticks[i] = 0,
             }
         }
     }
@@ -313,7 +508,8 @@ impl World {
         match &mut self.fire {
             Fire::Grid(g) => {
                 if due {
-                    g.advance_to(fire_t_s);
+                    advance_grid(g, fire_t_s, &self.sc, &mut self.wind_next);
+                    self.rates = *g.rates();
                 }
                 if g.is_out() && self.fire_out_tick.is_none() {
                     self.fire_out_tick = Some(self.tick);
@@ -321,7 +517,13 @@ impl World {
             }
             Fire::Envelope(f) => {
                 if due {
-                    f.step(&self.rates, self.fire_step_ticks as f64 * self.sc.dt_s);
+                    let step_s = self.fire_step_ticks as f64 * self.sc.dt_s;
+                    // The step starts at fire time fire_t_s − step_s: the wind due by then.
+                    while let Some(w) = due_wind(&self.sc, self.wind_next, fire_t_s - step_s) {
+                        self.rates = wind_rates(&self.sc, w);
+                        self.wind_next += 1;
+                    }
+                    f.step(&self.rates, step_s);
                 }
             }
             Fire::Static(_) => {}
@@ -356,8 +558,18 @@ impl World {
         }
     }
 
-    /// The task potential U over the live UAVs at `vehicles`, with the fire as it is now.
+    /// The task potential U over the live UAVs at `vehicles`, with the fire as it is now (a
+    /// large fire's far cells in groups).
     fn task_potential_at(&self, vehicles: &[VehicleState]) -> f64 {
+        if let (Some(tree), Some(ff)) = (self.far_field(), self.far_field_setting()) {
+            let (b, d) = (self.sc.control.suppress_b, self.sc.control.suppress_d_m);
+            return vehicles
+                .iter()
+                .zip(&self.alive)
+                .filter(|(_, a)| **a)
+                .map(|(v, _)| tree.potential(v.pos(), b, d, ff))
+                .sum();
+        }
         task_potential(
             self.sc.task,
             &self.sc.control,
@@ -393,15 +605,22 @@ impl World {
     /// Stage 5: what this tick measured, as its `ticks.csv` row. `u_before` is U at the
     /// start of the tick (for the total derivative).
     fn measure(&mut self, failsafe: usize, u_before: f64) {
-        let psi = psi_parts(
+        let mut psi = psi_parts(
             self.sc.task,
             &self.sc.control,
             &self.vehicles,
             &self.alive,
             self.front,
-            self.burning(),
+            if self.far_field().is_some() {
+                &[]
+            } else {
+                self.burning()
+            },
             self.sc.terrain.cell_m,
         );
+        if self.far_field().is_some() {
+            psi.u = self.task_potential_at(&self.vehicles);
+        }
         let front = if self.sc.task == Task::Track {
             let pts: Vec<[f64; 2]> = self
                 .vehicles
@@ -456,6 +675,9 @@ impl World {
             failsafe,
             deadline_misses: 0,
             fire_at_edge,
+            suppressant_left_cells: self
+                .tank_capacity()
+                .map(|_| self.tank_left.iter().map(|&t| t as u64).sum()),
         };
         self.last_alive.clone_from(&self.alive);
     }
@@ -501,6 +723,30 @@ fn front_at_edge(mut vertices: impl Iterator<Item = [f64; 2]>, sc: &Scenario) ->
     vertices.any(|p| p[0] < c || p[1] < c || p[0] > w - c || p[1] > h - c)
 }
 
+/// The spread rates under one entry of the wind schedule.
+fn wind_rates(sc: &Scenario, w: &WindChange) -> SpreadRates {
+    SpreadRates::new(sc.fire.head_rate_mps, w.speed_mps, w.dir_deg.to_radians())
+}
+
+/// The next wind change, if it is due by fire time `fire_t_s` (fire time = pre-burn + sim).
+fn due_wind(sc: &Scenario, next: usize, fire_t_s: f64) -> Option<&WindChange> {
+    sc.fire
+        .wind_schedule
+        .get(next)
+        .filter(|w| sc.fire.preburn_s + w.at_s <= fire_t_s)
+}
+
+/// Runs the grid fire to fire time `t_s`, stopping at each wind change due on the way to
+/// apply it at its exact time ([`FireGrid::set_rates`]).
+fn advance_grid(g: &mut FireGrid, t_s: f64, sc: &Scenario, next: &mut usize) {
+    while let Some(w) = due_wind(sc, *next, t_s) {
+        g.advance_to(sc.fire.preburn_s + w.at_s);
+        g.set_rates(wind_rates(sc, w));
+        *next += 1;
+    }
+    g.advance_to(t_s);
+}
+
 /// Smallest distance between any two vehicles (∞ for one vehicle).
 pub fn separation_min_m(vehicles: &[VehicleState]) -> f64 {
     let mut best = f64::INFINITY;
@@ -541,7 +787,7 @@ fn start_positions(sc: &Scenario) -> Result<Vec<VehicleState>, WorldError> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::fire::grid::CellState;
 
@@ -610,6 +856,143 @@ mod tests {
             assert!(!w.last_record().fire_at_edge);
             assert!(g.burning_count() > 100, "{name}: a real fire, not a dot");
         }
+    }
+
+    /// A harder world in small: 120×60 m, a river of fuel 0 at x 80–82 m, a wind shift at
+    /// 30 s, two UAVs (double integrators) starting over the fire, tanks of 10 cells, two
+    /// bases.
+    pub(crate) fn harder(seed: u64) -> Scenario {
+        let mut sc = preset("paper-suppress-single", seed);
+        sc.agents = 2;
+        sc.terrain.width_m = 120.0;
+        sc.terrain.height_m = 60.0;
+        sc.duration_s = 120.0;
+        sc.fire.ignitions = vec![[40.0, 30.0]];
+        sc.fire.head_rate_mps = 0.3;
+        sc.fire.wind_speed_mps = 2.0;
+        sc.fire.wind_dir_deg = 90.0;
+        sc.fire.residence_s = 60.0;
+        sc.fire.preburn_s = 40.0;
+        sc.fire.wind_schedule = vec![WindChange {
+            at_s: 30.0,
+            speed_mps: 3.0,
+            dir_deg: 45.0,
+        }];
+        sc.vehicle.model = firefleet_common::scenario::VehicleModel::DoubleIntegrator;
+        sc.vehicle.max_speed_mps = 5.0;
+        sc.vehicle.tank_cells = 10;
+        sc.vehicle.refill_s = 2.0;
+        sc.vehicle.suppress_radius_m = 6.0;
+        sc.start.region_m = [38.0, 28.0, 42.0, 32.0];
+        sc.start.min_separation_m = 1.0;
+        sc.bases = vec![
+            firefleet_common::scenario::Base { x_m: 5.0, y_m: 5.0 },
+            firefleet_common::scenario::Base {
+                x_m: 115.0,
+                y_m: 55.0,
+            },
+        ];
+        let row: String = (0..24)
+            .map(|ix| if ix == 16 { "0" } else { "1" })
+            .collect::<Vec<_>>()
+            .join(" ");
+        let text = format!(
+            "ncols 24\nnrows 12\nxllcorner 0\nyllcorner 0\ncellsize 5\n{}",
+            format!("{row}\n").repeat(12)
+        );
+        sc.set_fuel_map_text("river.asc", &text).unwrap();
+        sc.validate().unwrap();
+        sc
+    }
+
+    /// Commands flying every vehicle toward `goal` (a damped spring, capped).
+    fn toward(w: &World, goal: [f64; 2]) -> Vec<Option<Control>> {
+        w.vehicles()
+            .iter()
+            .map(|v| {
+                let (ex, ey) = (goal[0] - v.x_m, goal[1] - v.y_m);
+                Some(Control {
+                    ux_mps2: (0.5 * ex - 1.5 * v.vx_mps).clamp(-5.0, 5.0),
+                    uy_mps2: (0.5 * ey - 1.5 * v.vy_mps).clamp(-5.0, 5.0),
+                })
+            })
+            .collect()
+    }
+
+    /// A tank empties over the fire (each UAV puts out exactly its load, then nothing), and
+    /// refills at a base after `refill_s` there: the refill is counted and reported once.
+    #[test]
+    fn a_tank_empties_over_the_fire_and_refills_at_a_base() {
+        let sc = harder(1);
+        let mut w = World::new(&sc).unwrap();
+        assert_eq!(w.tank_left(), &[10, 10], "every UAV starts full");
+        let hover = |w: &World| toward(w, [40.0, 30.0]);
+        let c = hover(&w);
+        w.step(&c);
+        assert_eq!(w.tank_left(), &[0, 0], "two loads put out at once");
+        assert_eq!(w.suppressant_used_cells(), 20);
+        assert_eq!(w.last_record().suppressant_left_cells, Some(0));
+        let Fire::Grid(g) = w.fire() else { panic!() };
+        let put_out = g.suppressed_count();
+        assert_eq!(put_out, 20);
+        for _ in 0..20 {
+            let c = hover(&w);
+            w.step(&c);
+            assert!(w.take_refills().is_empty());
+        }
+        let Fire::Grid(g) = w.fire() else { panic!() };
+        assert_eq!(
+            g.suppressed_count(),
+            put_out,
+            "an empty tank puts out nothing"
+        );
+        // To the south-west base, and wait there.
+        let mut refills = Vec::new();
+        for _ in 0..600 {
+            let c = toward(&w, [5.0, 5.0]);
+            w.step(&c);
+            refills.extend(w.take_refills());
+        }
+        assert_eq!(w.refills(), 2, "{refills:?}");
+        assert_eq!(refills.len(), 2);
+        assert!(refills.iter().all(|r| r.base == 0));
+        assert_eq!(w.tank_left(), &[10, 10]);
+        // Refilled only after refill_s at the base: 20 ticks within its 6 m.
+        let first = refills.iter().map(|r| r.tick).min().unwrap();
+        assert!(first > 21 + 20, "refill at tick {first}");
+    }
+
+    /// The river never burns and nothing east of it does, through a wind shift pushing the
+    /// fire at it; the shift happens (the rates change at 30 s).
+    #[test]
+    fn the_river_holds_through_a_wind_shift() {
+        let mut sc = harder(2);
+        sc.vehicle.suppress_radius_m = 0.0;
+        sc.duration_s = 400.0;
+        let mut w = World::new(&sc).unwrap();
+        let before = *w.fire_rates();
+        while !w.is_done() {
+            let c = toward(&w, [10.0, 50.0]);
+            w.step(&c);
+            if w.sim_time_s() > 30.05 {
+                assert_ne!(*w.fire_rates(), before, "the wind changed at 30 s");
+            }
+        }
+        let Fire::Grid(g) = w.fire() else { panic!() };
+        for iy in 0..60u32 {
+            for ix in 80..120u32 {
+                let st = g.state(ix, iy);
+                if ix < 85 {
+                    assert_eq!(st, CellState::Unburnable, "({ix},{iy})");
+                } else {
+                    assert_eq!(st, CellState::Unburnt, "({ix},{iy}) beyond the river");
+                }
+            }
+        }
+        assert!(
+            (0..60u32).any(|iy| g.state(79, iy) != CellState::Unburnt),
+            "fire reached it"
+        );
     }
 
     /// ∂U/∂t is the partial derivative (positions held): on the static ellipse exactly 0 at

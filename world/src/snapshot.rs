@@ -16,7 +16,8 @@ use crate::fire::grid::{CellState, FireGrid};
 use crate::geometry;
 use crate::sim::{Fire, World};
 
-/// The value a cell has in the `.asc` grid: 0 unburnt, 1 burning, 2 burnt, 3 suppressed.
+/// The value a cell has in the `.asc` grid: 0 unburnt, 1 burning, 2 burnt, 3 suppressed,
+/// 4 unburnable (no fuel).
 pub fn cell_code(s: CellState) -> u8 {
     s as u8
 }
@@ -273,7 +274,12 @@ pub fn fire_geojson(w: &World) -> String {
         Fire::Grid(g) => {
             let (c, r, m) = (g.cols(), g.rows(), g.cell_m());
             let st = |ix: usize, iy: usize| g.state(ix as u32, iy as u32);
-            let affected = cell_polygons(c, r, m, |ix, iy| st(ix, iy) != CellState::Unburnt);
+            let affected = cell_polygons(c, r, m, |ix, iy| {
+                matches!(
+                    st(ix, iy),
+                    CellState::Burning | CellState::Burnt | CellState::Suppressed
+                )
+            });
             let burning = cell_polygons(c, r, m, |ix, iy| st(ix, iy) == CellState::Burning);
             vec![
                 feature_json(&affected, &props("affected", "grid")),

@@ -282,6 +282,8 @@ mod tests {
             offset_m: 0.5,
             suppress_radius_m: 10.0,
             suppress_rate_cells_per_s: 0.0,
+            tank_cells: 0,
+            refill_s: 30.0,
         }
     }
 

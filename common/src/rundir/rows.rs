@@ -143,12 +143,14 @@ pub struct TickRow {
     pub deadline_misses: u64,
     /// The fire touches the terrain edge (a burning or burnt cell in the outermost ring).
     pub fire_at_edge: bool,
+    /// Cells of suppressant left in the swarm's tanks (`None`: unlimited tanks).
+    pub suppressant_left_cells: Option<u64>,
 }
 
 impl Row for TickRow {
     const HEADER: &'static str = "tick,sim_time_s,burning_cells,affected_cells,psi,psi_u,psi_v,psi_kinetic,du_dt,\
 separation_min_m,front_distance_mean_m,front_distance_max_m,front_gap_ratio,failsafe,deadline_misses,\
-du_dt_total,fire_at_edge";
+du_dt_total,fire_at_edge,suppressant_left_cells";
 
     fn write(&self, out: &mut String) {
         let _ = write!(
@@ -176,6 +178,10 @@ du_dt_total,fire_at_edge";
             ",{},{},{:.6},{}",
             self.failsafe, self.deadline_misses, self.du_dt_total, self.fire_at_edge as u8
         );
+        out.push(',');
+        if let Some(n) = self.suppressant_left_cells {
+            let _ = write!(out, "{n}");
+        }
     }
 
     fn parse(c: &Columns, f: &[&str]) -> Result<Self, String> {
@@ -197,6 +203,13 @@ du_dt_total,fire_at_edge";
             failsafe: c.num(f, "failsafe")?,
             deadline_misses: c.num(f, "deadline_misses")?,
             fire_at_edge: c.get(f, "fire_at_edge") == Some("1"),
+            // Older files have no such column: unlimited tanks, as they were.
+            suppressant_left_cells: match c.get(f, "suppressant_left_cells") {
+                None | Some("") => None,
+                Some(s) => Some(s.parse().map_err(|_| {
+                    format!("`suppressant_left_cells`: `{s}` is not a whole number")
+                })?),
+            },
         })
     }
 }
@@ -325,9 +338,15 @@ mod tests {
             failsafe: 2,
             deadline_misses: 1,
             fire_at_edge: true,
+            suppressant_left_cells: Some(1234),
             ..TickRow::default()
         };
         assert_eq!(round_trip(&t), t);
+        assert_eq!(
+            round_trip(&TickRow::default()).suppressant_left_cells,
+            None,
+            "unlimited tanks: an empty column"
+        );
         let r = TrajectoryRow {
             tick: 3,
             sim_time_s: 0.3,
@@ -346,6 +365,25 @@ mod tests {
             geojson: "front_t00001.0.geojson".into(),
         };
         assert_eq!(round_trip(&s), s);
+    }
+
+    /// A ticks.csv written before the suppressant column existed still reads (unlimited).
+    #[test]
+    fn an_older_ticks_csv_reads_with_unlimited_tanks() {
+        let dir = std::env::temp_dir().join(format!("ff-rows-old-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("ticks.csv");
+        let old_header = TickRow::HEADER.trim_end_matches(",suppressant_left_cells");
+        std::fs::write(
+            &p,
+            format!("{old_header}\n0,0.000,5,9,1.0,1.0,0.0,0.0,0.0,3.0,,,,0,0,0.0,0\n"),
+        )
+        .unwrap();
+        let rows = read_rows::<TickRow>(&p).unwrap();
+        assert_eq!(rows.len(), 1);
+        assert_eq!(rows[0].burning_cells, 5);
+        assert_eq!(rows[0].suppressant_left_cells, None);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

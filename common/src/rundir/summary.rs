@@ -161,6 +161,15 @@ pub struct WorldOutcome {
     /// What checkpointing cost (none when the run took no checkpoint).
     #[serde(default)]
     pub checkpoints: Option<CheckpointCost>,
+    /// Tank refills at bases over the run.
+    #[serde(default)]
+    pub refills: u64,
+    /// Cells put out over the run (one cell of suppressant each).
+    #[serde(default)]
+    pub suppressant_used_cells: u64,
+    /// Area the fire reached (burning, burnt or put out), m².
+    #[serde(default)]
+    pub burnt_area_m2: f64,
 }
 
 /// Checkpoints a run took: how many, the size of the last, the mean time to write one.
@@ -198,6 +207,15 @@ pub struct Summary {
     pub edge_reached_s: Option<f64>,
     pub burning_cells_final: usize,
     pub affected_cells: usize,
+    /// Area the fire reached (burning, burnt or put out), m².
+    #[serde(default)]
+    pub burnt_area_m2: f64,
+    /// Tank refills at bases over the run (`vehicle.tank_cells`).
+    #[serde(default)]
+    pub refills: u64,
+    /// Cells put out over the run, one cell of suppressant each.
+    #[serde(default)]
+    pub suppressant_used_cells: u64,
     pub front_distance_mean_m: Option<f64>,
     pub front_gap_ratio_max: Option<f64>,
     pub separation_min_m: Option<f64>,

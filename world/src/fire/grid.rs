@@ -25,6 +25,9 @@ pub enum CellState {
     Burnt = 2,
     /// Put out by a UAV; never burns again and ignites nothing from then on.
     Suppressed = 3,
+    /// No fuel (a fuel map's 0 or NODATA: a river, a road, rock): never burns, and fire does
+    /// not cross it.
+    Unburnable = 4,
 }
 
 /// Marks "this ignition came from outside the grid" (an ignition point, not a cell).
@@ -62,12 +65,83 @@ impl PartialOrd for Ignition {
     }
 }
 
-/// A Huygens neighbour: cell offset and how long the fire takes to get there.
+/// A Huygens neighbour: cell offset and how long the fire takes to get there (in uniform
+/// fuel of multiplier 1).
 #[derive(Clone, Copy, Debug)]
 struct Neighbour {
     dx: i32,
     dy: i32,
     delay_s: f64,
+}
+
+/// The neighbour table of `rates`: every offset within the Euclidean disc of radius `n`
+/// cells, with its delay (offsets the fire never reaches, R = 0, are left out).
+fn neighbour_table(rates: &SpreadRates, cell_m: f64, n: u32) -> Vec<Neighbour> {
+    let n = n.max(1) as i32;
+    let (sin_t, cos_t) = rates.theta_rad.sin_cos();
+    let mut neighbours = Vec::new();
+    for dy in -n..=n {
+        for dx in -n..=n {
+            if (dx, dy) == (0, 0) || dx * dx + dy * dy > n * n {
+                continue;
+            }
+            let (x, y) = (dx as f64 * cell_m, dy as f64 * cell_m);
+            let along = x * sin_t + y * cos_t;
+            let across = x * cos_t - y * sin_t;
+            let rate = rates.rate_in_direction(across.atan2(along));
+            let delay_s = x.hypot(y) / rate;
+            // A fire that does not spread (R = 0) has no finite delays: no neighbours.
+            if delay_s.is_finite() {
+                neighbours.push(Neighbour { dx, dy, delay_s });
+            }
+        }
+    }
+    neighbours
+}
+
+/// The cells the straight line from a cell's centre to the centre of the cell `(dx, dy)`
+/// away crosses, each with the fraction of the line's length inside it (the fractions add up
+/// to 1). Where the line passes exactly through a corner, the two cells that meet there
+/// diagonally are included with weight 0: fire never slips between two unburnable cells that
+/// touch at a corner. Fire from a cell to its neighbour takes `delay × Σ weight / fuel`, the
+/// travel time along the line through each cell's fuel, and never arrives if any cell on the
+/// line is unburnable.
+fn path_cells(dx: i32, dy: i32) -> Vec<(i32, i32, f64)> {
+    let (ax, ay) = (dx.unsigned_abs() as i64, dy.unsigned_abs() as i64);
+    // Crossings of cell boundaries as exact fractions num/den of the way, den = 2·ax·ay
+    // (a boundary at half-integer h along x is crossed at t = h/|dx|).
+    let den = 2 * ax.max(1) * ay.max(1);
+    let mut ts: Vec<i64> = vec![0, den];
+    for k in 0..ax {
+        ts.push((2 * k + 1) * den / (2 * ax));
+    }
+    for k in 0..ay {
+        ts.push((2 * k + 1) * den / (2 * ay));
+    }
+    ts.sort_unstable();
+    let (sx, sy) = (dx.signum(), dy.signum());
+    let mut out: Vec<(i32, i32, f64)> = Vec::new();
+    let mut add = |c: (i32, i32), w: f64| match out.iter_mut().find(|e| (e.0, e.1) == c) {
+        Some(e) => e.2 += w,
+        None => out.push((c.0, c.1, w)),
+    };
+    let cell_at = |num2: i64| -> (i32, i32) {
+        // num2 is twice the numerator of a point strictly inside an interval.
+        let f = |d: i32| ((num2 as f64 * d as f64) / (2.0 * den as f64)).round() as i32;
+        (f(dx), f(dy))
+    };
+    for w in ts.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        if b == a {
+            // Both axes crossed at once: a corner. The diagonal neighbours there are touched.
+            let (cx, cy) = cell_at(2 * a - 1);
+            add((cx + sx, cy), 0.0);
+            add((cx, cy + sy), 0.0);
+            continue;
+        }
+        add(cell_at(a + b), (b - a) as f64 / den as f64);
+    }
+    out
 }
 
 /// The grid fire model. Cell `(ix, iy)` spans `[ix·cell_m, (ix+1)·cell_m) × [iy·cell_m, …)`.
@@ -84,9 +158,13 @@ pub struct FireGrid {
     rates: SpreadRates,
     residence_s: f64,
     neighbourhood_cells: u32,
-    /// Neighbour offsets with their ignition delays, computed once: they depend only on the
-    /// (uniform) rates.
+    /// Neighbour offsets with their ignition delays in uniform fuel, computed when the rates
+    /// are set.
     neighbours: Vec<Neighbour>,
+    /// With a fuel map: 1/multiplier per cell (∞ unburnable).
+    slowness: Option<Vec<f32>>,
+    /// With a fuel map, per neighbour: the cells on the line to it ([`path_cells`]).
+    paths: Vec<Vec<(i32, i32, f64)>>,
     state: Vec<CellState>,
     /// When each cell ignited, s (NaN while unburnt).
     ignition_s: Vec<f32>,
@@ -106,6 +184,9 @@ pub struct FireGrid {
     /// with the fire is measured.
     edge_burning: usize,
     edge_first_ignition_s: Option<f64>,
+    /// Cells that started or stopped burning since [`FireGrid::take_changes`] (drained every
+    /// tick by the world; not part of a checkpoint, taken at a tick's top when it is empty).
+    changes: Vec<(CellIndex, i8)>,
 }
 
 impl FireGrid {
@@ -127,25 +208,7 @@ impl FireGrid {
             "fire grid too large for u32 cell indices"
         );
         assert!(cell_m > 0.0 && cell_m.is_finite(), "cell side must be > 0");
-        let n = neighbourhood_cells.max(1) as i32;
-        let (sin_t, cos_t) = rates.theta_rad.sin_cos();
-        let mut neighbours = Vec::new();
-        for dy in -n..=n {
-            for dx in -n..=n {
-                if (dx, dy) == (0, 0) || dx * dx + dy * dy > n * n {
-                    continue;
-                }
-                let (x, y) = (dx as f64 * cell_m, dy as f64 * cell_m);
-                let along = x * sin_t + y * cos_t;
-                let across = x * cos_t - y * sin_t;
-                let rate = rates.rate_in_direction(across.atan2(along));
-                let delay_s = x.hypot(y) / rate;
-                // A fire that does not spread (R = 0) has no finite delays: no neighbours.
-                if delay_s.is_finite() {
-                    neighbours.push(Neighbour { dx, dy, delay_s });
-                }
-            }
-        }
+        let neighbours = neighbour_table(&rates, cell_m, neighbourhood_cells);
         let cells = cols * rows;
         FireGrid {
             cols,
@@ -155,6 +218,8 @@ impl FireGrid {
             residence_s,
             neighbourhood_cells,
             neighbours,
+            slowness: None,
+            paths: Vec::new(),
             state: vec![CellState::Unburnt; cells],
             ignition_s: vec![f32::NAN; cells],
             burning_pos: vec![NOT_BURNING; cells],
@@ -167,7 +232,151 @@ impl FireGrid {
             suppressed: 0,
             edge_burning: 0,
             edge_first_ignition_s: None,
+            changes: Vec::new(),
         }
+    }
+
+    /// Gives the grid a fuel map: `multipliers[iy·cols + ix]` multiplies the spread rates in
+    /// that cell; 0 (or less, or NaN) makes it unburnable. Call it before the first ignition.
+    /// Fire from a cell to a neighbour travels the straight line between their centres, each
+    /// stretch at the rate of the cell it crosses (see [`path_cells`]).
+    pub fn with_fuel(mut self, multipliers: &[f32]) -> Self {
+        assert_eq!(
+            multipliers.len(),
+            self.cols * self.rows,
+            "one multiplier a cell"
+        );
+        assert_eq!(self.affected, 0, "fuel is set before the fire starts");
+        let slowness: Vec<f32> = multipliers
+            .iter()
+            .map(|&m| if m > 0.0 { 1.0 / m } else { f32::INFINITY })
+            .collect();
+        for (st, s) in self.state.iter_mut().zip(&slowness) {
+            if s.is_infinite() {
+                *st = CellState::Unburnable;
+            }
+        }
+        self.slowness = Some(slowness);
+        self.paths = self
+            .neighbours
+            .iter()
+            .map(|nb| path_cells(nb.dx, nb.dy))
+            .collect();
+        self
+    }
+
+    /// The fuel multiplier of cell `(ix, iy)` (1 without a fuel map, 0 unburnable).
+    pub fn fuel(&self, ix: u32, iy: u32) -> f64 {
+        match &self.slowness {
+            Some(s) => 1.0 / s[iy as usize * self.cols + ix as usize] as f64,
+            None => 1.0,
+        }
+    }
+
+    /// Changes the spread rates (a wind shift) at the grid's current time. The fire keeps the
+    /// progress it made: an ignition scheduled from a burning cell s to a neighbour at
+    /// `t0 + d_old` (s ignited at `t0`, so by now a fraction `p = (now − t0)/d_old` of the way
+    /// was covered) is rescheduled to `now + (1 − p)·d_new`, the rest of the way at the new
+    /// rate — and a neighbour that the old rates would not have reached before s burns out
+    /// may now be. Ignition points from outside (not yet due) keep their times. Deterministic:
+    /// the queue's order depends only on times and cell indices.
+    pub fn set_rates(&mut self, rates: SpreadRates) {
+        let old = std::mem::replace(
+            &mut self.neighbours,
+            neighbour_table(&rates, self.cell_m, self.neighbourhood_cells),
+        );
+        self.rates = rates;
+        if self.slowness.is_some() {
+            self.paths = self
+                .neighbours
+                .iter()
+                .map(|nb| path_cells(nb.dx, nb.dy))
+                .collect();
+        }
+        let old_delay: std::collections::HashMap<(i32, i32), f64> =
+            old.iter().map(|nb| ((nb.dx, nb.dy), nb.delay_s)).collect();
+        let old_paths: Vec<Vec<(i32, i32, f64)>> =
+            old.iter().map(|nb| path_cells(nb.dx, nb.dy)).collect();
+        let old_index: std::collections::HashMap<(i32, i32), usize> = old
+            .iter()
+            .enumerate()
+            .map(|(k, nb)| ((nb.dx, nb.dy), k))
+            .collect();
+        let mut pending: Vec<Ignition> = std::mem::take(&mut self.pending)
+            .into_vec()
+            .into_iter()
+            .filter(|e| e.source == NO_SOURCE)
+            .collect();
+        let now = self.time_s;
+        for &(burnout_s, idx) in &self.burnouts {
+            if self.state[idx as usize] != CellState::Burning {
+                continue;
+            }
+            let t0 = burnout_s - self.residence_s;
+            let (ix, iy) = (
+                (idx as usize % self.cols) as i32,
+                (idx as usize / self.cols) as i32,
+            );
+            for (k, nb) in self.neighbours.iter().enumerate() {
+                let (nx, ny) = (ix + nb.dx, iy + nb.dy);
+                if nx < 0 || ny < 0 || nx as usize >= self.cols || ny as usize >= self.rows {
+                    continue;
+                }
+                let target = ny as usize * self.cols + nx as usize;
+                if self.state[target] != CellState::Unburnt {
+                    continue;
+                }
+                let path: &[(i32, i32, f64)] = self.paths.get(k).map_or(&[], |p| p.as_slice());
+                let d_new = self.path_delay(ix, iy, nb.delay_s, path);
+                if !d_new.is_finite() {
+                    continue;
+                }
+                let p = match old_delay.get(&(nb.dx, nb.dy)) {
+                    Some(&d) => {
+                        let kp = old_index[&(nb.dx, nb.dy)];
+                        let d_old = self.path_delay(ix, iy, d, &old_paths[kp]);
+                        if d_old.is_finite() && d_old > 0.0 {
+                            ((now - t0) / d_old).clamp(0.0, 1.0)
+                        } else {
+                            0.0
+                        }
+                    }
+                    None => 0.0,
+                };
+                let time_s = now + (1.0 - p) * d_new;
+                if time_s < burnout_s {
+                    pending.push(Ignition {
+                        time_s,
+                        target: target as u32,
+                        source: idx,
+                    });
+                }
+            }
+        }
+        self.pending = pending.into();
+    }
+
+    /// The delay from cell `(ix, iy)` along `path` (uniform-fuel delay `delay_s`): with a
+    /// fuel map the travel time through each cell's fuel, ∞ across an unburnable one.
+    fn path_delay(&self, ix: i32, iy: i32, delay_s: f64, path: &[(i32, i32, f64)]) -> f64 {
+        let Some(slow) = &self.slowness else {
+            return delay_s;
+        };
+        let mut sum = 0.0;
+        for &(dx, dy, w) in path {
+            let s = slow[(iy + dy) as usize * self.cols + (ix + dx) as usize];
+            if s.is_infinite() {
+                return f64::INFINITY;
+            }
+            sum += w * s as f64;
+        }
+        delay_s * sum
+    }
+
+    /// Cells that started burning (`+1`) or stopped (`−1`: burnt out or put out) since the
+    /// last call, in the order it happened: what changed U between two ticks.
+    pub fn take_changes(&mut self) -> Vec<(CellIndex, i8)> {
+        std::mem::take(&mut self.changes)
     }
 
     /// Ignites the cell containing `(x_m, y_m)` at `t_s`. Points off the grid are ignored.
@@ -410,13 +619,26 @@ impl FireGrid {
         }
         let burnout_s = t_s + self.residence_s;
         self.burnouts.push_back((burnout_s, idx));
-        for nb in &self.neighbours {
+        self.changes.push((
+            CellIndex {
+                ix: ix as u32,
+                iy: iy as u32,
+            },
+            1,
+        ));
+        for (k, nb) in self.neighbours.iter().enumerate() {
             let (nx, ny) = (ix + nb.dx, iy + nb.dy);
             if nx < 0 || ny < 0 || nx as usize >= self.cols || ny as usize >= self.rows {
                 continue;
             }
             let target = ny as usize * self.cols + nx as usize;
-            let time_s = t_s + nb.delay_s;
+            if self.state[target] != CellState::Unburnt {
+                continue;
+            }
+            let time_s = match &self.paths.get(k) {
+                Some(path) => t_s + self.path_delay(ix, iy, nb.delay_s, path),
+                None => t_s + nb.delay_s,
+            };
             if time_s < burnout_s && self.state[target] == CellState::Unburnt {
                 self.pending.push(Ignition {
                     time_s,
@@ -430,6 +652,7 @@ impl FireGrid {
     fn remove_burning(&mut self, idx: u32) {
         let pos = self.burning_pos[idx as usize];
         debug_assert_ne!(pos, NOT_BURNING);
+        self.changes.push((self.burning[pos as usize], -1));
         self.burning.swap_remove(pos as usize);
         if let Some(moved) = self.burning.get(pos as usize) {
             let m = moved.iy as usize * self.cols + moved.ix as usize;
@@ -465,6 +688,9 @@ pub struct GridState {
     suppressed: usize,
     edge_burning: usize,
     edge_first_ignition_s: Option<f64>,
+    /// The fuel map's slowness per cell, run-length encoded (runs of equal values, in cell
+    /// order): maps are patches, so this costs what their boundaries do.
+    fuel_runs: Option<Vec<(u32, f32)>>,
 }
 
 impl From<FireGrid> for GridState {
@@ -473,9 +699,19 @@ impl From<FireGrid> for GridState {
             .state
             .iter()
             .enumerate()
-            .filter(|(_, s)| **s != CellState::Unburnt)
+            .filter(|(_, s)| !matches!(**s, CellState::Unburnt | CellState::Unburnable))
             .map(|(i, s)| (i as u32, *s as u8, g.ignition_s[i]))
             .collect();
+        let fuel_runs = g.slowness.as_ref().map(|sl| {
+            let mut runs: Vec<(u32, f32)> = Vec::new();
+            for &v in sl {
+                match runs.last_mut() {
+                    Some((n, last)) if last.to_bits() == v.to_bits() => *n += 1,
+                    _ => runs.push((1, v)),
+                }
+            }
+            runs
+        });
         GridState {
             cols: g.cols,
             rows: g.rows,
@@ -493,6 +729,7 @@ impl From<FireGrid> for GridState {
             suppressed: g.suppressed,
             edge_burning: g.edge_burning,
             edge_first_ignition_s: g.edge_first_ignition_s,
+            fuel_runs,
         }
     }
 }
@@ -520,6 +757,27 @@ impl TryFrom<GridState> for FireGrid {
             s.neighbourhood_cells,
         );
         let n = (s.cols * s.rows) as u32;
+        if let Some(runs) = &s.fuel_runs {
+            let total: u64 = runs.iter().map(|(k, _)| *k as u64).sum();
+            if total != n as u64 {
+                return Err(format!("fuel runs cover {total} cells of {n}"));
+            }
+            let mut m: Vec<f32> = Vec::with_capacity(n as usize);
+            for &(k, slow) in runs {
+                if !(slow > 0.0) {
+                    return Err(format!("fuel slowness {slow}"));
+                }
+                m.extend(std::iter::repeat_n(1.0 / slow, k as usize));
+            }
+            // Infinite slowness gives 1/∞ = 0: unburnable, as it was.
+            g = g.with_fuel(&m);
+            // with_fuel derives the slowness from the multipliers again; keep the exact bits.
+            let mut slow_exact = Vec::with_capacity(n as usize);
+            for &(k, slow) in runs {
+                slow_exact.extend(std::iter::repeat_n(slow, k as usize));
+            }
+            g.slowness = Some(slow_exact);
+        }
         for (i, st, t) in s.touched {
             let state = match st {
                 1 => CellState::Burning,
@@ -529,6 +787,9 @@ impl TryFrom<GridState> for FireGrid {
             };
             if i >= n {
                 return Err(format!("cell {i} off a grid of {n} cells"));
+            }
+            if g.state[i as usize] == CellState::Unburnable {
+                return Err(format!("cell {i}: burns on unburnable fuel"));
             }
             g.state[i as usize] = state;
             g.ignition_s[i as usize] = t;
@@ -724,7 +985,7 @@ mod tests {
                     CellState::Burnt => assert!(g.ignition_time_s(ix, iy).unwrap() <= 32.0),
                     CellState::Burning => assert!(g.ignition_time_s(ix, iy).unwrap() > 31.999),
                     CellState::Unburnt => assert!(g.ignition_time_s(ix, iy).is_none()),
-                    CellState::Suppressed => unreachable!(),
+                    CellState::Suppressed | CellState::Unburnable => unreachable!(),
                 }
             }
         }
@@ -815,6 +1076,167 @@ mod tests {
         coarse.advance_to(100.0);
         assert_eq!(fine.affected_count(), coarse.affected_count());
         assert_eq!(fine.burning(), coarse.burning());
+    }
+
+    /// The line from a cell to a neighbour: weights add up to 1, and a line through a corner
+    /// touches the two cells meeting there diagonally.
+    #[test]
+    fn path_cells_cover_the_line_and_its_corners() {
+        for dy in -5i32..=5 {
+            for dx in -5i32..=5 {
+                if (dx, dy) == (0, 0) {
+                    continue;
+                }
+                let p = path_cells(dx, dy);
+                let total: f64 = p.iter().map(|c| c.2).sum();
+                assert!((total - 1.0).abs() < 1e-12, "({dx},{dy}): {p:?}");
+                assert!(p.iter().any(|c| (c.0, c.1) == (0, 0)));
+                assert!(p.iter().any(|c| (c.0, c.1) == (dx, dy)));
+            }
+        }
+        let diag = path_cells(1, 1);
+        for c in [(1, 0), (0, 1)] {
+            assert!(
+                diag.iter().any(|e| (e.0, e.1) == c && e.2 == 0.0),
+                "{diag:?}"
+            );
+        }
+        let straight = path_cells(3, 0);
+        assert_eq!(straight.len(), 4);
+        assert!((straight[1].2 - 1.0 / 3.0).abs() < 1e-12, "{straight:?}");
+    }
+
+    /// A grid of 200×120 cells whose fuel is `fuel(ix, iy)`, windy toward the east, radius-5
+    /// neighbourhood (fire jumps up to 5 cells), a long residence.
+    fn fuelled(fuel: impl Fn(usize, usize) -> f32, theta_deg: f64) -> FireGrid {
+        let (c, r) = (200, 120);
+        let m: Vec<f32> = (0..c * r).map(|i| fuel(i % c, i / c)).collect();
+        let rates = SpreadRates::new(1.0, 4.0, theta_deg.to_radians());
+        FireGrid::new(c, r, 1.0, rates, 1.0e6, 5).with_fuel(&m)
+    }
+
+    /// A river of fuel 0, one cell wide (straight or a diagonal staircase), stops a fire
+    /// driven at it by the wind, though the fire jumps up to 5 cells: nothing beyond it ever
+    /// burns, and its cells stay unburnable (code 4).
+    #[test]
+    fn a_river_stops_the_fire() {
+        let rivers: [(&str, Box<dyn Fn(usize, usize) -> bool>); 3] = [
+            ("straight", Box::new(|ix, _| ix == 100)),
+            ("diagonal 8-connected", Box::new(|ix, iy| ix == 60 + iy)),
+            (
+                "staircase 4-connected",
+                Box::new(|ix, iy| ix == 60 + iy || ix == 61 + iy),
+            ),
+        ];
+        for (name, river) in rivers {
+            let mut g = fuelled(|ix, iy| if river(ix, iy) { 0.0 } else { 1.0 }, 90.0);
+            g.ignite_at(40.5, 60.5, 0.0);
+            g.advance_to(400.0);
+            let mut beyond = 0;
+            for iy in 0..120u32 {
+                let mut east = false;
+                for ix in 0..200u32 {
+                    let st = g.state(ix, iy);
+                    if river(ix as usize, iy as usize) {
+                        assert_eq!(st, CellState::Unburnable, "{name}: river cell ({ix},{iy})");
+                        east = true;
+                    } else if east && st != CellState::Unburnt {
+                        beyond += 1;
+                    }
+                }
+            }
+            assert_eq!(beyond, 0, "{name}: {beyond} cells beyond the river burnt");
+            // The fire did reach it (it is not simply slow): cells next to the river burn.
+            let reached = (0..120u32).any(|iy| {
+                (0..199u32).any(|ix| {
+                    river(ix as usize + 1, iy as usize) && g.state(ix, iy) == CellState::Burning
+                })
+            });
+            assert!(reached, "{name}: the fire never reached the river");
+        }
+    }
+
+    /// Fuel multiplies the spread rates: a uniform map of 2 burns twice as far in the same
+    /// time as one of 1 (within a cell), and a uniform map of 1 burns as no map at all.
+    #[test]
+    fn fuel_multiplies_the_spread_rate() {
+        let reach = |m: f32, t: f64| {
+            let mut g = fuelled(|_, _| m, 90.0);
+            g.ignite_at(20.5, 60.5, 0.0);
+            g.advance_to(t);
+            (0..200u32)
+                .rev()
+                .find(|&ix| g.state(ix, 60) != CellState::Unburnt)
+                .unwrap() as f64
+                - 20.0
+        };
+        let (one, two) = (reach(1.0, 60.0), reach(2.0, 30.0));
+        assert!(
+            (one - two).abs() <= 1.0,
+            "fuel 1 over 60 s: {one}, fuel 2 over 30 s: {two}"
+        );
+        assert!(
+            (one - 60.0).abs() <= 2.0,
+            "head rate 1 m/s: {one} m in 60 s"
+        );
+        let rates = SpreadRates::new(1.0, 4.0, 90f64.to_radians());
+        let mut plain = FireGrid::new(200, 120, 1.0, rates, 1.0e6, 5);
+        plain.ignite_at(20.5, 60.5, 0.0);
+        plain.advance_to(60.0);
+        let mut ones = fuelled(|_, _| 1.0, 90.0);
+        ones.ignite_at(20.5, 60.5, 0.0);
+        ones.advance_to(60.0);
+        // The same up to rounding (the path weights add to 1 within an ulp, which moves
+        // arrivals that fall exactly on the 60 s boundary).
+        let (a, b) = (plain.affected_count() as f64, ones.affected_count() as f64);
+        assert!(
+            (a / b - 1.0).abs() < 0.01,
+            "no map {a} cells, map of 1s {b}"
+        );
+    }
+
+    /// A wind shift changes the spread direction at its time: before it the fire is the one
+    /// without the shift; after it the head runs the new way. Rescheduling keeps the progress
+    /// made, and the result is deterministic.
+    #[test]
+    fn a_wind_shift_turns_the_fire_at_its_time() {
+        let north = SpreadRates::new(0.5, 5.0, 0.0);
+        let east = SpreadRates::new(0.5, 5.0, 90f64.to_radians());
+        let run = |shift: bool| {
+            let mut g = FireGrid::new(300, 300, 1.0, north, 1.0e6, 5);
+            g.ignite_at(100.5, 100.5, 0.0);
+            g.advance_to(100.0);
+            let at_shift = g.burning().to_vec();
+            if shift {
+                g.set_rates(east);
+            }
+            g.advance_to(200.0);
+            (g, at_shift)
+        };
+        let (steady, before_a) = run(false);
+        let (shifted, before_b) = run(true);
+        assert_eq!(before_a, before_b, "identical up to the shift");
+        let extent = |g: &FireGrid| {
+            let (mut e, mut n) = (0u32, 0u32);
+            for iy in 0..300u32 {
+                for ix in 0..300u32 {
+                    if g.state(ix, iy) != CellState::Unburnt {
+                        e = e.max(ix);
+                        n = n.max(iy);
+                    }
+                }
+            }
+            (e as f64 - 100.0, n as f64 - 100.0)
+        };
+        let ((se, sn), (he, hn)) = (extent(&steady), extent(&shifted));
+        eprintln!("steady: east {se}, north {sn}; shifted at 100 s: east {he}, north {hn}");
+        // Steady north wind: 0.5 m/s × 200 s north, the flank slow to the east.
+        assert!(sn > 90.0 && se < 30.0, "steady: east {se}, north {sn}");
+        // After the shift the head runs east for 100 s (≈ 50 m) and the north stops early.
+        assert!(he > 40.0 && he > 2.0 * se, "shifted: east {he}");
+        assert!(hn < sn - 30.0, "shifted: north {hn} vs {sn}");
+        let (again, _) = run(true);
+        assert_eq!(again.burning(), shifted.burning(), "deterministic");
     }
 
     /// Points off the grid and a radius-0 neighbourhood are handled, and a future ignition
