@@ -362,18 +362,45 @@ fn shell_quote(s: &str) -> String {
 /// The fault plan as the run used it, beside its scenario.
 pub const FAULTS_TOML: &str = "faults.toml";
 
+/// Copies the files the scenario names (its fuel map) into the run directory and points the
+/// scenario at the copies (relative to the run directory's `scenario.toml`), so the run
+/// directory alone replays and resumes the run.
+fn bring_files(sc: &mut Scenario, dir: &Path) -> anyhow::Result<()> {
+    if sc.fire.fuel_map.is_empty() {
+        return Ok(());
+    }
+    let loaded = sc
+        .fire
+        .fuel_data
+        .0
+        .clone()
+        .context("the fuel map was not loaded")?;
+    rundir::write_new_file(
+        &dir.join(firefleet_common::fuel::RUN_DIR_FUEL_MAP),
+        loaded.text.as_bytes(),
+    )
+    .with_context(|| format!("writing {}", firefleet_common::fuel::RUN_DIR_FUEL_MAP))?;
+    sc.fire.fuel_map = firefleet_common::fuel::RUN_DIR_FUEL_MAP.to_string();
+    Ok(())
+}
+
 pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
-    let plan = resolve(args)?;
-    let sc = &plan.swarm.scenario;
+    let mut plan = resolve(args)?;
     let label = format!(
         "{}-s{}",
-        sc.preset.as_deref().unwrap_or("scenario"),
-        sc.seed
+        plan.swarm.scenario.preset.as_deref().unwrap_or("scenario"),
+        plan.swarm.scenario.seed
     );
     let dir = if plan.swarm.resume {
         plan.out.clone().expect("a resumed run has its directory")
     } else {
         let dir = rundir::create_run_dir(plan.out.as_deref(), &label, plan.force)?;
+        bring_files(&mut plan.swarm.scenario, &dir)?;
+        dir
+    };
+    let plan = plan;
+    let sc = &plan.swarm.scenario;
+    if !plan.swarm.resume {
         rundir::write_new_file(&dir.join(rundir::SCENARIO_TOML), sc.to_toml().as_bytes())
             .context("writing scenario.toml")?;
         if let Some(text) = &plan.faults_text {
@@ -397,8 +424,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             (serde_json::to_string_pretty(&rf)? + "\n").as_bytes(),
         )
         .context("writing run.json")?;
-        dir
-    };
+    }
     let transport = plan.transport.as_str();
     out!(
         "firefleet: {}{} ({}), {} agents, seed {}, transport {} -> {}",

@@ -8,6 +8,8 @@
 //!
 //! Adding a law is one file in `laws/` plus one line in [`crate::laws::LAWS`].
 
+use firefleet_common::farfield::CellTree;
+use firefleet_common::scenario::Base;
 use firefleet_common::{CellIndex, Control, FrontEllipse, Scenario, VehicleState};
 
 /// What one agent sees in one world broadcast: everything its control law may use.
@@ -27,16 +29,79 @@ pub struct Observation<'a> {
     pub age_ticks: &'a [u32],
     /// Task 1: the fitted front (ignored by task 2).
     pub front: FrontEllipse,
-    /// Task 2: the burning cells (ignored by task 1).
+    /// Task 2: the burning cells this UAV senses (ignored by task 1): those of the broadcast
+    /// within `sensing.range_m` of it, or all of them (0, the paper).
     pub burning: &'a [CellIndex],
     /// Side of a grid cell, to place the burning cells.
     pub cell_m: f64,
+    /// The far-field index of exactly `burning`, when the scenario's far field applies (more
+    /// than `control.far_field_min_cells` cells, `control.far_field_theta` > 0); a law that
+    /// sums over cells may use it ([`CellTree::pull`]).
+    pub far_field: Option<&'a CellTree>,
+    /// This UAV's own tank; `None`: unlimited (the paper).
+    pub tank: Option<Tank>,
+    /// Where tanks are refilled (`[[bases]]`).
+    pub bases: &'a [Base],
+}
+
+/// A UAV's suppressant, in cells it can still put out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Tank {
+    pub left_cells: u32,
+    pub capacity_cells: u32,
 }
 
 impl Observation<'_> {
     /// This agent's own state.
     pub fn me(&self) -> &VehicleState {
         &self.vehicles[self.id]
+    }
+}
+
+/// What a transport does with the broadcast's cells before a law sees them, the same in the
+/// agent process and in the in-process run: keep those within `sensing.range_m` of the UAV
+/// (squared distance of cell centres, so every implementation filters alike), and give the
+/// far-field index of what is kept when the scenario's far field applies.
+#[derive(Clone, Debug, Default)]
+pub struct Senses {
+    kept: Vec<CellIndex>,
+    tree: Option<CellTree>,
+}
+
+impl Senses {
+    /// The cells agent at `q` senses out of `cells`, and their far-field index: `shared` is
+    /// the index of all of `cells` if the caller has one (the in-process run shares the
+    /// world's), else it is built here when needed.
+    pub fn sense<'a>(
+        &'a mut self,
+        sc: &Scenario,
+        cells: &'a [CellIndex],
+        q: [f64; 2],
+        shared: Option<&'a CellTree>,
+    ) -> (&'a [CellIndex], Option<&'a CellTree>) {
+        let g = &sc.control;
+        let applies = |n: usize| g.far_field_theta > 0.0 && n > g.far_field_min_cells;
+        let range = sc.sensing.range_m;
+        let cell_m = sc.terrain.cell_m;
+        if range <= 0.0 {
+            if !applies(cells.len()) {
+                return (cells, None);
+            }
+            if let Some(t) = shared {
+                return (cells, Some(t));
+            }
+            self.tree = Some(CellTree::build(cells, cell_m));
+            return (cells, self.tree.as_ref());
+        }
+        let r2 = range * range;
+        self.kept.clear();
+        self.kept.extend(cells.iter().copied().filter(|c| {
+            let p = c.centre_m(cell_m);
+            let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
+            dx * dx + dy * dy <= r2
+        }));
+        self.tree = applies(self.kept.len()).then(|| CellTree::build(&self.kept, cell_m));
+        (&self.kept, self.tree.as_ref())
     }
 }
 

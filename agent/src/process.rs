@@ -23,7 +23,7 @@ use firefleet_common::world_to_agent::WorldToAgentHeader;
 use firefleet_common::{CellIndex, Control, MAX_AGENTS, PROTOCOL_VERSION, Scenario};
 
 use crate::command::FlightComputer;
-use crate::controller::Observation;
+use crate::controller::{Observation, Senses, Tank};
 use crate::fixture::Fixture;
 
 /// The environment variable that carries an [`AgentConfig`].
@@ -257,6 +257,7 @@ pub fn run(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
     let ages = vec![0u32; n];
     let mut last_tick = None;
     let mut hello_at = Instant::now();
+    let mut senses = Senses::default();
     loop {
         // Until the first broadcast arrives, say hello again now and then: a hello the world
         // could not place yet (it overtook the supervisor's report) is not lost.
@@ -314,6 +315,8 @@ pub fn run(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
         for (id, a) in alive.iter_mut().enumerate().take(agents) {
             *a = h.is_alive(id);
         }
+        let me = h.vehicles[c.agent_id.min(MAX_AGENTS - 1)].pos();
+        let (burning, far_field) = senses.sense(sc, sample.payload(), me, None);
         let obs = Observation {
             id: c.agent_id,
             tick: h.tick,
@@ -322,8 +325,14 @@ pub fn run(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
             alive: &alive[..agents],
             age_ticks: &ages[..agents],
             front: h.front,
-            burning: sample.payload(),
+            burning,
             cell_m: sc.terrain.cell_m,
+            far_field,
+            tank: h.tank(c.agent_id).map(|(left_cells, capacity_cells)| Tank {
+                left_cells,
+                capacity_cells,
+            }),
+            bases: &sc.bases,
         };
         let mut u = flight.command(&obs);
         let mut tick = h.tick;

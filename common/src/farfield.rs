@@ -4,17 +4,18 @@
 //! The suppress law sums, for every burning cell at p, the pull `f'(r)·(p − q)/r` of
 //! `f(r) = b(ln r + d/r)` on the UAV at q; the world sums `f` itself for Ψ's U. Both cost
 //! N·M per tick for N UAVs and M burning cells. A [`CellTree`] — a quadtree over the cells,
-//! leaves of 8×8 cells, each node holding the complex moments `M_m = Σ δ^m` (m = 0..=4) of
+//! leaves of 8×8 cells, each node holding the complex moments `M_m = Σ δ^m` (m = 0..=8) of
 //! its cells' offsets δ from the node's centre — makes a UAV's sum cost the cells near it
 //! plus O(log M) groups:
 //!
 //! * The `ln r` part is the real part of a complex logarithm: with z = p − q as a complex
 //!   number, its pull is `b/conj(z)`, and over a group around centre Z,
 //!   `Σ 1/(Z + δ) = Σ_m (−1)^m M_m / Z^(m+1)` (and `Σ ln|Z + δ|` likewise), truncated after
-//!   m = 4. Within the opening criterion (node side s ≤ θ·distance) |δ/Z| ≤ 0.28 at θ = 0.5,
-//!   so each group's relative error is below 0.3 %, and far smaller where it counts.
-//! * The `d/r` part (d ≪ r out there) is taken at the group's centroid, where its first-order
-//!   error vanishes.
+//!   m = 8. Within the opening criterion (node side s ≤ θ·distance) |δ/Z| ≤ 0.28 at θ = 0.5,
+//!   so a group's relative error is below 0.28⁹ ≈ 10⁻⁵: enough where the pulls of a ring
+//!   around the UAV cancel to a thousandth of their sum and only that thousandth steers.
+//! * The `d/r` part is not harmonic: `z/|z|³ = z^(−1/2)·conj(z)^(−3/2)` is expanded in δ/Z
+//!   and its conjugate to third order, with the mixed moments `Σ|δ|²` and `Σ δ²·conj(δ)`.
 //! * Every cell within `near_m` of the UAV, and every group the criterion opens, is summed
 //!   cell by cell with the exact formula.
 //!
@@ -27,8 +28,8 @@ use crate::state::CellIndex;
 /// Leaf side in cells.
 pub const LEAF_CELLS: u32 = 8;
 const NONE: u32 = u32::MAX;
-/// Moments kept per node: M_0 ..= M_4.
-const ORDER: usize = 4;
+/// Moments kept per node: M_0 ..= M_ORDER.
+const ORDER: usize = 8;
 
 /// How a sum over cells is taken.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -74,8 +75,11 @@ struct Node {
     /// Half the box side, m.
     half: f64,
     count: u32,
-    /// M_1 ..= M_4 about the box centre (M_0 is `count`).
+    /// M_1 ..= M_ORDER about the box centre (M_0 is `count`).
     m: [C; ORDER],
+    /// The mixed moments the `d/r` part needs: `Σ|δ|²` and `Σ δ²·conj(δ)`.
+    t11: f64,
+    u21: C,
     /// Children (inner node) or `[start, len, NONE, NONE]` into `cells` (leaf).
     kids: [u32; 4],
     leaf: bool,
@@ -148,6 +152,7 @@ impl CellTree {
             ];
             let (a, n) = (start[s] as usize, counts[s] as usize);
             let mut m = [C::default(); ORDER];
+            let (mut t11, mut u21) = (0.0, C::default());
             for p in &t.cells[a..a + n] {
                 let d = C(p[0] - centre[0], p[1] - centre[1]);
                 let mut pw = d;
@@ -155,12 +160,17 @@ impl CellTree {
                     *mk = mk.add(pw);
                     pw = pw.mul(d);
                 }
+                let abs2 = d.0 * d.0 + d.1 * d.1;
+                t11 += abs2;
+                u21 = u21.add(d.scale(abs2));
             }
             t.nodes.push(Node {
                 centre,
                 half: leaf_half,
                 count: n as u32,
                 m,
+                t11,
+                u21,
                 kids: [start[s], n as u32, NONE, NONE],
                 leaf: true,
                 key: (lx, ly),
@@ -187,6 +197,8 @@ impl CellTree {
                         half,
                         count: 0,
                         m: [C::default(); ORDER],
+                        t11: 0.0,
+                        u21: C::default(),
                         kids: [NONE; 4],
                         leaf: false,
                         key,
@@ -203,6 +215,20 @@ impl CellTree {
                     child.centre[1] - parent.centre[1],
                 );
                 let shifted = shift(child.count as f64, &child.m, sh);
+                // Σ|δ + t|² and Σ(δ + t)²·conj(δ + t), from the child's moments.
+                let (n, m1, m2) = (child.count as f64, child.m[0], child.m[1]);
+                let (tc, t2) = (C(sh.0, -sh.1), sh.0 * sh.0 + sh.1 * sh.1);
+                let m1c = C(m1.0, -m1.1);
+                let t11 = child.t11 + 2.0 * (tc.mul(m1)).0 + n * t2;
+                let u21 = child
+                    .u21
+                    .add(tc.mul(m2))
+                    .add(sh.scale(2.0 * child.t11))
+                    .add(m1.scale(2.0 * t2))
+                    .add(sh.mul(sh).mul(m1c))
+                    .add(sh.mul(sh).mul(tc).scale(n));
+                parent.t11 += t11;
+                parent.u21 = parent.u21.add(u21);
                 parent.count += child.count;
                 for (pm, s) in parent.m.iter_mut().zip(shifted) {
                     *pm = pm.add(s);
@@ -255,16 +281,14 @@ impl CellTree {
                 // The ln part pulls with b/conj(z) per cell: b·conj(Σ 1/z).
                 ux += b * s.0;
                 uy -= b * s.1;
-                // The d/r part at the centroid.
-                let cnt = n.count as f64;
-                let (cx, cy) = (
-                    n.centre[0] + n.m[0].0 / cnt - q[0],
-                    n.centre[1] + n.m[0].1 / cnt - q[1],
-                );
-                let r = cx.hypot(cy).max(R_MIN_M);
-                let k = b * d * cnt / (r * r * r);
-                ux -= k * cx;
-                uy -= k * cy;
+                // The d/r part: −b·d·Σ z/|z|³, z/|z|³ = z^(−1/2)·conj(z)^(−3/2) expanded
+                // in δ/Z and conj(δ/Z) to third order.
+                let g = n.d_series(z, inv, -0.5, -1.5);
+                let r = z.0.hypot(z.1);
+                let k = b * d / (r * r * r);
+                let v = z.mul(g).scale(k);
+                ux -= v.0;
+                uy -= v.1;
             }
         });
         [ux, uy]
@@ -294,12 +318,11 @@ impl CellTree {
                     series += if k % 2 == 0 { term.0 } else { -term.0 };
                     pw = pw.mul(inv);
                 }
-                let ln = cnt * z.0.hypot(z.1).ln() + series;
-                let (cx, cy) = (
-                    n.centre[0] + n.m[0].0 / cnt - q[0],
-                    n.centre[1] + n.m[0].1 / cnt - q[1],
-                );
-                u += b * ln + b * d * cnt / cx.hypot(cy).max(R_MIN_M);
+                let r = z.0.hypot(z.1);
+                let ln = cnt * r.ln() + series;
+                // Σ 1/|z| = |Z|^(−1)·Σ (1 + δ/Z)^(−1/2)·(1 + conj(δ/Z))^(−1/2).
+                let inv_abs = n.d_series(z, inv, -0.5, -0.5).0 / r;
+                u += b * ln + b * d * inv_abs;
             }
         });
         u
@@ -338,26 +361,57 @@ impl CellTree {
     }
 }
 
+impl Node {
+    /// `Σ_k (1 + δ_k/Z)^α · (1 + conj(δ_k/Z))^β`, to third order in δ/Z (`inv` = 1/Z).
+    fn d_series(&self, _z: C, inv: C, alpha: f64, beta: f64) -> C {
+        let bin = |a: f64, k: u32| -> f64 {
+            let mut c = 1.0;
+            for i in 0..k {
+                c *= (a - i as f64) / (i + 1) as f64;
+            }
+            c
+        };
+        let (a1, a2, a3) = (bin(alpha, 1), bin(alpha, 2), bin(alpha, 3));
+        let (b1, b2, b3) = (bin(beta, 1), bin(beta, 2), bin(beta, 3));
+        let w = inv;
+        let wc = C(inv.0, -inv.1);
+        let conj = |c: C| C(c.0, -c.1);
+        let (m1, m2, m3) = (self.m[0], self.m[1], self.m[2]);
+        let (w2, wc2) = (w.mul(w), wc.mul(wc));
+        let mut acc = C(self.count as f64, 0.0);
+        acc = acc.add(m1.mul(w).scale(a1));
+        acc = acc.add(conj(m1).mul(wc).scale(b1));
+        acc = acc.add(m2.mul(w2).scale(a2));
+        acc = acc.add(w.mul(wc).scale(a1 * b1 * self.t11));
+        acc = acc.add(conj(m2).mul(wc2).scale(b2));
+        acc = acc.add(m3.mul(w2.mul(w)).scale(a3));
+        acc = acc.add(self.u21.mul(w2.mul(wc)).scale(a2 * b1));
+        acc = acc.add(conj(self.u21).mul(w.mul(wc2)).scale(a1 * b2));
+        acc = acc.add(conj(m3).mul(wc2.mul(wc)).scale(b3));
+        acc
+    }
+}
+
 enum Visit<'a> {
     Cells(&'a [[f64; 2]]),
     Group(&'a Node),
 }
 
-/// Moments M_1..=M_4 (with M_0 = `count`) of offsets δ, re-expressed for offsets δ + t.
+/// Moments M_1..=M_ORDER (with M_0 = `count`) of offsets δ, re-expressed for offsets δ + t.
 fn shift(count: f64, m: &[C; ORDER], t: C) -> [C; ORDER] {
     // all[j] = M_j for j = 0..=ORDER.
     let mut all = [C::default(); ORDER + 1];
     all[0] = C(count, 0.0);
     all[1..].copy_from_slice(m);
     let mut out = [C::default(); ORDER];
-    // Binomial coefficients for m ≤ 4.
-    const BIN: [[f64; 5]; 5] = [
-        [1.0, 0.0, 0.0, 0.0, 0.0],
-        [1.0, 1.0, 0.0, 0.0, 0.0],
-        [1.0, 2.0, 1.0, 0.0, 0.0],
-        [1.0, 3.0, 3.0, 1.0, 0.0],
-        [1.0, 4.0, 6.0, 4.0, 1.0],
-    ];
+    // Pascal's triangle up to ORDER.
+    let mut bin = [[0.0f64; ORDER + 1]; ORDER + 1];
+    for m in 0..=ORDER {
+        bin[m][0] = 1.0;
+        for j in 1..=m {
+            bin[m][j] = bin[m - 1][j - 1] + if j < m { bin[m - 1][j] } else { 0.0 };
+        }
+    }
     let mut tp = [C(1.0, 0.0); ORDER + 1];
     for k in 1..=ORDER {
         tp[k] = tp[k - 1].mul(t);
@@ -366,7 +420,7 @@ fn shift(count: f64, m: &[C; ORDER], t: C) -> [C; ORDER] {
         let m = mi + 1;
         let mut acc = C::default();
         for j in 0..=m {
-            acc = acc.add(all[j].mul(tp[m - j]).scale(BIN[m][j]));
+            acc = acc.add(all[j].mul(tp[m - j]).scale(bin[m][j]));
         }
         *o = acc;
     }
@@ -483,6 +537,49 @@ mod tests {
         );
         assert!(worst_rel <= 0.01, "{worst_rel}");
         assert!(worst_u <= 0.01, "{worst_u}");
+    }
+
+    /// Inside a burning ring the pulls cancel to a thousandth of their sum; the far field
+    /// still holds 1 % of what is left, everywhere but within a metre of the exact centre.
+    #[test]
+    fn the_far_field_holds_inside_a_ring_where_the_pulls_cancel() {
+        let mut cells = Vec::new();
+        for iy in 0..400u32 {
+            for ix in 0..400u32 {
+                let r = (ix as f64 - 250.0).hypot(iy as f64 - 180.0);
+                if (80.0..86.0).contains(&r) {
+                    cells.push(CellIndex { ix, iy });
+                }
+            }
+        }
+        let tree = CellTree::build(&cells, 1.0);
+        let ff = FarField {
+            theta: crate::presets::FAR_FIELD_THETA,
+            near_m: crate::presets::FAR_FIELD_NEAR_M,
+        };
+        let (mut worst, mut at) = (0.0f64, [0.0; 2]);
+        for gy in 0..21 {
+            for gx in 0..21 {
+                let q = [
+                    150.0 + 10.0 * gx as f64 + 0.37,
+                    80.0 + 10.0 * gy as f64 + 0.21,
+                ];
+                if (q[0] - 250.0).hypot(q[1] - 180.0) < 1.0 {
+                    continue;
+                }
+                let e = exact_pull(&cells, 1.0, q, 3.0, 0.5);
+                let a = tree.pull(q, 3.0, 0.5, ff);
+                let rel = (a[0] - e[0]).hypot(a[1] - e[1]) / e[0].hypot(e[1]);
+                if rel > worst {
+                    (worst, at) = (rel, q);
+                }
+            }
+        }
+        eprintln!(
+            "inside and around a ring of {} cells: worst |Δu|/|u| {worst:.2e} at {at:?}",
+            cells.len()
+        );
+        assert!(worst <= 0.01, "{worst} at {at:?}");
     }
 
     /// θ = 0 sums every cell: the same value as the exact sum up to the order of summation.

@@ -28,5 +28,6 @@ pub use state::{CellIndex, Control, FrontEllipse, VehicleState};
 
 /// Version of the world ↔ agent protocol (`docs/protocol.md`). Both sides check it: the
 /// world refuses a hello of another version, and an agent refuses a config or broadcast of
-/// another version.
-pub const PROTOCOL_VERSION: u32 = 1;
+/// another version. Version 2 added the tanks to the broadcast (`tank_capacity_cells`,
+/// `tank_left_cells`) and the harder-world keys to the scenario.
+pub const PROTOCOL_VERSION: u32 = 2;

@@ -2,7 +2,7 @@
 //!
 //! A publish-subscribe service whose payload is the slice of burning cells (the large part:
 //! zero-copy is exactly for it) and whose user header carries everything else: tick, time,
-//! every vehicle's state, the alive mask and the fitted front.
+//! every vehicle's state, the alive mask, the fitted front and every vehicle's tank.
 
 use iceoryx2::prelude::ZeroCopySend;
 
@@ -12,10 +12,11 @@ use crate::state::{CellIndex, FrontEllipse, VehicleState};
 /// Payload element of the broadcast slice.
 pub type BroadcastCell = CellIndex;
 
-/// The broadcast's fixed part (its iceoryx2 type name is versioned with the protocol).
+/// The broadcast's fixed part (its iceoryx2 type name is versioned with its layout: v2 since
+/// protocol 2 added the tanks).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, ZeroCopySend)]
-#[type_name("firefleet.WorldToAgentHeader.v1")]
+#[type_name("firefleet.WorldToAgentHeader.v2")]
 pub struct WorldToAgentHeader {
     /// [`crate::PROTOCOL_VERSION`] of the world that published it.
     pub protocol_version: u32,
@@ -39,9 +40,15 @@ pub struct WorldToAgentHeader {
     /// Burning cells that did not fit into the slice (counted, never written past it).
     pub cells_truncated: u64,
     pub vehicles: [VehicleState; MAX_AGENTS],
+    /// Cells a full tank puts out (`vehicle.tank_cells`); 0 = unlimited (the paper).
+    pub tank_capacity_cells: u32,
+    pub _pad: u32,
+    /// Per vehicle: cells left in its tank (0 with unlimited tanks); index = agent id.
+    pub tank_left_cells: [u32; MAX_AGENTS],
 }
 const _: () = assert!(
-    size_of::<WorldToAgentHeader>() == 8 * 5 + 8 * ALIVE_MASK_WORDS + 48 + 8 + 56 * MAX_AGENTS
+    size_of::<WorldToAgentHeader>()
+        == 8 * 5 + 8 * ALIVE_MASK_WORDS + 48 + 8 + 56 * MAX_AGENTS + 8 + 4 * MAX_AGENTS
 );
 
 impl Default for WorldToAgentHeader {
@@ -58,11 +65,18 @@ impl Default for WorldToAgentHeader {
             front: FrontEllipse::default(),
             cells_truncated: 0,
             vehicles: [VehicleState::default(); MAX_AGENTS],
+            tank_capacity_cells: 0,
+            _pad: 0,
+            tank_left_cells: [0; MAX_AGENTS],
         }
     }
 }
 
 impl WorldToAgentHeader {
+    /// Agent `id`'s tank: (cells left, capacity), `None` with unlimited tanks.
+    pub fn tank(&self, id: usize) -> Option<(u32, u32)> {
+        (self.tank_capacity_cells > 0).then(|| (self.tank_left_cells[id], self.tank_capacity_cells))
+    }
     pub fn is_alive(&self, id: usize) -> bool {
         self.alive[id / 64] >> (id % 64) & 1 == 1
     }
@@ -108,7 +122,10 @@ mod tests {
         assert_eq!(off(&h.front as *const _ as *const u8), 72);
         assert_eq!(off(&h.cells_truncated as *const _ as *const u8), 120);
         assert_eq!(off(&h.vehicles as *const _ as *const u8), 128);
-        assert_eq!(size_of::<WorldToAgentHeader>(), 128 + 56 * MAX_AGENTS);
+        assert_eq!(off(&h.tank_capacity_cells as *const _ as *const u8), 14464);
+        assert_eq!(off(&h.tank_left_cells as *const _ as *const u8), 14472);
+        assert_eq!(size_of::<WorldToAgentHeader>(), 14472 + 4 * MAX_AGENTS);
+        assert_eq!(size_of::<WorldToAgentHeader>(), 15496);
         assert_eq!(align_of::<WorldToAgentHeader>(), 8);
     }
 }

@@ -33,7 +33,7 @@ import numpy as np
 
 import iceoryx2 as iox2
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 MAX_AGENTS = 256
 ALIVE_MASK_WORDS = 4
 CONFIG_ENV = "FIREFLEET_AGENT_CONFIG"
@@ -97,11 +97,14 @@ class WorldToAgentHeader(ctypes.Structure):
         ("front", FrontEllipse),
         ("cells_truncated", ctypes.c_uint64),
         ("vehicles", VehicleState * MAX_AGENTS),
+        ("tank_capacity_cells", ctypes.c_uint32),
+        ("_pad2", ctypes.c_uint32),
+        ("tank_left_cells", ctypes.c_uint32 * MAX_AGENTS),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "firefleet.WorldToAgentHeader.v1"
+        return "firefleet.WorldToAgentHeader.v2"
 
 
 class AgentToWorld(ctypes.Structure):
@@ -125,9 +128,11 @@ class AgentToWorld(ctypes.Structure):
 
 assert ctypes.sizeof(CellIndex) == 8 and ctypes.alignment(CellIndex) == 4
 assert ctypes.sizeof(VehicleState) == 56
-assert ctypes.sizeof(WorldToAgentHeader) == 14464
+assert ctypes.sizeof(WorldToAgentHeader) == 15496
 assert ctypes.alignment(WorldToAgentHeader) == 8
 assert WorldToAgentHeader.vehicles.offset == 128
+assert WorldToAgentHeader.tank_capacity_cells.offset == 14464
+assert WorldToAgentHeader.tank_left_cells.offset == 14472
 assert ctypes.sizeof(AgentToWorld) == 64 and ctypes.alignment(AgentToWorld) == 8
 
 
@@ -153,9 +158,12 @@ class Observation:
     heading, speed, omega  body heading (rad, from +x), speed (m/s), turn rate (rad/s)
     alive                bool array: False = that vehicle is flown by the world's failsafe
     cells                (M, 2) float64: the burning cells' centres, metres (suppress task),
-                         in the broadcast's order
+                         in the broadcast's order; only those within scenario
+                         ["sensing"]["range_m"] of this UAV when that is set (> 0)
     cells_truncated      burning cells the broadcast had no room for (normally 0)
     front                `Front` (track task)
+    tank                 (cells left, capacity) of this UAV's tank; None: unlimited
+    bases                (B, 2) float64: the refill bases, metres (scenario["bases"])
     scenario             the resolved scenario (dict: task, dt_s, terrain, vehicle, control…)
     task, cell_m         scenario["task"], scenario["terrain"]["cell_m"]
     """
@@ -175,6 +183,8 @@ class Observation:
         "cells",
         "cells_truncated",
         "front",
+        "tank",
+        "bases",
         "scenario",
         "task",
         "cell_m",
@@ -217,6 +227,19 @@ def observation(h: WorldToAgentHeader, cells_ptr: int, n_cells: int, agent_id: i
         cells = (ix.astype(np.float64) + 0.5) * cell_m
     else:
         cells = np.empty((0, 2), dtype=np.float64)
+    range_m = float(scenario.get("sensing", {}).get("range_m", 0.0))
+    if range_m > 0.0 and len(cells) > 0:
+        # The same test as firefleet's own agents: squared distance of the cell centres.
+        dx = cells[:, 0] - vs[agent_id, 0]
+        dy = cells[:, 1] - vs[agent_id, 1]
+        cells = cells[dx * dx + dy * dy <= range_m * range_m]
+    tank = None
+    if h.tank_capacity_cells > 0:
+        tank = (int(h.tank_left_cells[agent_id]), int(h.tank_capacity_cells))
+    bases = np.array(
+        [[float(b["x_m"]), float(b["y_m"])] for b in scenario.get("bases", [])],
+        dtype=np.float64,
+    ).reshape(-1, 2)
     f = h.front
     return Observation(
         id=agent_id,
@@ -233,6 +256,8 @@ def observation(h: WorldToAgentHeader, cells_ptr: int, n_cells: int, agent_id: i
         cells=cells,
         cells_truncated=int(h.cells_truncated),
         front=Front(f.xc_m, f.yc_m, f.e_m, f.f_m, f.alpha_rad, f.valid != 0),
+        tank=tank,
+        bases=bases,
         scenario=scenario,
         task=scenario["task"],
         cell_m=cell_m,

@@ -11,7 +11,7 @@
 use std::path::Path;
 
 use firefleet_agent::FlightComputer;
-use firefleet_agent::controller::{Observation, law};
+use firefleet_agent::controller::{Observation, Senses, Tank, law};
 use firefleet_common::agent_to_world::{AgentMessageKind, AgentToWorld};
 use firefleet_common::rundir::{EndReason, FaultRecord, Processes, WorldOutcome};
 use firefleet_common::supervisor_to_world::ExitKind;
@@ -61,6 +61,8 @@ struct InprocControllers<'a> {
     now_ns: u64,
     /// `events.jsonl`: the world's events as the ipc supervisor logs them.
     events: EventLog,
+    /// Per agent: the sensing filter's buffers.
+    senses: Vec<Senses>,
 }
 
 /// The simulated process table's probe: a stopped agent is not running.
@@ -188,6 +190,7 @@ impl Controllers for InprocControllers<'_> {
         lockstep.begin_tick(tick, self.now_ns);
         let n = world.vehicles().len();
         self.ages.resize(n, 0);
+        self.senses.resize_with(n, Senses::default);
         let mut closed = Closed::default();
         for id in 0..n {
             let Proc::Running(fc) = &mut self.procs[id] else {
@@ -196,6 +199,17 @@ impl Controllers for InprocControllers<'_> {
             if lockstep.state(id) == firefleet_world::lockstep::SlotState::Down {
                 continue;
             }
+            let plan = self.plan;
+            let sc = &plan.scenario;
+            let q = world.vehicles()[id].pos();
+            // Without a sensing range every agent sees the same cells: the world's own
+            // far-field index of them is the one each agent process builds.
+            let shared = if sc.sensing.range_m > 0.0 {
+                None
+            } else {
+                world.far_field()
+            };
+            let (burning, far_field) = self.senses[id].sense(sc, world.burning(), q, shared);
             let obs = Observation {
                 id,
                 tick,
@@ -204,8 +218,14 @@ impl Controllers for InprocControllers<'_> {
                 alive: world.alive(),
                 age_ticks: &self.ages,
                 front: world.front(),
-                burning: world.burning(),
+                burning,
                 cell_m: world.cell_m(),
+                far_field,
+                tank: world.tank_capacity().map(|capacity_cells| Tank {
+                    left_cells: world.tank_left()[id],
+                    capacity_cells,
+                }),
+                bases: &sc.bases,
             };
             let control: Control = fc.command(&obs);
             let incarnation = lockstep.incarnation(id);
@@ -357,6 +377,7 @@ pub fn run(
         sim_s: 0.0,
         now_ns: 0,
         events,
+        senses: Vec::new(),
     };
     let (mut world, mut timeline, mut lockstep, mut recorder, start) = match ck {
         None => {

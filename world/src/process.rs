@@ -229,6 +229,10 @@ impl Ports {
             bc_svc
                 .publisher_builder()
                 .initial_max_slice_len(max_cells)
+                // A larger fire gets a larger segment (power-of-two steps), mapped by the
+                // subscribers when they first receive from it: the segment is sized by what
+                // burns, not by the terrain (2048² cells would be 32 MiB a sample).
+                .allocation_strategy(AllocationStrategy::PowerOfTwo)
                 .create()
         );
         let bc_ev = ipc!(
@@ -483,6 +487,10 @@ impl IpcControllers<'_> {
         }
         h.front = w.front();
         h.vehicles[..w.vehicles().len()].copy_from_slice(w.vehicles());
+        h.tank_capacity_cells = w.tank_capacity().unwrap_or(0);
+        if h.tank_capacity_cells > 0 {
+            h.tank_left_cells[..w.tank_left().len()].copy_from_slice(w.tank_left());
+        }
     }
 
     /// After a restore: until the supervisor says `Resume` for `tick` (it re-announces or
@@ -675,6 +683,21 @@ impl Controllers for IpcControllers<'_> {
     }
 }
 
+/// Burning cells the broadcast's first segment holds: twice what burns at the start, at
+/// least [`INITIAL_SLICE_CELLS`], at most the grid (and [`MAX_BROADCAST_CELLS`]). It grows
+/// when a fire outgrows it. Every sample of the segment is this large, and the segment
+/// holds one sample per subscriber buffer and borrow (about 3 per agent): sized by the
+/// grid, a 2048² terrain with 30 agents would reserve 3.6 GiB of shared memory.
+pub fn initial_slice_cells(world: &World, sc: &Scenario) -> usize {
+    let grid = (sc.grid_cols() * sc.grid_rows()).clamp(1, MAX_BROADCAST_CELLS);
+    (2 * world.burning().len())
+        .max(INITIAL_SLICE_CELLS)
+        .min(grid)
+}
+
+/// The smallest first segment of the broadcast, cells (128 KiB a sample).
+pub const INITIAL_SLICE_CELLS: usize = 16 * 1024;
+
 /// `n` synthetic burning cells: a square block from the origin, row by row (the world's own
 /// fire is not involved; only the agents' load and the broadcast's size matter).
 fn synthetic_cells(n: usize) -> Vec<CellIndex> {
@@ -718,7 +741,13 @@ fn begin(c: &WorldConfig, bounds: Deadlines) -> Result<Begin, WorldProcessError>
             start: Start::Restored,
         });
     }
-    let world = World::new(sc)?;
+    // The resolved scenario names its files relative to the run directory (a fuel map
+    // copied there by the run).
+    let mut with_files = sc.clone();
+    with_files
+        .load_files(&c.out_dir)
+        .map_err(|(key, m)| WorldProcessError::Config(format!("`{key}`: {m}")))?;
+    let world = World::new(&with_files)?;
     let schedule = c
         .faults
         .schedule(sc.agents, sc.seed, sc.dt_s)
@@ -752,7 +781,7 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
     let synthetic = c.synthetic_cells.map(synthetic_cells);
     let max_cells = match &synthetic {
         Some(s) => s.len().clamp(1, MAX_BROADCAST_CELLS),
-        None => (sc.grid_cols() * sc.grid_rows()).clamp(1, MAX_BROADCAST_CELLS),
+        None => initial_slice_cells(&world, sc),
     };
     let ports = Ports::open(c, max_cells)?;
     let waitset = ipc!("waitset", WaitSetBuilder::new().create::<ipc::Service>());

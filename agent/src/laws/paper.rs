@@ -10,7 +10,20 @@
 //!
 //! The law uses the last-heard states as they are and ignores their ages (the paper assumes
 //! perfect communication).
+//!
+//! **Finite suppressant** (the paper's "return to its base after it has exhausted its fire
+//! suppressant", `vehicle.tank_cells`): a UAV whose tank is empty flies to the nearest base —
+//! a spring `k = c²/4` toward it (critically damped with the damping c), its pull capped at
+//! `c·v` so it cruises at the speed limit v (5 m/s without one) — keeping clear of the others
+//! only within `dead_repulsion_m` (a crowd at a base must not hold a UAV off it); the world
+//! refills it there, and with a full tank it fights again. With unlimited tanks (`None`), or
+//! no base to go to, this never happens and the law is the paper's, bit for bit.
+//!
+//! **Large fires**: when the observation carries a far-field index (`control.far_field_*`),
+//! the cells' pull is summed with it — exact within `far_field_near_m`, grouped beyond
+//! (within 1 % of the exact sum at the default setting; `common::farfield`).
 
+use firefleet_common::farfield::FarField;
 use firefleet_common::potential::{
     R_MIN_M, ShapeEllipse, away_from, ln_plus_inverse, pair_potential,
 };
@@ -31,21 +44,76 @@ pub const INFO: LawInfo = LawInfo {
 pub struct PaperLaw {
     task: Task,
     gains: Gains,
+    /// Cruise speed toward a base (the speed limit, or 5 m/s without one).
+    return_mps: f64,
 }
+
+/// Cruise speed to a base when the scenario sets no speed limit.
+pub const RETURN_SPEED_MPS: f64 = 5.0;
 
 impl PaperLaw {
     pub fn new(sc: &Scenario) -> Self {
         PaperLaw {
             task: sc.task,
             gains: sc.control.clone(),
+            return_mps: if sc.vehicle.max_speed_mps > 0.0 {
+                sc.vehicle.max_speed_mps
+            } else {
+                RETURN_SPEED_MPS
+            },
         }
     }
 }
 
 impl Controller for PaperLaw {
     fn control(&mut self, obs: &Observation) -> Control {
+        if self.task == Task::Suppress
+            && obs.tank.is_some_and(|t| t.left_cells == 0)
+            && let Some(u) = to_base(&self.gains, self.return_mps, obs)
+        {
+            return u;
+        }
         control(self.task, &self.gains, obs)
     }
+}
+
+/// An empty UAV's command: to the nearest base (ties: the lower index), damped, clear of the
+/// others within `dead_repulsion_m`. `None` without a base.
+pub fn to_base(gains: &Gains, cruise_mps: f64, obs: &Observation) -> Option<Control> {
+    let me = obs.me();
+    let q = me.pos();
+    let base = obs
+        .bases
+        .iter()
+        .map(|b| (b.x_m - q[0]).hypot(b.y_m - q[1]))
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
+        .map(|(k, _)| obs.bases[k])?;
+    let c = gains.c_damping;
+    let k = 0.25 * c * c;
+    let (mut fx, mut fy) = (k * (base.x_m - q[0]), k * (base.y_m - q[1]));
+    let f = fx.hypot(fy);
+    let cap = c * cruise_mps;
+    if f > cap {
+        fx *= cap / f;
+        fy *= cap / f;
+    }
+    let (mut ux, mut uy) = (fx - c * me.vx_mps, fy - c * me.vy_mps);
+    for (j, other) in obs.vehicles.iter().enumerate() {
+        if j == obs.id {
+            continue;
+        }
+        let (e, r) = away_from(obs.id, q, j, other.pos());
+        // The short-range repulsion a dead vehicle gets: collision avoidance only.
+        if let Some((_, dv)) = pair_potential(Task::Suppress, gains, false, r) {
+            ux -= dv * e[0];
+            uy -= dv * e[1];
+        }
+    }
+    Some(Control {
+        ux_mps2: ux,
+        uy_mps2: uy,
+    })
 }
 
 /// The commanded acceleration of agent `obs.id`'s controlled point.
@@ -76,7 +144,19 @@ pub fn control(task: Task, gains: &Gains, obs: &Observation) -> Control {
         }
         Task::Suppress => {
             let (b, d) = (gains.suppress_b, gains.suppress_d_m);
-            for cell in obs.burning {
+            let grouped = obs.far_field.filter(|_| gains.far_field_theta > 0.0);
+            if let Some(tree) = grouped {
+                let ff = FarField {
+                    theta: gains.far_field_theta,
+                    near_m: gains.far_field_near_m,
+                };
+                let p = tree.pull(q, b, d, ff);
+                ux += p[0];
+                uy += p[1];
+            }
+            let exact: &[firefleet_common::CellIndex] =
+                if grouped.is_some() { &[] } else { obs.burning };
+            for cell in exact {
                 let qc = cell.centre_m(obs.cell_m);
                 let (dx, dy) = (qc[0] - q[0], qc[1] - q[1]);
                 let r = dx.hypot(dy);
@@ -144,6 +224,9 @@ mod tests {
             suppress_a: 0.5,
             suppress_d0_m: 15.0,
             dead_repulsion_m: 3.0,
+            far_field_theta: 0.5,
+            far_field_near_m: 20.0,
+            far_field_min_cells: 2000,
             controller: "paper".into(),
             agents: vec![],
         }
@@ -222,6 +305,9 @@ mod tests {
                         tick: 0,
                         sim_time_s: 0.0,
                         age_ticks: NO_AGE,
+                        far_field: None,
+                        tank: None,
+                        bases: &[],
                     },
                 )
             })
@@ -390,6 +476,9 @@ mod tests {
                 tick: 0,
                 sim_time_s: 0.0,
                 age_ticks: NO_AGE,
+                far_field: None,
+                tank: None,
+                bases: &[],
             },
         );
         let to_fire = [30.5 - 10.0, 50.5 - 20.0];
@@ -413,6 +502,9 @@ mod tests {
             tick: 0,
             sim_time_s: 0.0,
             age_ticks: NO_AGE,
+            far_field: None,
+            tank: None,
+            bases: &[],
         };
         // Off the centre a little: pushed outward, toward the front.
         let inside = [at(52.0, 50.0)];
@@ -457,6 +549,124 @@ mod tests {
         let us = u_all(Task::Suppress, &g, &vs[..2], &alive[..2], ellipse(), &[]);
         assert!((us[0].ux_mps2 + us[1].ux_mps2).abs() < 1e-9 * us[0].ux_mps2.abs().max(1.0));
         assert!(us[0].ux_mps2.hypot(us[0].uy_mps2) > 1.0);
+    }
+
+    /// Tanks: an empty UAV heads for the nearest base (not the fire), a full or partly full
+    /// one — and one with an unlimited tank — flies exactly the paper's law.
+    #[test]
+    fn an_empty_tank_goes_to_the_nearest_base_and_a_full_one_fights() {
+        use crate::controller::Tank;
+        use firefleet_common::scenario::Base;
+        let sc = firefleet_common::presets::by_name("paper-suppress-single").unwrap();
+        let mut law = PaperLaw::new(&sc);
+        let vs = [at(50.0, 50.0), at(52.0, 80.0)];
+        let cells = cells_around(70, 40);
+        let bases = [
+            Base {
+                x_m: 10.0,
+                y_m: 45.0,
+            },
+            Base {
+                x_m: 95.0,
+                y_m: 95.0,
+            },
+        ];
+        let obs = |tank| Observation {
+            id: 0,
+            vehicles: &vs,
+            alive: &[true, true],
+            front: FrontEllipse::default(),
+            burning: &cells,
+            cell_m: 1.0,
+            tick: 0,
+            sim_time_s: 0.0,
+            age_ticks: NO_AGE,
+            far_field: None,
+            tank,
+            bases: &bases,
+        };
+        let paper = control(Task::Suppress, &sc.control, &obs(None));
+        for tank in [
+            None,
+            Some(Tank {
+                left_cells: 30,
+                capacity_cells: 30,
+            }),
+            Some(Tank {
+                left_cells: 1,
+                capacity_cells: 30,
+            }),
+        ] {
+            let u = law.control(&obs(tank));
+            assert_eq!(
+                (u.ux_mps2.to_bits(), u.uy_mps2.to_bits()),
+                (paper.ux_mps2.to_bits(), paper.uy_mps2.to_bits()),
+                "{tank:?}"
+            );
+        }
+        let u = law.control(&obs(Some(Tank {
+            left_cells: 0,
+            capacity_cells: 30,
+        })));
+        // Toward (10, 45) from (50, 50): west, a little south; the fire is to the east.
+        assert!(u.ux_mps2 < 0.0 && u.uy_mps2 < 0.0, "{u:?}");
+        let cos = (u.ux_mps2 * -40.0 + u.uy_mps2 * -5.0)
+            / (u.ux_mps2.hypot(u.uy_mps2) * 40.0f64.hypot(5.0));
+        assert!(cos > 0.999, "{u:?}");
+        assert!(paper.ux_mps2 > 0.0, "the fire pulls east: {paper:?}");
+    }
+
+    /// With a far-field index the law's pull is within 1 % of the exact law's (away from the
+    /// ring's very centre, where the pulls cancel to nothing and any error is all there is:
+    /// there it is within 1e-4 of the pulls' sum).
+    #[test]
+    fn the_far_field_law_is_within_one_percent_of_the_exact_law() {
+        use firefleet_common::farfield::CellTree;
+        let sc = firefleet_common::presets::by_name("paper-suppress-single").unwrap();
+        let mut cells = Vec::new();
+        for iy in 0..400u32 {
+            for ix in 0..400u32 {
+                let r = (ix as f64 - 250.0).hypot(iy as f64 - 180.0);
+                if (80.0..86.0).contains(&r) {
+                    cells.push(CellIndex { ix, iy });
+                }
+            }
+        }
+        let tree = CellTree::build(&cells, 1.0);
+        for q in [
+            [10.0, 10.0],
+            [230.0, 170.0],
+            [330.0, 185.0],
+            [160.0, 260.0],
+            [250.0, 180.0],
+        ] {
+            let vs = [at(q[0], q[1])];
+            let o = |far_field| Observation {
+                id: 0,
+                vehicles: &vs,
+                alive: &[true],
+                front: FrontEllipse::default(),
+                burning: &cells,
+                cell_m: 1.0,
+                tick: 0,
+                sim_time_s: 0.0,
+                age_ticks: NO_AGE,
+                far_field,
+                tank: None,
+                bases: &[],
+            };
+            let e = control(Task::Suppress, &sc.control, &o(None));
+            let a = control(Task::Suppress, &sc.control, &o(Some(&tree)));
+            let err = (a.ux_mps2 - e.ux_mps2).hypot(a.uy_mps2 - e.uy_mps2);
+            let mag = e.ux_mps2.hypot(e.uy_mps2);
+            if q == [250.0, 180.0] {
+                // Σ|pull| ≈ b·N/r.
+                let sum = 3.0 * cells.len() as f64 / 83.0;
+                assert!(err <= 1e-4 * sum, "centre: {a:?} vs exact {e:?}");
+            } else {
+                assert!(err <= 0.01 * mag, "at {q:?}: {a:?} vs exact {e:?}");
+            }
+        }
     }
 
     #[test]
