@@ -11,3 +11,4 @@ mod python;
 mod replay;
 mod swarm;
 mod util;
+mod worlds;

@@ -25,12 +25,12 @@
 //!   within 1.4 % of the analytic ellipse (radius 3: −10 %).
 
 use crate::scenario::{
-    EllipseSpec, Fire, FireModel, Gains, Scenario, Sensing, Start, Task, Terrain, Vehicle,
-    VehicleModel,
+    Base, EllipseSpec, Fire, FireModel, Gains, Scenario, Sensing, Start, Task, Terrain, Vehicle,
+    VehicleModel, WindChange,
 };
 
 /// Name and one-line description of each built-in preset.
-pub const PRESETS: [(&str, &str); 4] = [
+pub const PRESETS: [(&str, &str); 6] = [
     (
         "paper-track-static",
         "Fig. 5: 10 UAVs from random starts settle evenly on a fixed ellipse (5 min)",
@@ -46,6 +46,14 @@ pub const PRESETS: [(&str, &str); 4] = [
     (
         "paper-suppress-double",
         "Figs. 9-10: hot spots at (25,25) and (75,75) (out in about 10 min)",
+    ),
+    (
+        "hard-tanks-small",
+        "harder world in seconds: 300x300 m, river, fast patch, wind shift, 8 UAVs with tanks, 2 bases, 120 m sensing",
+    ),
+    (
+        "hard-tanks-km2",
+        "harder world: 1 km2, five fires, river, fast and slow fuel, wind shift, 30 UAVs with tanks, 2 bases",
     ),
 ];
 
@@ -87,6 +95,8 @@ pub fn by_name(name: &str) -> Option<Scenario> {
         "paper-track-growing" => track_growing(),
         "paper-suppress-single" => suppress_single(),
         "paper-suppress-double" => suppress_double(),
+        "hard-tanks-small" => hard_small(),
+        "hard-tanks-km2" => hard_km2(),
         _ => return None,
     })
 }
@@ -236,5 +246,136 @@ fn track_growing() -> Scenario {
         },
         vehicle: paper_vehicle(),
         ..suppress_single()
+    }
+}
+
+/// The harder worlds' fire: a grid fire at 3 m/min in fuel 1 (the maps' dry grass burns at
+/// twice that, the wet meadow at half), a wind that shifts, a radius-5 neighbourhood.
+fn hard_fire(ignitions: Vec<[f64; 2]>, map: &str) -> Fire {
+    Fire {
+        model: FireModel::Grid,
+        ignitions,
+        wind_speed_mps: 2.0,
+        wind_dir_deg: 90.0,
+        head_rate_mps: 0.05,
+        residence_s: 300.0,
+        preburn_s: 600.0,
+        fuel_map: format!("{}{map}", crate::fuel::BUILTIN_PREFIX),
+        ..paper_fire(FireModel::Grid, vec![])
+    }
+}
+
+/// `hard-tanks-small`: 300×300 m at 1 m, a river 15 m wide at x 150–165 m (fuel 0) and a
+/// fast patch (2.0) around (80, 210); two fires west of the river, a west wind (toward the
+/// east, 1.5 m/s) that turns north-east and strengthens at 300 s; 8 UAVs at 3 m/s with tanks
+/// of 150 cells (20 cells/s), two bases, a 120 m sensing range; 15 min.
+fn hard_small() -> Scenario {
+    let mut fire = hard_fire(vec![[70.0, 215.0], [95.0, 80.0]], "river-small.asc");
+    fire.wind_speed_mps = 1.5;
+    fire.preburn_s = 900.0;
+    fire.wind_schedule = vec![WindChange {
+        at_s: 300.0,
+        speed_mps: 3.0,
+        dir_deg: 30.0,
+    }];
+    Scenario {
+        preset: Some("hard-tanks-small".into()),
+        task: Task::Suppress,
+        agents: 8,
+        seed: 1,
+        duration_s: 900.0,
+        dt_s: 0.1,
+        terrain: square(300.0),
+        fire,
+        vehicle: Vehicle {
+            max_speed_mps: 3.0,
+            suppress_radius_m: 6.0,
+            suppress_rate_cells_per_s: 20.0,
+            tank_cells: 150,
+            refill_s: 15.0,
+            ..paper_vehicle()
+        },
+        control: paper_gains(),
+        start: Start {
+            region_m: [0.0, 0.0, 140.0, 300.0],
+            min_separation_m: 5.0,
+        },
+        sensing: Sensing { range_m: 120.0 },
+        bases: vec![
+            Base {
+                x_m: 20.0,
+                y_m: 20.0,
+            },
+            Base {
+                x_m: 20.0,
+                y_m: 280.0,
+            },
+        ],
+    }
+}
+
+/// `hard-tanks-km2`: 1 km² at 2 m (500×500 cells) over the shipped map — a meandering river
+/// 24 m wide near x = 520 m (fuel 0), dry grass (2.0) around (250, 700), a wet meadow (0.5)
+/// at x 650–900, y 100–350 — five fires (one in the grass, one in the meadow, one east of the
+/// river), a 2 m/s wind toward the east (the river) that turns north-east at 4 m/s after
+/// 15 min; 5 m/min in fuel 1, 20 min of free burning first (fronts of ~6000 cells); 30 UAVs
+/// at 5 m/s with tanks of 200 cells (20 cells/s, 10 m radius), refilling in 20 s at two
+/// bases, one each side of the river; 30 min.
+fn hard_km2() -> Scenario {
+    let mut fire = hard_fire(
+        vec![
+            [230.0, 660.0],
+            [300.0, 250.0],
+            [420.0, 860.0],
+            [760.0, 600.0],
+            [780.0, 220.0],
+        ],
+        "river-km2.asc",
+    );
+    fire.head_rate_mps = 0.08;
+    fire.residence_s = 400.0;
+    fire.preburn_s = 1200.0;
+    fire.wind_schedule = vec![WindChange {
+        at_s: 900.0,
+        speed_mps: 4.0,
+        dir_deg: 45.0,
+    }];
+    Scenario {
+        preset: Some("hard-tanks-km2".into()),
+        task: Task::Suppress,
+        agents: 30,
+        seed: 1,
+        duration_s: 1800.0,
+        dt_s: 0.1,
+        terrain: Terrain {
+            width_m: 1000.0,
+            height_m: 1000.0,
+            cell_m: 2.0,
+        },
+        fire,
+        vehicle: Vehicle {
+            max_speed_mps: 5.0,
+            suppress_radius_m: 10.0,
+            suppress_rate_cells_per_s: 20.0,
+            tank_cells: 200,
+            refill_s: 20.0,
+            ..paper_vehicle()
+        },
+        control: paper_gains(),
+        start: Start {
+            region_m: [0.0, 0.0, 1000.0, 1000.0],
+            min_separation_m: 5.0,
+        },
+        sensing: Sensing { range_m: 0.0 },
+        bases: vec![
+            Base {
+                x_m: 100.0,
+                y_m: 100.0,
+            },
+            Base {
+                x_m: 900.0,
+                y_m: 900.0,
+            },
+        ],
     }
 }

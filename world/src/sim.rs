@@ -491,7 +491,8 @@ impl World {
                             agent: i,
                             base: k,
                             tick: self.tick,
-                            sim_time_s: self.sim_time_s(),
+                            // To the microsecond, as summary.json shows times.
+                            sim_time_s: (self.sim_time_s() * 1e6).round() / 1e6,
                         });
                     }
                 }
