@@ -764,7 +764,7 @@ impl TryFrom<GridState> for FireGrid {
             }
             let mut m: Vec<f32> = Vec::with_capacity(n as usize);
             for &(k, slow) in runs {
-                if !(slow > 0.0) {
+                if slow.is_nan() || slow <= 0.0 {
                     return Err(format!("fuel slowness {slow}"));
                 }
                 m.extend(std::iter::repeat_n(1.0 / slow, k as usize));
@@ -1120,7 +1120,8 @@ mod tests {
     /// burns, and its cells stay unburnable (code 4).
     #[test]
     fn a_river_stops_the_fire() {
-        let rivers: [(&str, Box<dyn Fn(usize, usize) -> bool>); 3] = [
+        type River = Box<dyn Fn(usize, usize) -> bool>;
+        let rivers: [(&str, River); 3] = [
             ("straight", Box::new(|ix, _| ix == 100)),
             ("diagonal 8-connected", Box::new(|ix, iy| ix == 60 + iy)),
             (
