@@ -298,7 +298,7 @@ fn a_program_that_never_attaches_does_not_hang_the_run() {
 #[test]
 fn a_program_of_another_protocol_version_is_refused_with_the_reason() {
     let dir = TempDir::new("py-version");
-    let script = dir.join("version2.py");
+    let script = dir.join("version3.py");
     std::fs::write(
         &script,
         format!(
@@ -306,7 +306,7 @@ fn a_program_of_another_protocol_version_is_refused_with_the_reason() {
              sys.path.insert(0, {examples:?})\n\
              import firefleet_agent as ff\n\
              agent = ff.Agent(ff.load_config())\n\
-             agent.msg.protocol_version = 2  # every message says version 2\n\
+             agent.msg.protocol_version = 3  # every message says version 3\n\
              sys.exit(agent.loop(lambda obs: (0.0, 0.0)))\n",
             examples = examples().to_str().unwrap()
         ),
@@ -336,7 +336,7 @@ fn a_program_of_another_protocol_version_is_refused_with_the_reason() {
         .collect();
     assert!(!rejected.is_empty(), "no agent-rejected event:\n{ev}");
     assert!(
-        rejected.iter().all(|l| l.contains("protocol version 2")),
+        rejected.iter().all(|l| l.contains("protocol version 3")),
         "{rejected:#?}"
     );
     assert_eq!(ev.matches("\"agent-never-attached\"").count(), 2, "{ev}");

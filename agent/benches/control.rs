@@ -80,6 +80,70 @@ fn fixed_front() -> FrontEllipse {
     }
 }
 
+/// Burning fronts like a big fire's: rings of 6 cells depth around five centres, `n` cells in
+/// all (about).
+fn fronts(n: usize) -> Vec<CellIndex> {
+    let centres = [[300.0, 700.0], [600.0, 250.0], [800.0, 800.0], [250.0, 300.0], [700.0, 550.0]];
+    // Perimeter per fire so that 5 rings of depth 6 hold n cells.
+    let r0 = (n as f64 / 5.0 / 6.0 / std::f64::consts::TAU).max(5.0);
+    let mut out = Vec::new();
+    for c in centres {
+        let lo = (c[0] - r0 - 8.0).max(0.0) as u32;
+        let hi = (c[0] + r0 + 8.0) as u32;
+        let (ylo, yhi) = ((c[1] - r0 - 8.0).max(0.0) as u32, (c[1] + r0 + 8.0) as u32);
+        for iy in ylo..yhi {
+            for ix in lo..hi {
+                let r = (ix as f64 + 0.5 - c[0]).hypot(iy as f64 + 0.5 - c[1]);
+                if r >= r0 && r < r0 + 6.0 {
+                    out.push(CellIndex { ix, iy });
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The suppress law over large fires, summed exactly (every cell: before the aggregation) and
+/// with the far field (the tree shared, as in-process; its build measured on its own): the
+/// exact sum grows with the cells, the grouped one far slower.
+fn far_field(c: &mut Criterion) {
+    use firefleet_common::farfield::CellTree;
+    let sc = Scenario::preset("paper-suppress-single").expect("preset");
+    let mut group = c.benchmark_group("control_suppress_far_field");
+    let vs = swarm(30);
+    let alive = vec![true; 30];
+    let ages = vec![0u32; 30];
+    for nc in [3_000usize, 10_000, 30_000, 100_000] {
+        let burning = fronts(nc);
+        let tree = CellTree::build(&burning, 1.0);
+        group.throughput(Throughput::Elements(burning.len() as u64));
+        for (label, far) in [("exact", None), ("far-field", Some(&tree))] {
+            let obs = Observation {
+                id: 0,
+                tick: 0,
+                sim_time_s: 0.0,
+                vehicles: &vs,
+                alive: &alive,
+                age_ticks: &ages,
+                far_field: far,
+                tank: None,
+                bases: &[],
+                front: FrontEllipse::default(),
+                burning: &burning,
+                cell_m: 1.0,
+            };
+            let mut fc = FlightComputer::new(law("paper").expect("built in"), &sc);
+            group.bench_function(BenchmarkId::new(label, burning.len()), |b| {
+                b.iter(|| fc.command(black_box(&obs)))
+            });
+        }
+        group.bench_function(BenchmarkId::new("tree-build", burning.len()), |b| {
+            b.iter(|| CellTree::build(black_box(&burning), 1.0))
+        });
+    }
+    group.finish();
+}
+
 fn control_law(c: &mut Criterion) {
     bench_task(c, "paper-track-static", "control_track", &[0]);
     bench_task(
@@ -90,5 +154,5 @@ fn control_law(c: &mut Criterion) {
     );
 }
 
-criterion_group!(benches, control_law);
+criterion_group!(benches, control_law, far_field);
 criterion_main!(benches);
