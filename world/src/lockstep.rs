@@ -743,12 +743,12 @@ mod tests {
             }
         ));
         // Another protocol version, an unknown kind, an unknown id, a future tick, twice.
-        let mut v2 = cmd(0, 0, 3, 1.0);
-        v2.protocol_version = 2;
+        let mut v1 = cmd(0, 0, 3, 1.0);
+        v1.protocol_version = 1;
         assert!(matches!(
-            l.heard(&v2),
+            l.heard(&v1),
             Heard::Refused {
-                why: Refusal::ProtocolVersion(2),
+                why: Refusal::ProtocolVersion(1),
                 ..
             }
         ));
