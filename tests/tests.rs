@@ -5,10 +5,13 @@
 //! (PR_SET_PDEATHSIG), so no test can hang CI or leave processes behind.
 
 mod cli;
+mod comm;
 mod faults;
 mod outputs;
 mod python;
 mod replay;
+mod safety;
 mod swarm;
+mod top;
 mod util;
 mod worlds;

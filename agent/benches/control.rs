@@ -83,7 +83,13 @@ fn fixed_front() -> FrontEllipse {
 /// Burning fronts like a big fire's: rings of 6 cells depth around five centres, `n` cells in
 /// all (about).
 fn fronts(n: usize) -> Vec<CellIndex> {
-    let centres = [[300.0, 700.0], [600.0, 250.0], [800.0, 800.0], [250.0, 300.0], [700.0, 550.0]];
+    let centres = [
+        [300.0, 700.0],
+        [600.0, 250.0],
+        [800.0, 800.0],
+        [250.0, 300.0],
+        [700.0, 550.0],
+    ];
     // Perimeter per fire so that 5 rings of depth 6 hold n cells.
     let r0 = (n as f64 / 5.0 / 6.0 / std::f64::consts::TAU).max(5.0);
     let mut out = Vec::new();

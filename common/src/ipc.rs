@@ -2,7 +2,7 @@
 //! (`docs/design.md` §2, "Run isolation").
 //!
 //! Every run has its own id; its iceoryx2 prefix (`ff_<id>_`) and root path
-//! (`<run root>/<id>/iox2/`) carry it, so two runs on one machine never see each other.
+//! (`<run root>/<id>/`) carry it, so two runs on one machine never see each other.
 //!
 //! **The run root is private to the user**: `$XDG_RUNTIME_DIR/firefleet` when that is set,
 //! else `/tmp/firefleet-<uid>`, created 0700. It is refused — and nothing in it touched — when
@@ -30,6 +30,10 @@ use serde::{Deserialize, Serialize};
 
 /// World → agents broadcast (slice of burning cells + [`crate::world_to_agent::WorldToAgentHeader`]).
 pub const SVC_BROADCAST: &str = "firefleet/world_to_agent/broadcast";
+/// World → agents: what each UAV heard over the radio (a slice of N × N
+/// [`crate::world_to_agent::HeardVehicle`] + [`crate::world_to_agent::ViewsHeader`]),
+/// published before the broadcast of the same tick, only when the radio is not perfect.
+pub const SVC_VIEWS: &str = "firefleet/world_to_agent/views";
 /// "A broadcast is ready" (world notifies, agents listen).
 pub const SVC_BROADCAST_EVENT: &str = "firefleet/world_to_agent/event";
 /// Agent → world commands (one shared service: ~5 fds per agent in the world instead of ~8).
@@ -90,7 +94,7 @@ impl RunIpc {
         RunIpc {
             run_id: run_id.to_string(),
             prefix: prefix(run_id),
-            root_path: format!("{}/iox2/", root.join(run_id).display()),
+            root_path: format!("{}/", root.join(run_id).display()),
         }
     }
 
@@ -146,11 +150,25 @@ fn uid() -> u32 {
     unsafe { libc::getuid() }
 }
 
-/// Where this user's runs live: `$XDG_RUNTIME_DIR/firefleet`, else `/tmp/firefleet-<uid>`.
+/// Longest run root: iceoryx2 names an event's socket `<root>/<run id>/ff_<run id>_<30
+/// digits>.event`, and a socket path has at most 107 bytes (run ids have at most 14 chars).
+pub const MAX_RUN_ROOT_BYTES: usize = 107 - (1 + 14 + 1 + 3 + 14 + 1 + 30 + 6);
+
+/// Where this user's runs live: `$XDG_RUNTIME_DIR/firefleet`, else (or when that path is too
+/// long for iceoryx2's socket names) `/tmp/firefleet-<uid>`.
 pub fn run_root_path() -> PathBuf {
     match std::env::var_os("XDG_RUNTIME_DIR") {
         Some(d) if !d.is_empty() && StdPath::new(&d).is_absolute() => {
-            StdPath::new(&d).join("firefleet")
+            let p = StdPath::new(&d).join("firefleet");
+            if p.as_os_str().len() <= MAX_RUN_ROOT_BYTES {
+                return p;
+            }
+            tracing::warn!(
+                "{} is longer than {MAX_RUN_ROOT_BYTES} bytes (iceoryx2's socket names); using /tmp/firefleet-{}",
+                p.display(),
+                uid()
+            );
+            PathBuf::from(format!("/tmp/firefleet-{}", uid()))
         }
         _ => PathBuf::from(format!("/tmp/firefleet-{}", uid())),
     }
@@ -279,18 +297,20 @@ impl RunLock {
     pub fn acquire(root: &StdPath, run_id: &str) -> io::Result<Self> {
         let hidden = root.join(format!(".{run_id}.new"));
         std::fs::DirBuilder::new().mode(0o700).create(&hidden)?;
+        // The lock is taken under another name and then renamed to `lock`: a `lock` that
+        // exists is always held from the start, so a concurrent run's sweep, which takes a
+        // free `lock` as proof of a dead run, can never catch this one between its creation
+        // and its flock.
         let file = OpenOptions::new()
             .write(true)
             .create_new(true)
             .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
             .mode(0o600)
-            .open(hidden.join("lock"))?;
+            .open(hidden.join("lock.taking"))?;
         if !flock_now(&file) {
             return Err(io::Error::last_os_error());
         }
-        std::fs::DirBuilder::new()
-            .mode(0o700)
-            .create(hidden.join("iox2"))?;
+        std::fs::rename(hidden.join("lock.taking"), hidden.join("lock"))?;
         std::fs::rename(&hidden, root.join(run_id))?;
         Ok(RunLock {
             root: root.to_owned(),
@@ -328,6 +348,21 @@ pub fn run_is_dead(root: &StdPath, run_id: &str) -> bool {
         Ok(f) => f.metadata().map(|m| m.is_file()).unwrap_or(false) && flock_now(&f),
         Err(_) => false,
     }
+}
+
+/// Is the run `run_id` in `root` alive (its supervisor holds its lock)? Only a lock that
+/// cannot be taken because another holds it says yes.
+pub fn run_is_live(root: &StdPath, run_id: &str) -> bool {
+    let Ok(f) = OpenOptions::new()
+        .write(true)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+        .open(root.join(run_id).join("lock"))
+    else {
+        return false;
+    };
+    // SAFETY: flock on an fd we own; a lock taken here is released when `f` closes.
+    let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+    r != 0 && io::Error::last_os_error().raw_os_error() == Some(libc::EWOULDBLOCK)
 }
 
 /// Removes the leftovers of every run in `root` whose supervisor is gone (its lock is free).
@@ -420,6 +455,41 @@ mod tests {
         drop(lock);
         assert_eq!(sweep_dead_runs(&root), vec![id.clone()]);
         assert!(!root.join(&id).exists());
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    /// A run between creating its lock file and taking the lock (preempted there on a busy
+    /// machine) must not look dead to a concurrent run's sweep: the file it creates is not
+    /// `lock` until it is held. (Under load, two test runs starting at once lost their
+    /// identity to each other's sweep this way.)
+    #[test]
+    fn a_run_taking_its_identity_is_never_swept_by_a_concurrent_one() {
+        let root = tmp_root("race");
+        // The state acquire() passes through: the hidden directory with its unheld file.
+        let id = new_run_id();
+        let hidden = root.join(format!(".{id}.new"));
+        std::fs::DirBuilder::new()
+            .mode(0o700)
+            .create(&hidden)
+            .unwrap();
+        std::fs::write(hidden.join("lock.taking"), b"").unwrap();
+        assert!(sweep_dead_runs(&root).is_empty());
+        assert!(hidden.exists(), "not swept while its lock is being taken");
+        // And acquiring while another thread sweeps without pause never fails.
+        let stop = std::sync::atomic::AtomicBool::new(false);
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    sweep_dead_runs(&root);
+                }
+            });
+            for _ in 0..300 {
+                let id = new_run_id();
+                let lock = RunLock::acquire(&root, &id);
+                assert!(lock.is_ok(), "{id}: {:?}", lock.err());
+            }
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        });
         let _ = std::fs::remove_dir_all(&root);
     }
 

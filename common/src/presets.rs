@@ -25,8 +25,8 @@
 //!   within 1.4 % of the analytic ellipse (radius 3: −10 %).
 
 use crate::scenario::{
-    Base, EllipseSpec, Fire, FireModel, Gains, Scenario, Sensing, Start, Task, Terrain, Vehicle,
-    VehicleModel, WindChange,
+    Base, Comm, EllipseSpec, Fire, FireModel, Gains, Scenario, Sensing, Start, Task, Terrain,
+    Vehicle, VehicleModel, WindChange,
 };
 
 /// Name and one-line description of each built-in preset.
@@ -207,6 +207,7 @@ fn suppress_single() -> Scenario {
         },
         sensing: Sensing { range_m: 0.0 },
         bases: Vec::new(),
+        comm: Comm { range_m: 0.0 },
     }
 }
 
@@ -311,6 +312,7 @@ fn hard_small() -> Scenario {
                 y_m: 280.0,
             },
         ],
+        comm: Comm { range_m: 0.0 },
     }
 }
 
@@ -377,5 +379,6 @@ fn hard_km2() -> Scenario {
                 y_m: 900.0,
             },
         ],
+        comm: Comm { range_m: 0.0 },
     }
 }

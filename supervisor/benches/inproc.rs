@@ -54,7 +54,10 @@ fn realtime_factor(plan: &SwarmPlan, dir: &std::path::Path) -> f64 {
 fn harder_worlds(c: &mut Criterion) {
     let mut group = c.benchmark_group("harder_worlds");
     group.sample_size(10);
-    let two_km = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/worlds/hard-2km.toml");
+    let two_km = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../examples/worlds/hard-2km.toml"
+    );
     for (name, duration_s) in [("hard-tanks-km2", 300.0), ("hard-2km", 120.0)] {
         let base = match name {
             "hard-2km" => Scenario::from_file(std::path::Path::new(two_km)).expect("hard-2km"),
@@ -65,8 +68,10 @@ fn harder_worlds(c: &mut Criterion) {
             sc.duration_s = duration_s;
             sc.control.far_field_theta = theta;
             let plan = SwarmPlan::new(sc, "firefleet".into(), "paper");
-            let dir = std::env::temp_dir()
-                .join(format!("firefleet-bench-{}-{name}-{label}", std::process::id()));
+            let dir = std::env::temp_dir().join(format!(
+                "firefleet-bench-{}-{name}-{label}",
+                std::process::id()
+            ));
             let x = realtime_factor(&plan, &dir);
             eprintln!("{name} {label}: {duration_s} sim-s at {x:.1}x real time (one run)");
             group.bench_function(format!("{name}/{label}"), |b| {

@@ -28,8 +28,10 @@ use firefleet_common::limits::MAX_BROADCAST_CELLS;
 use firefleet_common::rundir::CheckpointCost;
 use firefleet_common::rundir::EndReason;
 use firefleet_common::supervisor_to_world::{SupervisorCommand, SupervisorToWorld};
-use firefleet_common::world_to_agent::WorldToAgentHeader;
-use firefleet_common::world_to_supervisor::{AgentAtCheckpoint, ProcessAction, WorldEvent};
+use firefleet_common::world_to_agent::{HeardVehicle, ViewsHeader, WorldToAgentHeader};
+use firefleet_common::world_to_supervisor::{
+    AgentAtCheckpoint, AgentStatus, ProcessAction, WorldEvent,
+};
 use firefleet_common::{CellIndex, PROTOCOL_VERSION, Scenario};
 
 use crate::checkpoint;
@@ -37,6 +39,7 @@ use crate::driver::{self, Checkpointing, Closed, Controllers, DriveOptions, Exit
 use crate::faults::{FaultPlan, FaultTimeline};
 use crate::latency::LinkHistograms;
 use crate::lockstep::{Deadlines, Heard, Lockstep, Probe, ProcState, Verdict};
+use crate::radio::Radio;
 use crate::record::{self, Recorder};
 use crate::sim::World;
 
@@ -178,12 +181,68 @@ impl Probe for ProcProbe {
 }
 
 type BroadcastPublisher = Publisher<ipc::Service, [CellIndex], WorldToAgentHeader>;
+type ViewsPublisher = Publisher<ipc::Service, [HeardVehicle], ViewsHeader>;
+
+/// The broadcast's first data segment holds slices of this many cells (or the terrain's
+/// cell count, if smaller); it grows by powers of two as the fire does. Sizing it by the
+/// terrain up front cost 873 MB of sparse `/dev/shm` for 4 agents on a 2048² grid.
+pub const INITIAL_BROADCAST_CELLS: usize = 4096;
+
+/// Free bytes of the file system behind `/dev/shm` (`None` if it cannot be read).
+fn shm_free_bytes() -> Option<u64> {
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: a NUL-terminated path and a valid out-pointer.
+    let r = unsafe { libc::statvfs(c"/dev/shm".as_ptr(), &mut st) };
+    (r == 0).then(|| st.f_bavail as u64 * st.f_frsize as u64)
+}
+
+/// The broadcast's slice capacity after publishing `n` cells: unchanged if they fit, else
+/// the next power of two (what iceoryx2's `PowerOfTwo` strategy allocates) — refused with the
+/// numbers if the new segment would not fit in `/dev/shm`'s free space (a full tmpfs would
+/// otherwise SIGBUS the world when it writes the sample).
+fn broadcast_growth(
+    n: usize,
+    capacity: usize,
+    samples: usize,
+    shm_free: Option<u64>,
+) -> Result<usize, String> {
+    if n <= capacity {
+        return Ok(capacity);
+    }
+    let cap = n.next_power_of_two().min(MAX_BROADCAST_CELLS);
+    let need = (samples * (cap * size_of::<CellIndex>() + size_of::<WorldToAgentHeader>())) as u64;
+    match shm_free {
+        Some(free) if need > free => Err(format!(
+            "the broadcast of {n} burning cells needs a {} MB shared-memory segment ({samples} \
+             samples), and /dev/shm has {} MB free: fewer agents, a coarser terrain.cell_m, or \
+             a larger /dev/shm",
+            need >> 20,
+            free >> 20
+        )),
+        _ => Ok(cap),
+    }
+}
+
+/// Shared memory the views publisher may preallocate. The worst case iceoryx2 sizes for is
+/// every subscriber holding distinct samples (N × 2 × N² entries: 1 GiB at N = 256); an agent
+/// copies its row out and releases the sample at once, so only the current and previous
+/// tick's samples (and one per agent caught mid-copy) are ever live.
+pub const VIEWS_SEGMENT_BUDGET_BYTES: usize = 64 << 20;
+/// The fewest views samples preallocated, whatever their size.
+pub const MIN_VIEWS_SAMPLES: usize = 16;
 
 /// The world's iceoryx2 endpoints, behind what it does with them.
 struct Ports {
     _node: Node<ipc::Service>,
     broadcast: BroadcastPublisher,
+    /// The slice length the broadcast's data segment holds now, and how many samples a
+    /// segment has: a growth is checked against `/dev/shm` before iceoryx2 makes it, so an
+    /// oversized fire is a clear error, not a SIGBUS on a full tmpfs.
+    broadcast_capacity: std::cell::Cell<usize>,
+    broadcast_samples: usize,
     broadcast_notifier: Notifier<ipc::Service>,
+    /// Only when the radio is not perfect.
+    views: Option<ViewsPublisher>,
     commands: Subscriber<ipc::Service, AgentToWorld, ()>,
     command_listener: Listener<ipc::Service>,
     supervisor: Subscriber<ipc::Service, SupervisorToWorld, ()>,
@@ -191,7 +250,7 @@ struct Ports {
 }
 
 impl Ports {
-    fn open(c: &WorldConfig, max_cells: usize) -> Result<Self, WorldProcessError> {
+    fn open(c: &WorldConfig, max_cells: usize, radio: &Radio) -> Result<Self, WorldProcessError> {
         let cfg = c
             .ipc
             .config(false)
@@ -224,17 +283,17 @@ impl Ports {
                 .enable_safe_overflow(true)
                 .open_or_create()
         );
+        let initial_cells = max_cells.min(INITIAL_BROADCAST_CELLS);
         let broadcast = ipc!(
             "broadcast publisher",
             bc_svc
                 .publisher_builder()
-                .initial_max_slice_len(max_cells)
-                // A larger fire gets a larger segment (power-of-two steps), mapped by the
-                // subscribers when they first receive from it: the segment is sized by what
-                // burns, not by the terrain (2048² cells would be 32 MiB a sample).
+                .initial_max_slice_len(initial_cells)
                 .allocation_strategy(AllocationStrategy::PowerOfTwo)
                 .create()
         );
+        // iceoryx2's worst case: every subscriber buffering one and borrowing two, one loaned.
+        let broadcast_samples = ports * 3 + 1;
         let bc_ev = ipc!(
             "broadcast event",
             node.service_builder(&name(ffipc::SVC_BROADCAST_EVENT)?)
@@ -245,6 +304,34 @@ impl Ports {
                 .open_or_create()
         );
         let broadcast_notifier = ipc!("broadcast notifier", bc_ev.notifier_builder().create());
+        let views = if radio.is_perfect() {
+            None
+        } else {
+            let entries = (n * n).max(1);
+            let sample_bytes = entries * size_of::<HeardVehicle>();
+            let budget = (VIEWS_SEGMENT_BUDGET_BYTES / sample_bytes).max(MIN_VIEWS_SAMPLES);
+            let svc = ipc!(
+                "views service",
+                node.service_builder(&name(ffipc::SVC_VIEWS)?)
+                    .publish_subscribe::<[HeardVehicle]>()
+                    .user_header::<ViewsHeader>()
+                    .max_publishers(1)
+                    .max_subscribers(ports)
+                    .max_nodes(nodes)
+                    .history_size(0)
+                    .subscriber_max_buffer_size(1)
+                    .subscriber_max_borrowed_samples(1)
+                    .enable_safe_overflow(true)
+                    .open_or_create()
+            );
+            Some(ipc!(
+                "views publisher",
+                svc.publisher_builder()
+                    .initial_max_slice_len(entries)
+                    .override_sample_preallocation(move |worst| worst.min(budget))
+                    .create()
+            ))
+        };
         let cmd_svc = ipc!(
             "command service",
             node.service_builder(&name(ffipc::SVC_COMMAND)?)
@@ -289,12 +376,31 @@ impl Ports {
         Ok(Ports {
             _node: node,
             broadcast,
+            broadcast_capacity: std::cell::Cell::new(initial_cells),
+            broadcast_samples,
             broadcast_notifier,
+            views,
             commands,
             command_listener,
             supervisor,
             supervisor_listener,
         })
+    }
+
+    /// What each UAV heard this tick, sent (not yet notified) ahead of the broadcast of the
+    /// same tick: an agent woken by the broadcast finds its views already delivered.
+    fn publish_views(
+        &self,
+        h: ViewsHeader,
+        views: &[HeardVehicle],
+    ) -> Result<(), WorldProcessError> {
+        let Some(p) = &self.views else {
+            return Ok(());
+        };
+        let mut sample = ipc!("views loan", p.loan_slice_uninit(views.len()));
+        *sample.user_header_mut() = h;
+        ipc!("views send", sample.write_from_slice(views).send());
+        Ok(())
     }
 
     /// Loans a sample, writes header and cells, sends, notifies; returns the publish time.
@@ -305,6 +411,14 @@ impl Ports {
     ) -> Result<u64, WorldProcessError> {
         let n = cells.len().min(MAX_BROADCAST_CELLS);
         h.cells_truncated = (cells.len() - n) as u64;
+        let cap = broadcast_growth(
+            n,
+            self.broadcast_capacity.get(),
+            self.broadcast_samples,
+            shm_free_bytes(),
+        )
+        .map_err(WorldProcessError::Ipc)?;
+        self.broadcast_capacity.set(cap);
         let mut sample = ipc!("loan", self.broadcast.loan_slice_uninit(n));
         *sample.user_header_mut() = *h;
         let mut sample = sample.write_from_slice(&cells[..n]);
@@ -336,7 +450,15 @@ struct IpcControllers<'a> {
     /// Between a restore and the supervisor's resume: announcements rebind restored slots.
     restoring: bool,
     epoch: u32,
+    /// For the status the supervisor shows in `firefleet top`: per agent, its last round
+    /// trip and its misses; when the last status went out.
+    agent_latency_us: Vec<u32>,
+    agent_misses: Vec<u64>,
+    last_status: Instant,
 }
+
+/// How often the world tells the supervisor how each agent is doing (wall time).
+pub const STATUS_PERIOD: Duration = Duration::from_millis(250);
 
 impl IpcControllers<'_> {
     fn now_ns(&self) -> u64 {
@@ -418,6 +540,7 @@ impl IpcControllers<'_> {
             let recv_ns = ffipc::monotonic_ns();
             let h = lockstep.heard(&m);
             if let Heard::Command {
+                id,
                 control: Some(_),
                 received_ns,
                 sent_ns,
@@ -425,6 +548,9 @@ impl IpcControllers<'_> {
             } = h
             {
                 let pub_ns = self.header.published_ns;
+                if let Some(l) = self.agent_latency_us.get_mut(id) {
+                    *l = (recv_ns.saturating_sub(pub_ns) / 1000).min(u32::MAX as u64) as u32;
+                }
                 LinkHistograms::record_ns(
                     &mut self.hist.world_to_agent,
                     received_ns.saturating_sub(pub_ns),
@@ -491,6 +617,31 @@ impl IpcControllers<'_> {
         if h.tank_capacity_cells > 0 {
             h.tank_left_cells[..w.tank_left().len()].copy_from_slice(w.tank_left());
         }
+    }
+
+    /// At most every [`STATUS_PERIOD`]: how the fire and each agent are doing, for the
+    /// supervisor's status file (`firefleet top` reads it). Off the lockstep's hot path:
+    /// once per period, not per tick.
+    fn status(&mut self, world: &World, lockstep: &Lockstep) {
+        if self.last_status.elapsed() < STATUS_PERIOD {
+            return;
+        }
+        self.last_status = Instant::now();
+        let agents = (0..lockstep.len())
+            .map(|id| AgentStatus {
+                id,
+                alive: lockstep.is_member(id),
+                latency_us: self.agent_latency_us.get(id).copied().unwrap_or(0),
+                deadline_misses: self.agent_misses.get(id).copied().unwrap_or(0),
+            })
+            .collect();
+        report_line(&WorldEvent::Status {
+            tick: world.tick(),
+            sim_time_s: world.sim_time_s(),
+            burning_cells: world.burning().len(),
+            affected_cells: world.affected_cells(),
+            agents,
+        });
     }
 
     /// After a restore: until the supervisor says `Resume` for `tick` (it re-announces or
@@ -613,10 +764,19 @@ impl Controllers for IpcControllers<'_> {
     fn exchange(
         &mut self,
         world: &World,
+        radio: &Radio,
         lockstep: &mut Lockstep,
     ) -> Result<Closed, WorldProcessError> {
         let t_pub = Instant::now();
         self.fill_header(world, false);
+        self.ports.publish_views(
+            ViewsHeader {
+                tick: world.tick(),
+                epoch: self.epoch,
+                agents: world.vehicles().len() as u32,
+            },
+            radio.views(),
+        )?;
         let cells: &[CellIndex] = match &self.synthetic {
             Some(c) => c,
             None => world.burning(),
@@ -645,6 +805,7 @@ impl Controllers for IpcControllers<'_> {
             }
             if lockstep.complete() {
                 LinkHistograms::record_ns(&mut self.hist.tick, t_pub.elapsed().as_nanos() as u64);
+                self.status(world, lockstep);
                 return Ok(closed);
             }
             if Instant::now() >= wake {
@@ -656,8 +817,14 @@ impl Controllers for IpcControllers<'_> {
                         misses,
                         rejoin_failures,
                     } => {
+                        for &id in &misses {
+                            if let Some(m) = self.agent_misses.get_mut(id) {
+                                *m += 1;
+                            }
+                        }
                         closed.misses = misses;
                         closed.rejoin_failures = rejoin_failures;
+                        self.status(world, lockstep);
                         return Ok(closed);
                     }
                 }
@@ -683,21 +850,6 @@ impl Controllers for IpcControllers<'_> {
     }
 }
 
-/// Burning cells the broadcast's first segment holds: twice what burns at the start, at
-/// least [`INITIAL_SLICE_CELLS`], at most the grid (and [`MAX_BROADCAST_CELLS`]). It grows
-/// when a fire outgrows it. Every sample of the segment is this large, and the segment
-/// holds one sample per subscriber buffer and borrow (about 3 per agent): sized by the
-/// grid, a 2048² terrain with 30 agents would reserve 3.6 GiB of shared memory.
-pub fn initial_slice_cells(world: &World, sc: &Scenario) -> usize {
-    let grid = (sc.grid_cols() * sc.grid_rows()).clamp(1, MAX_BROADCAST_CELLS);
-    (2 * world.burning().len())
-        .max(INITIAL_SLICE_CELLS)
-        .min(grid)
-}
-
-/// The smallest first segment of the broadcast, cells (128 KiB a sample).
-pub const INITIAL_SLICE_CELLS: usize = 16 * 1024;
-
 /// `n` synthetic burning cells: a square block from the origin, row by row (the world's own
 /// fire is not involved; only the agents' load and the broadcast's size matter).
 fn synthetic_cells(n: usize) -> Vec<CellIndex> {
@@ -715,6 +867,7 @@ fn synthetic_cells(n: usize) -> Vec<CellIndex> {
 struct Begin {
     world: World,
     timeline: FaultTimeline,
+    radio: Radio,
     lockstep: Lockstep,
     recorder: Recorder,
     hist: LinkHistograms,
@@ -737,6 +890,7 @@ fn begin(c: &WorldConfig, bounds: Deadlines) -> Result<Begin, WorldProcessError>
                 .unwrap_or_default(),
             world: ck.world,
             timeline: ck.timeline,
+            radio: ck.radio,
             lockstep,
             start: Start::Restored,
         });
@@ -752,7 +906,12 @@ fn begin(c: &WorldConfig, bounds: Deadlines) -> Result<Begin, WorldProcessError>
         .faults
         .schedule(sc.agents, sc.seed, sc.dt_s)
         .map_err(WorldProcessError::Config)?;
+    let windows = c
+        .faults
+        .comm_windows(sc.agents, sc.seed, sc.dt_s)
+        .map_err(WorldProcessError::Config)?;
     Ok(Begin {
+        radio: Radio::new(sc, windows, world.vehicles()),
         timeline: FaultTimeline::new(schedule, c.faults.restart_rules(sc.dt_s), sc.agents),
         lockstep: Lockstep::new(sc.agents, bounds, world.command_limit_mps2()),
         recorder: Recorder::create(&c.out_dir)?,
@@ -773,6 +932,7 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
     let Begin {
         mut world,
         mut timeline,
+        mut radio,
         mut lockstep,
         mut recorder,
         hist,
@@ -781,9 +941,9 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
     let synthetic = c.synthetic_cells.map(synthetic_cells);
     let max_cells = match &synthetic {
         Some(s) => s.len().clamp(1, MAX_BROADCAST_CELLS),
-        None => initial_slice_cells(&world, sc),
+        None => (sc.grid_cols() * sc.grid_rows()).clamp(1, MAX_BROADCAST_CELLS),
     };
-    let ports = Ports::open(c, max_cells)?;
+    let ports = Ports::open(c, max_cells, &radio)?;
     let waitset = ipc!("waitset", WaitSetBuilder::new().create::<ipc::Service>());
     let _commands_attached = ipc!(
         "waitset attach",
@@ -808,6 +968,9 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
         refused_reported: 0,
         restoring: start == Start::Restored,
         epoch: c.epoch,
+        agent_latency_us: vec![0; sc.agents],
+        agent_misses: vec![0; sc.agents],
+        last_status: Instant::now() - STATUS_PERIOD,
     };
     match start {
         Start::Fresh => {
@@ -851,6 +1014,7 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
     let (end, ck) = driver::drive(
         &mut world,
         &mut timeline,
+        &mut radio,
         &mut lockstep,
         &mut link,
         &mut recorder,
@@ -885,6 +1049,7 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
     };
     let mut outcome = record::outcome(&world, &lockstep.counters, end);
     outcome.latency_us = Some(link.hist.summary());
+    outcome.comm = radio.stats();
     outcome.checkpoints = Some(CheckpointCost {
         written: ck.written,
         last_bytes: ck.last_bytes,
@@ -898,4 +1063,25 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
         outcome: Box::new(outcome),
     });
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_broadcast_grows_by_powers_of_two_and_never_past_dev_shm() {
+        assert_eq!(
+            broadcast_growth(100, 4096, 37, Some(0)),
+            Ok(4096),
+            "fits: no growth"
+        );
+        assert_eq!(broadcast_growth(5000, 4096, 37, None), Ok(8192));
+        assert_eq!(broadcast_growth(5000, 4096, 37, Some(1 << 30)), Ok(8192));
+        let e = broadcast_growth(3_000_000, 4096, 793, Some(1 << 30)).unwrap_err();
+        assert!(
+            e.contains("3000000 burning cells") && e.contains("1024 MB free"),
+            "{e}"
+        );
+    }
 }

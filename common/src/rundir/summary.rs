@@ -170,6 +170,9 @@ pub struct WorldOutcome {
     /// Area the fire reached (burning, burnt or put out), m².
     #[serde(default)]
     pub burnt_area_m2: f64,
+    /// What the radio lost, delayed and cut (all zero with a perfect radio).
+    #[serde(default)]
+    pub comm: CommStats,
 }
 
 /// Checkpoints a run took: how many, the size of the last, the mean time to write one.
@@ -234,6 +237,9 @@ pub struct Summary {
     pub run_id: Option<String>,
     /// Injected faults and what was seen of them.
     pub faults: Vec<FaultRecord>,
+    /// What the radio lost, delayed and cut, and the ages of the neighbour information the
+    /// laws used.
+    pub comm: CommStats,
     /// The one command that replays this run (same scenario, seed, plan and transport).
     pub replay: String,
 }
