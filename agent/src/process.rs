@@ -23,7 +23,7 @@ use firefleet_common::world_to_agent::{HeardVehicle, ViewsHeader, WorldToAgentHe
 use firefleet_common::{CellIndex, Control, MAX_AGENTS, PROTOCOL_VERSION, Scenario, VehicleState};
 
 use crate::command::FlightComputer;
-use crate::controller::{Observation, heard_into};
+use crate::controller::{Observation, Senses, Tank, heard_into};
 use crate::fixture::Fixture;
 
 /// The environment variable that carries an [`AgentConfig`].
@@ -282,6 +282,7 @@ pub fn run(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
     let mut heard: Vec<VehicleState> = Vec::with_capacity(n);
     let mut last_tick = None;
     let mut hello_at = Instant::now();
+    let mut senses = Senses::default();
     loop {
         // Until the first broadcast arrives, say hello again now and then: a hello the world
         // could not place yet (it overtook the supervisor's report) is not lost.
@@ -372,6 +373,8 @@ pub fn run(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
             heard.clear();
             heard.extend_from_slice(&h.vehicles[..agents]);
         }
+        let me = h.vehicles[c.agent_id.min(MAX_AGENTS - 1)].pos();
+        let (burning, far_field) = senses.sense(sc, sample.payload(), me, None);
         let obs = Observation {
             id: c.agent_id,
             tick: h.tick,
@@ -380,8 +383,14 @@ pub fn run(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
             alive: &alive[..agents],
             age_ticks: &ages[..agents],
             front: h.front,
-            burning: sample.payload(),
+            burning,
             cell_m: sc.terrain.cell_m,
+            far_field,
+            tank: h.tank(c.agent_id).map(|(left_cells, capacity_cells)| Tank {
+                left_cells,
+                capacity_cells,
+            }),
+            bases: &sc.bases,
         };
         let mut u = flight.command(&obs);
         let mut tick = h.tick;

@@ -11,7 +11,7 @@
 use std::path::Path;
 
 use firefleet_agent::FlightComputer;
-use firefleet_agent::controller::{Observation, heard_into, law};
+use firefleet_agent::controller::{Observation, Senses, Tank, heard_into, law};
 use firefleet_common::agent_to_world::{AgentMessageKind, AgentToWorld};
 use firefleet_common::rundir::{EndReason, FaultRecord, Processes, WorldOutcome};
 use firefleet_common::supervisor_to_world::ExitKind;
@@ -28,6 +28,7 @@ use firefleet_world::radio::Radio;
 use firefleet_world::record::{self, Recorder};
 use firefleet_world::sim::World;
 
+use crate::events::EventLog;
 use crate::machine::FaultLedger;
 use crate::plan::{AgentProgram, SwarmPlan};
 
@@ -61,6 +62,10 @@ struct InprocControllers<'a> {
     /// Ticks count as nanoseconds of the simulated clock: every answer is instant, and a
     /// stopped process never answers, so the deadline policy decides on the process state.
     now_ns: u64,
+    /// `events.jsonl`: the world's events as the ipc supervisor logs them.
+    events: EventLog,
+    /// Per agent: the sensing filter's buffers.
+    senses: Vec<Senses>,
 }
 
 /// The simulated process table's probe: a stopped agent is not running.
@@ -192,6 +197,7 @@ impl Controllers for InprocControllers<'_> {
         self.now_ns += 1;
         lockstep.begin_tick(tick, self.now_ns);
         let n = world.vehicles().len();
+        self.senses.resize_with(n, Senses::default);
         let mut closed = Closed::default();
         for id in 0..n {
             let Proc::Running(fc) = &mut self.procs[id] else {
@@ -208,6 +214,17 @@ impl Controllers for InprocControllers<'_> {
             } else {
                 heard_into(radio.row(id), tick, &mut self.heard, &mut self.ages);
             }
+            let plan = self.plan;
+            let sc = &plan.scenario;
+            let q = world.vehicles()[id].pos();
+            // Without a sensing range every agent sees the same cells: the world's own
+            // far-field index of them is the one each agent process builds.
+            let shared = if sc.sensing.range_m > 0.0 {
+                None
+            } else {
+                world.far_field()
+            };
+            let (burning, far_field) = self.senses[id].sense(sc, world.burning(), q, shared);
             let obs = Observation {
                 id,
                 tick,
@@ -216,8 +233,14 @@ impl Controllers for InprocControllers<'_> {
                 alive: world.alive(),
                 age_ticks: &self.ages,
                 front: world.front(),
-                burning: world.burning(),
+                burning,
                 cell_m: world.cell_m(),
+                far_field,
+                tank: world.tank_capacity().map(|capacity_cells| Tank {
+                    left_cells: world.tank_left()[id],
+                    capacity_cells,
+                }),
+                bases: &sc.bases,
             };
             let control: Control = fc.command(&obs);
             let incarnation = lockstep.incarnation(id);
@@ -263,15 +286,65 @@ impl Controllers for InprocControllers<'_> {
                 (self.progress)(tick);
             }
             WorldEvent::FaultSkipped {
-                fault, sim_time_s, ..
-            } => self.ledger.skipped(fault, sim_time_s),
-            WorldEvent::DeadlineMiss { id, .. } => {
-                self.ledger.missed(id, now);
+                fault,
+                id,
+                tick,
+                sim_time_s,
+            } => {
+                self.ledger.skipped(fault, sim_time_s);
+                self.events.log(
+                    sim_time_s,
+                    "fault-skipped",
+                    serde_json::json!({ "fault": fault, "target": format!("agent:{id}"), "tick": tick, "why": "not running (down or restarting)" }),
+                );
             }
-            WorldEvent::Rejoin { id, tick, .. } => {
+            WorldEvent::DeadlineMiss {
+                id,
+                tick,
+                sim_time_s,
+            } => {
+                self.ledger.missed(id, now);
+                self.events.log(
+                    sim_time_s,
+                    "deadline-miss",
+                    serde_json::json!({ "id": id, "tick": tick }),
+                );
+            }
+            WorldEvent::Rejoin {
+                id,
+                tick,
+                incarnation,
+            } => {
                 self.ledger.rejoined(id, tick, now);
+                self.events.log(
+                    self.sim_s,
+                    "rejoin",
+                    serde_json::json!({ "id": id, "tick": tick, "incarnation": incarnation }),
+                );
             }
             WorldEvent::RejoinFailed { id, .. } => self.ledger.rejoin_failed(id),
+            WorldEvent::RestartLimit {
+                id,
+                tick,
+                max_restarts,
+            } => self.events.log(
+                self.sim_s,
+                "restart-limit",
+                serde_json::json!({ "id": id, "tick": tick, "max_restarts": max_restarts }),
+            ),
+            WorldEvent::Refill {
+                id,
+                base,
+                tick,
+                sim_time_s,
+            } => {
+                self.sim_s = sim_time_s;
+                self.events.log(
+                    sim_time_s,
+                    "refill",
+                    serde_json::json!({ "id": id, "base": base, "tick": tick }),
+                );
+            }
             _ => {}
         }
     }
@@ -301,6 +374,12 @@ pub fn run(
     } else {
         None
     };
+    let events_path = out_dir.join(firefleet_common::rundir::EVENTS_JSONL);
+    let events = if plan.resume && events_path.exists() {
+        EventLog::append(&events_path)?
+    } else {
+        EventLog::create(&events_path)?
+    };
     let mut c = InprocControllers {
         plan,
         procs: Vec::new(),
@@ -313,6 +392,8 @@ pub fn run(
         heard: Vec::new(),
         sim_s: 0.0,
         now_ns: 0,
+        events,
+        senses: Vec::new(),
     };
     let (mut world, mut timeline, mut radio, mut lockstep, mut recorder, start) = match ck {
         None => {

@@ -613,6 +613,10 @@ impl IpcControllers<'_> {
         }
         h.front = w.front();
         h.vehicles[..w.vehicles().len()].copy_from_slice(w.vehicles());
+        h.tank_capacity_cells = w.tank_capacity().unwrap_or(0);
+        if h.tank_capacity_cells > 0 {
+            h.tank_left_cells[..w.tank_left().len()].copy_from_slice(w.tank_left());
+        }
     }
 
     /// At most every [`STATUS_PERIOD`]: how the fire and each agent are doing, for the
@@ -891,7 +895,13 @@ fn begin(c: &WorldConfig, bounds: Deadlines) -> Result<Begin, WorldProcessError>
             start: Start::Restored,
         });
     }
-    let world = World::new(sc)?;
+    // The resolved scenario names its files relative to the run directory (a fuel map
+    // copied there by the run).
+    let mut with_files = sc.clone();
+    with_files
+        .load_files(&c.out_dir)
+        .map_err(|(key, m)| WorldProcessError::Config(format!("`{key}`: {m}")))?;
+    let world = World::new(&with_files)?;
     let schedule = c
         .faults
         .schedule(sc.agents, sc.seed, sc.dt_s)
