@@ -15,3 +15,4 @@ mod safety;
 mod swarm;
 mod top;
 mod util;
+mod worlds;

@@ -22,9 +22,16 @@
 //! loop in index order, ties by index, no hash maps); the law's fields are scratch buffers
 //! rebuilt every tick, so a restarted agent or a restored world replays it exactly.
 //!
+//! **Finite tanks** (`vehicle.tank_cells`): a UAV whose tank is empty flies to the base that
+//! costs least on the way back to the fire — its distance to the base plus the base's to the
+//! nearest burning tile it sees — brakes onto it and holds there until the world has refilled
+//! it; then it fights again. A UAV that sees nothing burning tops its tank up the same way.
+//! **Wind shifts** (`[[fire.wind_schedule]]`): the rim's threat is reckoned with the wind that
+//! blows at the observation's sim time.
+//!
 //! Track task: the paper's law (the growing front's spacing is its own problem).
 
-use firefleet_common::scenario::{Gains, Task};
+use firefleet_common::scenario::{Gains, Task, WindChange};
 use firefleet_common::{Control, Scenario};
 
 use crate::controller::{Controller, LawInfo, Observation};
@@ -124,6 +131,8 @@ const NONE: u32 = u32::MAX;
 const STALE_S: f64 = 20.0;
 /// A state heard a while ago is carried on at its velocity for at most this long.
 const COAST_S: f64 = 3.0;
+/// An empty UAV brakes onto its base within this many tiles of it.
+const BRAKE_TILES: f64 = 1.0;
 
 /// The law's choices (one set per registered variant while they are compared).
 #[derive(Clone, Copy, Debug)]
@@ -203,7 +212,11 @@ struct Tile {
 
 pub struct SweepLaw {
     params: Params,
+    /// The spread model under the wind that blows now (see `wind_at`).
     spread: Spread,
+    /// The wind at the start, and its changes.
+    wind0: (f64, f64),
+    wind_schedule: Vec<WindChange>,
     task: Task,
     gains: Gains,
     v_max: f64,
@@ -218,6 +231,12 @@ pub struct SweepLaw {
     /// Where each of `live` is reckoned to be.
     seen: Vec<[f64; 2]>,
     dt_s: f64,
+    /// With a sensing range: where this UAV last saw fire (its last target). The law's one
+    /// memory; a restarted flight computer starts without it.
+    last_fire: Option<[f64; 2]>,
+    /// `sensing.range_m` > 0: a UAV may see nothing while fire burns elsewhere.
+    sensing: bool,
+    centre: [f64; 2],
 }
 
 impl SweepLaw {
@@ -239,6 +258,8 @@ impl SweepLaw {
         SweepLaw {
             params,
             spread: Spread::new(sc.fire.wind_speed_mps, sc.fire.wind_dir_deg),
+            wind0: (sc.fire.wind_speed_mps, sc.fire.wind_dir_deg),
+            wind_schedule: sc.fire.wind_schedule.clone(),
             task: sc.task,
             gains: sc.control.clone(),
             v_max,
@@ -251,6 +272,9 @@ impl SweepLaw {
             live: Vec::new(),
             seen: Vec::new(),
             dt_s: sc.dt_s,
+            last_fire: None,
+            sensing: sc.sensing.range_m > 0.0,
+            centre: [0.5 * sc.terrain.width_m, 0.5 * sc.terrain.height_m],
         }
     }
 
@@ -387,8 +411,24 @@ impl SweepLaw {
         }
     }
 
+    /// The wind (speed, direction) that blows at sim time `t_s`: the latest change at or
+    /// before it, else the scenario's.
+    fn wind_at(&self, t_s: f64) -> (f64, f64) {
+        let mut best: Option<&WindChange> = None;
+        for w in &self.wind_schedule {
+            if w.at_s <= t_s && best.is_none_or(|b| w.at_s >= b.at_s) {
+                best = Some(w);
+            }
+        }
+        best.map_or(self.wind0, |w| (w.speed_mps, w.dir_deg))
+    }
+
     /// The point this UAV flies to (`None`: nothing burns in view).
     pub fn aim(&mut self, obs: &Observation) -> Option<[f64; 2]> {
+        if !self.wind_schedule.is_empty() {
+            let (u, dir) = self.wind_at(obs.sim_time_s);
+            self.spread = Spread::new(u, dir);
+        }
         let fires = self.build_tiles(obs);
         if fires == 0 {
             return None;
@@ -404,11 +444,58 @@ impl SweepLaw {
         self.target(obs, fires)
     }
 
+    /// The base an empty UAV at `q` goes to: the one with the least distance to it plus its
+    /// distance on to the nearest burning tile (this tick's tiles; ties: the lower index).
+    fn base_for(&self, obs: &Observation, q: [f64; 2]) -> Option<[f64; 2]> {
+        let mut best: Option<(f64, [f64; 2])> = None;
+        for b in obs.bases {
+            let p = [b.x_m, b.y_m];
+            let back = self
+                .tiles
+                .iter()
+                .map(|t| (t.x - p[0]).hypot(t.y - p[1]))
+                .fold(f64::INFINITY, f64::min);
+            let back = if back.is_finite() { back } else { 0.0 };
+            let c = (p[0] - q[0]).hypot(p[1] - q[1]) + back;
+            if best.is_none_or(|x| c < x.0) {
+                best = Some((c, p));
+            }
+        }
+        best.map(|b| b.1)
+    }
+
+    /// To a base and hold on it: full speed, braking within `BRAKE_TILES` tiles of it.
+    fn to_base(&self, q: [f64; 2], base: [f64; 2]) -> [f64; 2] {
+        let (dx, dy) = (base[0] - q[0], base[1] - q[1]);
+        let d = dx.hypot(dy);
+        if d < 1e-9 {
+            return [0.0, 0.0];
+        }
+        let v = self.v_max * (d / (BRAKE_TILES * self.tile_m)).min(1.0);
+        [v * dx / d, v * dy / d]
+    }
+
     fn suppress(&mut self, obs: &Observation) -> Control {
         let me = obs.me();
         let q = me.pos();
         let target = self.aim(obs);
-        let mut want = match target {
+        if self.sensing && target.is_some() {
+            self.last_fire = target;
+        }
+        // A tank that is empty (or not full, with nothing in view to fight) goes to a base.
+        let refill = obs.tank.is_some_and(|t| {
+            t.left_cells == 0 || (target.is_none() && t.left_cells < t.capacity_cells)
+        });
+        if refill && let Some(base) = self.base_for(obs, q) {
+            let mut want = self.to_base(q, base);
+            self.avoid(obs, &mut want);
+            return Control {
+                ux_mps2: (want[0] - me.vx_mps) / TAU_S,
+                uy_mps2: (want[1] - me.vy_mps) / TAU_S,
+            };
+        }
+        let goal = target.or_else(|| self.search(q));
+        let mut want = match goal {
             Some([tx, ty]) => {
                 let (dx, dy) = (tx - q[0], ty - q[1]);
                 let d = dx.hypot(dy);
@@ -425,6 +512,22 @@ impl SweepLaw {
             ux_mps2: (want[0] - me.vx_mps) / TAU_S,
             uy_mps2: (want[1] - me.vy_mps) / TAU_S,
         }
+    }
+
+    /// With a sensing range and nothing in view: back to where this UAV last saw fire, and
+    /// once there (still nothing), to the terrain's centre; there it waits.
+    fn search(&mut self, q: [f64; 2]) -> Option<[f64; 2]> {
+        if !self.sensing {
+            return None;
+        }
+        let far = |p: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) > self.tile_m;
+        if let Some(p) = self.last_fire {
+            if far(p) {
+                return Some(p);
+            }
+            self.last_fire = None;
+        }
+        far(self.centre).then_some(self.centre)
     }
 
     /// Where this UAV reckons UAV `j` is: its own position; another's as last heard, carried on
@@ -618,6 +721,8 @@ impl Controller for SweepLaw {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::controller::Tank;
+    use firefleet_common::scenario::Base;
     use firefleet_common::{CellIndex, FrontEllipse, VehicleState};
 
     /// 200 x 200 m, 1 m cells, R = 7 m, 4 m/s, a 2 m/s wind toward the north-east.
@@ -660,6 +765,8 @@ mod tests {
         alive: Vec<bool>,
         ages: Vec<u32>,
         burning: Vec<CellIndex>,
+        tank: Option<Tank>,
+        bases: Vec<Base>,
     }
 
     impl World {
@@ -670,6 +777,8 @@ mod tests {
                 alive: vec![true; n],
                 ages: vec![0; n],
                 burning,
+                tank: None,
+                bases: Vec::new(),
             }
         }
         fn obs(&self, id: usize) -> Observation<'_> {
@@ -683,6 +792,9 @@ mod tests {
                 front: FrontEllipse::default(),
                 burning: &self.burning,
                 cell_m: 1.0,
+                far_field: None,
+                tank: self.tank,
+                bases: &self.bases,
             }
         }
         fn aims(&self, sc: &Scenario) -> Vec<Option<[f64; 2]>> {
@@ -817,5 +929,77 @@ mod tests {
         let w = World::new(vec![v], vec![]);
         let u = SweepLaw::new(&sc).control(&w.obs(0));
         assert!(u.ux_mps2 < 0.0 && u.uy_mps2 == 0.0, "{u:?}");
+    }
+
+    #[test]
+    fn an_empty_tank_goes_to_the_base_on_the_way_back_and_a_full_one_fights() {
+        // A fire at (150, 150); the UAV at (100, 100); bases at (90, 100) (nearest to the UAV,
+        // farther from the fire) and (120, 125) (on the way).
+        let sc = scenario(1);
+        let mut w = World::new(vec![at(100.0, 100.0)], ring(150.0, 150.0, 0.0, 6.0));
+        w.bases = vec![
+            Base {
+                x_m: 90.0,
+                y_m: 100.0,
+            },
+            Base {
+                x_m: 120.0,
+                y_m: 125.0,
+            },
+        ];
+        let fights = SweepLaw::new(&sc).control(&w.obs(0));
+        w.tank = Some(Tank {
+            left_cells: 5,
+            capacity_cells: 100,
+        });
+        assert_eq!(
+            SweepLaw::new(&sc).control(&w.obs(0)),
+            fights,
+            "not empty: it fights"
+        );
+        w.tank = Some(Tank {
+            left_cells: 0,
+            capacity_cells: 100,
+        });
+        let u = SweepLaw::new(&sc).control(&w.obs(0));
+        // Toward (120, 125): north-east, at 20:25.
+        let cos = (u.ux_mps2 * 20.0 + u.uy_mps2 * 25.0)
+            / (u.ux_mps2.hypot(u.uy_mps2) * 20.0f64.hypot(25.0));
+        assert!(cos > 0.999, "{u:?}");
+        // On the base it holds still (brakes).
+        w.vs[0] = at(120.0, 125.0);
+        w.vs[0].vx_mps = 1.0;
+        let u = SweepLaw::new(&sc).control(&w.obs(0));
+        assert!(u.ux_mps2 < 0.0 && u.uy_mps2.abs() < 1e-12, "{u:?}");
+        // Nothing burning and not full: it tops up; full, it waits.
+        w.burning.clear();
+        w.vs[0] = at(100.0, 100.0);
+        w.tank = Some(Tank {
+            left_cells: 50,
+            capacity_cells: 100,
+        });
+        let u = SweepLaw::new(&sc).control(&w.obs(0));
+        assert!(u.ux_mps2 < 0.0, "to the nearest base, (90, 100): {u:?}");
+        w.tank = Some(Tank {
+            left_cells: 100,
+            capacity_cells: 100,
+        });
+        let u = SweepLaw::new(&sc).control(&w.obs(0));
+        assert_eq!((u.ux_mps2, u.uy_mps2), (0.0, 0.0));
+    }
+
+    #[test]
+    fn the_wind_that_blows_now_sets_the_threat() {
+        let mut sc = scenario(1);
+        sc.fire.wind_schedule = vec![WindChange {
+            at_s: 300.0,
+            speed_mps: 4.0,
+            dir_deg: 270.0,
+        }];
+        let law = SweepLaw::new(&sc);
+        assert_eq!(law.wind_at(0.0), (2.0, 45.0));
+        assert_eq!(law.wind_at(299.9), (2.0, 45.0));
+        assert_eq!(law.wind_at(300.0), (4.0, 270.0));
+        assert_eq!(law.wind_at(1e6), (4.0, 270.0));
     }
 }
