@@ -46,7 +46,8 @@ pub enum Cmd {
     Eval(firefleet_supervisor::eval::EvalArgs),
     /// Validate a scenario file without running it.
     Check { file: PathBuf },
-    /// Re-render a run directory's pictures (PNG) from its files alone.
+    /// Re-render a run directory's pictures (PNG) from its files alone (an eval directory:
+    /// eval.png, and eval-faults.png with several fault plans).
     Plot {
         /// The run directory (as `run --out DIR` left it).
         dir: PathBuf,
@@ -245,6 +246,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             if let Err(e) = firefleet_plot::render_eval(&o.dir) {
                 eprintln!("firefleet: warning: drawing eval.png: {e:#}");
             }
+            if let Err(e) = firefleet_plot::render_eval_faults(&o.dir) {
+                eprintln!("firefleet: warning: drawing eval-faults.png: {e:#}");
+            }
             out!("{}", firefleet_supervisor::eval::ending(&o));
             Ok(if o.failed.is_empty() && !o.interrupted {
                 ExitCode::SUCCESS
@@ -277,6 +281,21 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Cmd::Plot { dir } => {
             let t0 = Instant::now();
+            // An eval directory (`firefleet eval --out DIR`): its pictures from results.csv.
+            if dir
+                .join(firefleet_common::rundir::EVAL_RESULTS_CSV)
+                .is_file()
+            {
+                let mut pngs = vec![firefleet_plot::render_eval(&dir)?];
+                pngs.extend(firefleet_plot::render_eval_faults(&dir)?);
+                out!(
+                    "firefleet: drew {} files in {:.2} s: {}",
+                    pngs.len(),
+                    t0.elapsed().as_secs_f64(),
+                    crate::run::list_paths(&pngs)
+                );
+                return Ok(ExitCode::SUCCESS);
+            }
             let pngs = firefleet_plot::render(&dir).with_context(|| {
                 format!(
                     "rendering the pictures and replay page of {}",

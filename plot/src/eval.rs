@@ -156,6 +156,208 @@ pub fn render_eval(dir: &Path) -> Result<PathBuf> {
     })
 }
 
+/// With two fault plans or more, `eval-faults.png` beside `eval.png`: the plans along x (in
+/// the order of `results.csv`), and per scenario × controller a line through the medians of
+/// the affected area (left) and of the fire-out time (right; not out = the duration), with
+/// a bar over the quartiles. Colour: the controller; marker: the scenario. Suppress runs
+/// only. `Ok(None)`: nothing to draw (fewer than two plans).
+pub fn render_eval_faults(dir: &Path) -> Result<Option<PathBuf>> {
+    init_font();
+    let rows: Vec<EvalRow> = read_rows(&dir.join(rundir::EVAL_RESULTS_CSV))?;
+    let rows: Vec<&EvalRow> = rows
+        .iter()
+        .filter(|r| r.completed && r.task == "suppress")
+        .collect();
+    let mut plans: Vec<&str> = Vec::new();
+    let mut scenarios: Vec<&str> = Vec::new();
+    let mut controllers: Vec<&str> = Vec::new();
+    for r in &rows {
+        for (list, v) in [
+            (&mut plans, r.faults.as_str()),
+            (&mut scenarios, r.scenario.as_str()),
+            (&mut controllers, r.controller.as_str()),
+        ] {
+            if !list.contains(&v) {
+                list.push(v);
+            }
+        }
+    }
+    if plans.len() < 2 {
+        return Ok(None);
+    }
+    scenarios.truncate(MARKERS);
+    let path = dir.join(rundir::EVAL_FAULTS_PNG);
+    // Per (scenario, controller, plan): the sorted values of a metric.
+    let values = |s: &str, c: &str, p: &str, f: &dyn Fn(&EvalRow) -> f64| -> Vec<f64> {
+        let mut v: Vec<f64> = rows
+            .iter()
+            .filter(|r| r.scenario == s && r.controller == c && r.faults == p)
+            .map(|r| f(r))
+            .filter(|v| v.is_finite())
+            .collect();
+        v.sort_by(f64::total_cmp);
+        v
+    };
+    draw_into(&path, |out| {
+        let root = BitMapBackend::new(out, (WIDTH, FAULTS_HEIGHT)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let (head, body) = root.split_vertically(HEAD_HEIGHT + 40);
+        head.draw_text(
+            "firefleet eval: medians over the fault plans (bars: quartiles)",
+            &font(32.0),
+            (30, 14),
+        )?;
+        // The legend: a colour per controller, a marker per scenario.
+        let mut x = 30;
+        for (k, c) in controllers.iter().enumerate() {
+            let color = PALETTE[k % PALETTE.len()];
+            head.draw(&Rectangle::new([(x, 64), (x + 30, 74)], color.filled()))?;
+            head.draw_text(c, &font(20.0), (x + 38, 58))?;
+            x += 60 + 12 * c.len() as i32;
+        }
+        x += 30;
+        for (k, s) in scenarios.iter().enumerate() {
+            marker(&head, k, (x + 8, 69), &BLACK)?;
+            head.draw_text(s, &font(20.0), (x + 24, 58))?;
+            x += 50 + 12 * s.len() as i32;
+        }
+        let panels = body.split_evenly((1, 2));
+        let metrics: [(&str, &Metric); 2] = [
+            ("affected area (m²)", &|r: &EvalRow| r.burnt_area_m2),
+            (
+                "fire-out time (s; not out = the duration)",
+                &|r: &EvalRow| r.fire_out_time_s.unwrap_or(r.duration_s),
+            ),
+        ];
+        for (area, (title, f)) in panels.iter().zip(metrics) {
+            let all: Vec<f64> = rows
+                .iter()
+                .map(|r| f(r))
+                .filter(|v| v.is_finite())
+                .collect();
+            let lo = all.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = all.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) };
+            let pad = ((hi - lo) * 0.08).max(hi.abs() * 0.02).max(1e-9);
+            let n = plans.len();
+            let mut chart = ChartBuilder::on(area)
+                .caption(title, font(22.0))
+                .margin(14)
+                .margin_right(30)
+                .x_label_area_size(46)
+                .y_label_area_size(90)
+                .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), (lo - pad).max(0.0)..(hi + pad))?;
+            let names: Vec<String> = plans.iter().map(|p| p.to_string()).collect();
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .x_labels(n + 2)
+                .x_label_formatter(&|x| {
+                    let k = x.round();
+                    if (x - k).abs() < 1e-6 && k >= 0.0 && (k as usize) < names.len() {
+                        names[k as usize].clone()
+                    } else {
+                        String::new()
+                    }
+                })
+                .label_style(font(18.0))
+                .light_line_style(RGBColor(235, 235, 235))
+                .draw()?;
+            let series = scenarios.len() * controllers.len();
+            for (si, s) in scenarios.iter().enumerate() {
+                for (ci, c) in controllers.iter().enumerate() {
+                    let color = PALETTE[ci % PALETTE.len()];
+                    // Side by side around each plan, so the bars do not hide each other.
+                    let k = si * controllers.len() + ci;
+                    let off = (k as f64 + 0.5) / series as f64 * 0.6 - 0.3;
+                    let mut line = Vec::new();
+                    for (pi, p) in plans.iter().enumerate() {
+                        let v = values(s, c, p, f);
+                        if v.is_empty() {
+                            continue;
+                        }
+                        let x = pi as f64 + off;
+                        let (q1, med, q3) = (q(&v, 0.25), q(&v, 0.5), q(&v, 0.75));
+                        chart.draw_series(LineSeries::new(
+                            vec![(x, q1), (x, q3)],
+                            color.mix(0.6).stroke_width(2),
+                        ))?;
+                        line.push((x, med));
+                    }
+                    chart.draw_series(LineSeries::new(line.clone(), color.stroke_width(2)))?;
+                    for at in line {
+                        let r = 7;
+                        let st = color.filled();
+                        match si % MARKERS {
+                            0 => chart.draw_series(std::iter::once(Circle::new(at, r, st)))?,
+                            1 => chart.draw_series(std::iter::once(TriangleMarker::new(
+                                at,
+                                r + 1,
+                                st,
+                            )))?,
+                            2 => chart.draw_series(std::iter::once(
+                                EmptyElement::at(at)
+                                    + Rectangle::new([(-r + 1, -r + 1), (r - 1, r - 1)], st),
+                            ))?,
+                            _ => chart.draw_series(std::iter::once(Cross::new(
+                                at,
+                                r,
+                                color.stroke_width(3),
+                            )))?,
+                        };
+                    }
+                }
+            }
+        }
+        root.present()?;
+        Ok(())
+    })?;
+    Ok(Some(path))
+}
+
+/// A number of a run, to draw.
+type Metric = dyn Fn(&EvalRow) -> f64;
+
+/// Scenarios told apart by their marker (more are left out of the faults picture).
+const MARKERS: usize = 4;
+const FAULTS_HEIGHT: u32 = 640;
+
+/// Marker `k` (circle, triangle, square, cross) centred at pixel `at`.
+fn marker<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    k: usize,
+    at: (i32, i32),
+    color: &RGBColor,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let (x, y) = at;
+    let r = 7;
+    match k % MARKERS {
+        0 => area.draw(&Circle::new(at, r, color.filled()))?,
+        1 => area.draw(&Polygon::new(
+            vec![(x, y - r), (x - r, y + r - 1), (x + r, y + r - 1)],
+            color.filled(),
+        ))?,
+        2 => area.draw(&Rectangle::new(
+            [(x - r + 1, y - r + 1), (x + r - 1, y + r - 1)],
+            color.filled(),
+        ))?,
+        _ => {
+            area.draw(&PathElement::new(
+                vec![(x - r, y - r), (x + r, y + r)],
+                color.stroke_width(3),
+            ))?;
+            area.draw(&PathElement::new(
+                vec![(x - r, y + r), (x + r, y - r)],
+                color.stroke_width(3),
+            ))?;
+        }
+    }
+    Ok(())
+}
+
 /// Linear-interpolation quantile of sorted values.
 fn q(sorted: &[f64], p: f64) -> f64 {
     let h = (sorted.len() - 1) as f64 * p;

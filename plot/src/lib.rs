@@ -24,7 +24,7 @@ use plotters::style::{FontStyle, register_font};
 
 mod eval;
 mod replay;
-pub use eval::render_eval;
+pub use eval::{render_eval, render_eval_faults};
 pub use replay::REPLAY_HTML;
 
 use firefleet_common::rundir::{

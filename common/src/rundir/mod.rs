@@ -56,6 +56,8 @@ pub const EVAL_SUMMARY_JSON: &str = "summary.json";
 /// …a short table, the picture, and each run's own directory under [`EVAL_RUNS_DIR`].
 pub const EVAL_REPORT_MD: &str = "report.md";
 pub const EVAL_PNG: &str = "eval.png";
+/// With several fault plans: each scenario × controller's medians across the plans.
+pub const EVAL_FAULTS_PNG: &str = "eval-faults.png";
 pub const EVAL_RUNS_DIR: &str = "runs";
 
 /// Name of the cell grid taken at sim time `t_s` (`fire_t00060.0.asc`): zero-padded, so the

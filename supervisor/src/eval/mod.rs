@@ -288,12 +288,14 @@ fn scenario_item(item: &str) -> anyhow::Result<NamedScenario> {
     let path = Path::new(item);
     let looks_like_file = item.contains('/') || item.ends_with(".toml") || path.is_file();
     if !looks_like_file {
-        let Some(sc) = presets::by_name(item) else {
+        if presets::by_name(item).is_none() {
             bail!(
                 "--scenarios: unknown preset `{item}` (known: {}), and no file of that name",
                 presets::names().join(", ")
             );
-        };
+        }
+        // As `firefleet run --preset` has it: with its shipped files (a fuel map) loaded.
+        let sc = Scenario::preset(item).map_err(|e| anyhow::anyhow!("--scenarios: {e}"))?;
         return Ok(NamedScenario {
             name: item.to_string(),
             scenario: sc,
@@ -1264,6 +1266,14 @@ mod tests {
         )
         .unwrap();
         assert_eq!(p.jobs().len(), 6);
+        // A preset's shipped files are loaded, as `firefleet run --preset` loads them.
+        let h = resolve(
+            &args("hard-tanks-small", "1", "sweep"),
+            "firefleet".into(),
+            String::new(),
+        )
+        .unwrap();
+        assert!(h.scenarios[0].scenario.fire.fuel_data.0.is_some());
         assert_eq!(
             p.run_dir(&p.jobs()[4]),
             Path::new("runs/paper-track-static/paper/s2")
