@@ -231,11 +231,10 @@ pub struct SweepLaw {
     /// Where each of `live` is reckoned to be.
     seen: Vec<[f64; 2]>,
     dt_s: f64,
-    /// With a sensing range: where this UAV last saw fire (its last target). The law's one
-    /// memory; a restarted flight computer starts without it.
-    last_fire: Option<[f64; 2]>,
-    /// `sensing.range_m` > 0: a UAV may see nothing while fire burns elsewhere.
-    sensing: bool,
+    /// `sensing.range_m` (0: every burning cell is seen): a UAV may see nothing while fire
+    /// burns elsewhere.
+    sensing_m: f64,
+    suppress_m: f64,
     centre: [f64; 2],
 }
 
@@ -272,8 +271,8 @@ impl SweepLaw {
             live: Vec::new(),
             seen: Vec::new(),
             dt_s: sc.dt_s,
-            last_fire: None,
-            sensing: sc.sensing.range_m > 0.0,
+            sensing_m: sc.sensing.range_m,
+            suppress_m: r,
             centre: [0.5 * sc.terrain.width_m, 0.5 * sc.terrain.height_m],
         }
     }
@@ -479,9 +478,6 @@ impl SweepLaw {
         let me = obs.me();
         let q = me.pos();
         let target = self.aim(obs);
-        if self.sensing && target.is_some() {
-            self.last_fire = target;
-        }
         // A tank that is empty (or not full, with nothing in view to fight) goes to a base.
         let refill = obs.tank.is_some_and(|t| {
             t.left_cells == 0 || (target.is_none() && t.left_cells < t.capacity_cells)
@@ -494,7 +490,7 @@ impl SweepLaw {
                 uy_mps2: (want[1] - me.vy_mps) / TAU_S,
             };
         }
-        let goal = target.or_else(|| self.search(q));
+        let goal = target.or_else(|| self.search(obs));
         let mut want = match goal {
             Some([tx, ty]) => {
                 let (dx, dy) = (tx - q[0], ty - q[1]);
@@ -514,20 +510,38 @@ impl SweepLaw {
         }
     }
 
-    /// With a sensing range and nothing in view: back to where this UAV last saw fire, and
-    /// once there (still nothing), to the terrain's centre; there it waits.
-    fn search(&mut self, q: [f64; 2]) -> Option<[f64; 2]> {
-        if !self.sensing {
+    /// With a sensing range and nothing in view: toward the nearest other UAV that is away
+    /// from the bases and more than half the sensing range off (it is likely at a fire, or on
+    /// its way to one); with none, to the terrain's centre; there it waits. Stateless, like
+    /// the rest: what the UAV does is a function of what it observes now.
+    fn search(&self, obs: &Observation) -> Option<[f64; 2]> {
+        if self.sensing_m <= 0.0 {
             return None;
         }
-        let far = |p: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) > self.tile_m;
-        if let Some(p) = self.last_fire {
-            if far(p) {
-                return Some(p);
+        let q = obs.me().pos();
+        let at_base = |p: [f64; 2]| {
+            obs.bases
+                .iter()
+                .any(|b| (b.x_m - p[0]).hypot(b.y_m - p[1]) <= self.suppress_m)
+        };
+        let mut best: Option<(f64, [f64; 2])> = None;
+        for j in 0..obs.vehicles.len() {
+            if j == obs.id {
+                continue;
             }
-            self.last_fire = None;
+            let Some(p) = self.seen_at(obs, j) else {
+                continue;
+            };
+            let d = (p[0] - q[0]).hypot(p[1] - q[1]);
+            if d > 0.5 * self.sensing_m && !at_base(p) && best.is_none_or(|b| d < b.0) {
+                best = Some((d, p));
+            }
         }
-        far(self.centre).then_some(self.centre)
+        if let Some((_, p)) = best {
+            return Some(p);
+        }
+        let c = self.centre;
+        ((c[0] - q[0]).hypot(c[1] - q[1]) > self.tile_m).then_some(c)
     }
 
     /// Where this UAV reckons UAV `j` is: its own position; another's as last heard, carried on
@@ -984,6 +998,42 @@ mod tests {
             left_cells: 100,
             capacity_cells: 100,
         });
+        let u = SweepLaw::new(&sc).control(&w.obs(0));
+        assert_eq!((u.ux_mps2, u.uy_mps2), (0.0, 0.0));
+    }
+
+    #[test]
+    fn with_nothing_in_view_it_follows_a_uav_away_from_the_bases_else_the_centre() {
+        let mut sc = scenario(3);
+        sc.sensing.range_m = 50.0;
+        // UAV 0 at a base sees nothing; UAV 1 at the other base; UAV 2 far off, in the field.
+        let mut w = World::new(
+            vec![at(10.0, 10.0), at(10.0, 190.0), at(150.0, 40.0)],
+            vec![],
+        );
+        w.bases = vec![
+            Base {
+                x_m: 10.0,
+                y_m: 10.0,
+            },
+            Base {
+                x_m: 10.0,
+                y_m: 190.0,
+            },
+        ];
+        let u = SweepLaw::new(&sc).control(&w.obs(0));
+        let cos = (u.ux_mps2 * 140.0 + u.uy_mps2 * 30.0)
+            / (u.ux_mps2.hypot(u.uy_mps2) * 140.0f64.hypot(30.0));
+        assert!(cos > 0.999, "toward UAV 2: {u:?}");
+        // UAV 2 at a base too: to the terrain's centre (100, 100).
+        w.vs[2] = at(12.0, 190.0);
+        let u = SweepLaw::new(&sc).control(&w.obs(0));
+        assert!(
+            (u.ux_mps2 - u.uy_mps2).abs() < 1e-9 && u.ux_mps2 > 0.0,
+            "{u:?}"
+        );
+        // Without a sensing range, nothing in view is nothing burning: it waits.
+        sc.sensing.range_m = 0.0;
         let u = SweepLaw::new(&sc).control(&w.obs(0));
         assert_eq!((u.ux_mps2, u.uy_mps2), (0.0, 0.0));
     }
