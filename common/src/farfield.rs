@@ -259,14 +259,10 @@ impl CellTree {
         self.walk(q, ff, |node| match node {
             Visit::Cells(cells) => {
                 for p in cells {
-                    let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
-                    let r = dx.hypot(dy);
-                    if r == 0.0 {
-                        continue;
+                    if let Some([px, py]) = cell_pull(*p, q, b, d) {
+                        ux += px;
+                        uy += py;
                     }
-                    let (_, df) = ln_plus_inverse(b, d, r.max(R_MIN_M));
-                    ux += df * dx / r;
-                    uy += df * dy / r;
                 }
             }
             Visit::Group(n) => {
@@ -431,17 +427,28 @@ fn shift(count: f64, m: &[C; ORDER], t: C) -> [C; ORDER] {
 pub fn exact_pull(cells: &[CellIndex], cell_m: f64, q: [f64; 2], b: f64, d: f64) -> [f64; 2] {
     let (mut ux, mut uy) = (0.0, 0.0);
     for c in cells {
-        let p = c.centre_m(cell_m);
-        let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
-        let r = dx.hypot(dy);
-        if r == 0.0 {
-            continue;
+        if let Some([px, py]) = cell_pull(c.centre_m(cell_m), q, b, d) {
+            ux += px;
+            uy += py;
         }
-        let (_, df) = ln_plus_inverse(b, d, r.max(R_MIN_M));
-        ux += df * dx / r;
-        uy += df * dy / r;
     }
     [ux, uy]
+}
+
+/// One cell's pull on a UAV at `q`: `f'(r)·(p − q)/r`, toward the cell beyond d (the
+/// gradient of `f(r) = b(ln r + d/r)`, `docs/design.md` §3). `None` exactly over the cell's
+/// centre, where the potential is symmetric and has no direction. Every sum over cells (the
+/// exact one, the far field's near cells, the paper law's) adds these in its own order, so
+/// the three agree bit for bit where they sum the same cells.
+#[inline]
+pub fn cell_pull(p: [f64; 2], q: [f64; 2], b: f64, d: f64) -> Option<[f64; 2]> {
+    let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
+    let r = dx.hypot(dy);
+    if r == 0.0 {
+        return None;
+    }
+    let (_, df) = ln_plus_inverse(b, d, r.max(R_MIN_M));
+    Some([df * dx / r, df * dy / r])
 }
 
 #[cfg(test)]

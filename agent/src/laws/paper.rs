@@ -23,10 +23,8 @@
 //! the cells' pull is summed with it — exact within `far_field_near_m`, grouped beyond
 //! (within 1 % of the exact sum at the default setting; `common::farfield`).
 
-use firefleet_common::farfield::FarField;
-use firefleet_common::potential::{
-    R_MIN_M, ShapeEllipse, away_from, ln_plus_inverse, pair_potential,
-};
+use firefleet_common::farfield::{FarField, cell_pull};
+use firefleet_common::potential::{ShapeEllipse, away_from, pair_potential};
 use firefleet_common::scenario::{Gains, Task};
 use firefleet_common::{Control, Scenario};
 
@@ -157,17 +155,11 @@ pub fn control(task: Task, gains: &Gains, obs: &Observation) -> Control {
             let exact: &[firefleet_common::CellIndex] =
                 if grouped.is_some() { &[] } else { obs.burning };
             for cell in exact {
-                let qc = cell.centre_m(obs.cell_m);
-                let (dx, dy) = (qc[0] - q[0], qc[1] - q[1]);
-                let r = dx.hypot(dy);
-                if r == 0.0 {
-                    // Exactly over the centre: the potential is symmetric, no direction.
-                    continue;
+                // −∇_{q_i} f(|q − q_i|); nothing exactly over a cell's centre.
+                if let Some([px, py]) = cell_pull(cell.centre_m(obs.cell_m), q, b, d) {
+                    ux += px;
+                    uy += py;
                 }
-                // −∇_{q_i} f(|q − q_i|) = f'(r)·(q − q_i)/r: toward the cell beyond d.
-                let (_, df) = ln_plus_inverse(b, d, r.max(R_MIN_M));
-                ux += df * dx / r;
-                uy += df * dy / r;
             }
         }
     }
