@@ -17,6 +17,7 @@ pub mod rundir;
 pub mod scenario;
 pub mod state;
 pub mod supervisor_to_world;
+pub mod wake;
 pub mod world_to_agent;
 pub mod world_to_supervisor;
 
