@@ -344,8 +344,9 @@ impl DeadlineAlarm {
                             .compare_exchange(d, 0, Ordering::SeqCst, Ordering::SeqCst)
                             .is_ok()
                         {
-                            let _ = notifier.notify_with_custom_event_id(id);
+                            // Counted before the notify, so a waiter it wakes sees it.
                             sh.fired.fetch_add(1, Ordering::SeqCst);
+                            let _ = notifier.notify_with_custom_event_id(id);
                         }
                         continue;
                     }
