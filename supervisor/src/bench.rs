@@ -13,7 +13,16 @@
 //! agents' work over the cells shows separately as `agent_compute`, the transport as
 //! `world_to_agent` (publish stamped after the world wrote the cells) and `agent_to_world`.
 //! Zero-copy means the transport links stay flat while C grows by orders of magnitude.
+//!
+//! Beside the swarm it measures floors, each a column: the **raw floor**
+//! ([`crate::rawfloor`]: bare semaphores, what the wake-ups alone cost), and the iceoryx2
+//! floor on every wake path asked for (`--wake`; `datagram`, the swarm's own path, is always
+//! measured: it is the `baseline_us` firefleet's tick is compared with), each at every CPU
+//! placement asked for (`--placement`; the swarm itself always runs unplaced). Every column
+//! carries its ratio to the raw floor. The floors run in the two halves around the swarm, the
+//! second half in reverse order, so a drift of the machine's state biases none of them.
 
+use std::collections::BTreeMap;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -27,7 +36,9 @@ use serde::Serialize;
 use firefleet_common::rundir::{LinkLatencies, Percentiles};
 use firefleet_common::{MAX_AGENTS, Scenario};
 
-use crate::floor::{self, LivePids};
+use firefleet_common::wake::Wake;
+
+use crate::floor::{self, FloorSpec, LivePids, Placement};
 use crate::ipc_run;
 use crate::plan::SwarmPlan;
 use crate::spawn::signal_pid as signal;
@@ -64,6 +75,64 @@ pub struct BenchArgs {
     /// `run --agent-cmd`): its latency per link against the same floor.
     #[arg(long, value_name = "CMD")]
     pub agent_cmd: Option<String>,
+    /// Wake paths to measure the iceoryx2 floor on, comma-separated: datagram,
+    /// datagram-select, datagram-direct, semaphore, semaphore-adaptive, semaphore-spin, or
+    /// `all`. `datagram` (the swarm's own path) is always measured. Floors only: the swarm
+    /// keeps its path.
+    #[arg(
+        long,
+        value_name = "LIST",
+        value_delimiter = ',',
+        default_value = "datagram",
+        value_parser = parse_wakes
+    )]
+    pub wake: Vec<Vec<Wake>>,
+    /// CPU placements to measure every floor at, comma-separated: none, spread, isolate,
+    /// packed, fifo, spread-fifo (see `floor::Placement`). Floors only: the swarm runs
+    /// unplaced.
+    #[arg(
+        long,
+        value_name = "LIST",
+        value_delimiter = ',',
+        default_value = "none"
+    )]
+    pub placement: Vec<Placement>,
+}
+
+fn parse_wakes(s: &str) -> Result<Vec<Wake>, String> {
+    if s == "all" {
+        Ok(Wake::ALL.to_vec())
+    } else {
+        Ok(vec![s.parse()?])
+    }
+}
+
+/// One floor column of a measurement.
+#[derive(Clone, Debug, Serialize)]
+pub struct FloorColumn {
+    /// `raw`, or the iceoryx2 floor's wake path.
+    pub wake: String,
+    pub placement: String,
+    pub tick_us: Percentiles,
+    /// Ticks that timed out.
+    pub misses: u64,
+    /// Floor processes that did not exit cleanly by themselves (see `floor::FloorResult`).
+    pub unclean_exits: usize,
+    /// Wall time of both halves, start-up included.
+    pub wall_s: f64,
+    /// tick_us / the raw floor's (placement none), p50 and p99.
+    pub over_raw_p50: f64,
+    pub over_raw_p99: f64,
+}
+
+/// A column's name: `raw` or the wake path, `@placement` unless none.
+pub fn column_name(wake: Option<Wake>, placement: Placement) -> String {
+    let w = wake.map_or("raw", |w| w.name());
+    if placement == Placement::None {
+        w.to_string()
+    } else {
+        format!("{w}@{placement}")
+    }
 }
 
 /// One (N, C) measurement.
@@ -79,6 +148,13 @@ pub struct BenchResult {
     /// tick_us.p50 / baseline_us.p50.
     pub ratio_p50: f64,
     pub ratio_p99: f64,
+    /// The raw semaphore floor (placement none), and the tick's ratios to it.
+    pub raw_floor_us: Percentiles,
+    pub tick_over_raw_p50: f64,
+    pub tick_over_raw_p99: f64,
+    /// Every floor measured, by column name ([`column_name`]): `raw`, `datagram` (=
+    /// baseline_us), `semaphore`, `semaphore@spread`, …
+    pub floors: BTreeMap<String, FloorColumn>,
     pub links_us: LinkLatencies,
     /// Ticks of the swarm that hit their deadline, and of the floor that timed out.
     pub deadline_misses: u64,
@@ -107,6 +183,10 @@ pub struct Machine {
 pub struct BenchReport {
     pub machine: Machine,
     pub ticks: u64,
+    /// The floor columns in the order measured (and printed).
+    pub columns: Vec<String>,
+    /// What the bench could not measure as asked, and why (e.g. SCHED_FIFO refused).
+    pub notes: Vec<String>,
     pub results: Vec<BenchResult>,
 }
 
@@ -251,15 +331,21 @@ pub fn run(args: &BenchArgs, exe: &Path) -> anyhow::Result<BenchReport> {
         bail!("--payload-cells: {c} is more than the broadcast limit {max_cells}");
     }
     ipc_run::ensure_fd_limit(*args.agents.iter().max().unwrap_or(&1))?;
+    let (columns, notes) = plan_columns(args);
+    for n in &notes {
+        eprintln!("firefleet bench: {n}");
+    }
     let pids: LivePids = Arc::new(Mutex::new(Vec::new()));
     start_signal_thread(pids.clone());
     let scratch = std::env::temp_dir().join(format!("firefleet-bench-{}", std::process::id()));
     std::fs::create_dir_all(&scratch).context("creating the bench's scratch directory")?;
-    let r = measure_all(args, exe, &scratch, &pids);
+    let r = measure_all(args, exe, &scratch, &pids, &columns);
     let _ = std::fs::remove_dir_all(&scratch);
     let report = BenchReport {
         machine: machine(),
         ticks: args.ticks,
+        columns: columns.iter().map(|c| c.name()).collect(),
+        notes,
         results: r?,
     };
     let text = serde_json::to_string_pretty(&report)? + "\n";
@@ -268,11 +354,83 @@ pub fn run(args: &BenchArgs, exe: &Path) -> anyhow::Result<BenchReport> {
     Ok(report)
 }
 
+/// One floor to measure: the raw floor (`wake` None) or the iceoryx2 floor on a wake path,
+/// at a placement.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Column {
+    pub wake: Option<Wake>,
+    pub placement: Placement,
+}
+
+impl Column {
+    pub fn name(&self) -> String {
+        column_name(self.wake, self.placement)
+    }
+}
+
+/// The columns `args` asks for, in order (per placement: raw, then each wake path, datagram
+/// first), and notes on what is left out and why.
+pub fn plan_columns(args: &BenchArgs) -> (Vec<Column>, Vec<String>) {
+    let mut notes = Vec::new();
+    let mut wakes = vec![Wake::Datagram];
+    for w in args.wake.iter().flatten() {
+        if !wakes.contains(w) {
+            wakes.push(*w);
+        }
+    }
+    let mut placements = vec![Placement::None];
+    for p in &args.placement {
+        if !placements.contains(p) {
+            placements.push(*p);
+        }
+    }
+    if placements.iter().any(|p| p.fifo())
+        && let Err(why) = floor::fifo_permitted()
+    {
+        notes.push(format!(
+            "SCHED_FIFO refused ({why}): placements fifo and spread-fifo not measured"
+        ));
+        placements.retain(|p| !p.fifo());
+    }
+    let mut columns = Vec::new();
+    for &placement in &placements {
+        columns.push(Column {
+            wake: None,
+            placement,
+        });
+        for &w in &wakes {
+            // A SCHED_FIFO process that yields in a loop (the adaptive wait) starves every
+            // normal process on its CPU for as long as it waits: not on a shared machine.
+            if placement.fifo() && w == Wake::SemaphoreAdaptive {
+                notes.push(format!(
+                    "{}: not measured (a SCHED_FIFO process yielding in a loop starves its CPU)",
+                    column_name(Some(w), placement)
+                ));
+                continue;
+            }
+            columns.push(Column {
+                wake: Some(w),
+                placement,
+            });
+        }
+    }
+    (columns, notes)
+}
+
+/// What the floors of one (N, C) measurement gave, per column, summed over both halves.
+struct FloorSums {
+    hist: Histogram<u64>,
+    misses: u64,
+    unclean_exits: usize,
+    wall_s: f64,
+}
+
 fn measure_all(
     args: &BenchArgs,
     exe: &Path,
     scratch: &Path,
     pids: &LivePids,
+    columns: &[Column],
 ) -> anyhow::Result<Vec<BenchResult>> {
     let progress = Progress {
         tty: std::io::stderr().is_terminal(),
@@ -285,32 +443,93 @@ fn measure_all(
             let i = results.len();
             let label = format!("{n} agents, {cells} cells, {k} ticks");
             let load0 = loadavg_1m();
-            let mut base = Histogram::<u64>::new_with_bounds(1, 100_000_000, 3)?;
-            let mut base_misses = 0;
-            let mut base_wall = 0.0;
-            let mut floor_half = |ticks: u64, what: &str| -> anyhow::Result<()> {
-                progress.show(i, &format!("{label}: {what}"));
-                let t0 = Instant::now();
-                if ticks > 0 {
-                    let f = floor::run(exe, n, ticks, scratch, pids)?;
-                    base.add(&f.hist)?;
-                    base_misses += f.misses;
+            let mut sums: Vec<FloorSums> = Vec::new();
+            for _ in columns {
+                sums.push(FloorSums {
+                    hist: Histogram::<u64>::new_with_bounds(1, 100_000_000, 3)?,
+                    misses: 0,
+                    unclean_exits: 0,
+                    wall_s: 0.0,
+                });
+            }
+            let mut floor_half = |ticks: u64, half: &str, reverse: bool| -> anyhow::Result<()> {
+                let mut order: Vec<usize> = (0..columns.len()).collect();
+                if reverse {
+                    order.reverse();
                 }
-                base_wall += t0.elapsed().as_secs_f64();
+                for c in order {
+                    let col = columns[c];
+                    progress.show(i, &format!("{label}: floor {} ({half})", col.name()));
+                    let t0 = Instant::now();
+                    if ticks > 0 {
+                        let (hist, misses, unclean) = match col.wake {
+                            None => {
+                                let r = crate::rawfloor::run(
+                                    n,
+                                    ticks,
+                                    floor::TICK_TIMEOUT,
+                                    col.placement,
+                                    &STOP,
+                                )?;
+                                (r.hist, r.misses, 0)
+                            }
+                            Some(wake) => {
+                                let spec = FloorSpec {
+                                    agents: n,
+                                    ticks,
+                                    wake,
+                                    placement: col.placement,
+                                };
+                                let r = floor::run(exe, spec, scratch, pids)
+                                    .with_context(|| format!("floor {}", col.name()))?;
+                                (r.hist, r.misses, r.unclean_exits)
+                            }
+                        };
+                        sums[c].hist.add(&hist)?;
+                        sums[c].misses += misses;
+                        sums[c].unclean_exits += unclean;
+                    }
+                    sums[c].wall_s += t0.elapsed().as_secs_f64();
+                    stop_check()?;
+                }
                 Ok(())
             };
-            floor_half(k.div_ceil(2), "floor (1st half)")?;
-            stop_check()?;
+            floor_half(k.div_ceil(2), "1st half", false)?;
             progress.show(i, &format!("{label}: firefleet"));
             let t0 = Instant::now();
             let (lat, misses) = swarm(args, exe, scratch, n, cells)?;
             let wall_s = t0.elapsed().as_secs_f64();
             stop_check()?;
-            floor_half(k / 2, "floor (2nd half)")?;
-            stop_check()?;
-            let tick_us: Percentiles = lat.tick;
-            let baseline_us = hist_us(&base);
+            floor_half(k / 2, "2nd half", true)?;
             let ratio = |a: f64, b: f64| if b > 0.0 { round2(a / b) } else { 0.0 };
+            let raw_idx = columns
+                .iter()
+                .position(|c| c.wake.is_none() && c.placement == Placement::None)
+                .expect("the raw floor is always a column");
+            let base_idx = columns
+                .iter()
+                .position(|c| c.wake == Some(Wake::Datagram) && c.placement == Placement::None)
+                .expect("the datagram floor is always a column");
+            let raw = hist_us(&sums[raw_idx].hist);
+            let mut floors = BTreeMap::new();
+            for (c, col) in columns.iter().enumerate() {
+                let p = hist_us(&sums[c].hist);
+                floors.insert(
+                    col.name(),
+                    FloorColumn {
+                        wake: col.wake.map_or("raw", |w| w.name()).to_string(),
+                        placement: col.placement.name().to_string(),
+                        tick_us: p,
+                        misses: sums[c].misses,
+                        unclean_exits: sums[c].unclean_exits,
+                        wall_s: round2(sums[c].wall_s),
+                        over_raw_p50: ratio(p.p50, raw.p50),
+                        over_raw_p99: ratio(p.p99, raw.p99),
+                    },
+                );
+            }
+            let tick_us: Percentiles = lat.tick;
+            let baseline_us = hist_us(&sums[base_idx].hist);
             results.push(BenchResult {
                 agents: n,
                 payload_cells: cells,
@@ -319,11 +538,15 @@ fn measure_all(
                 baseline_us,
                 ratio_p50: ratio(tick_us.p50, baseline_us.p50),
                 ratio_p99: ratio(tick_us.p99, baseline_us.p99),
+                raw_floor_us: raw,
+                tick_over_raw_p50: ratio(tick_us.p50, raw.p50),
+                tick_over_raw_p99: ratio(tick_us.p99, raw.p99),
+                floors,
                 links_us: lat,
                 deadline_misses: misses,
-                baseline_misses: base_misses,
+                baseline_misses: sums[base_idx].misses,
                 wall_s: round2(wall_s),
-                baseline_wall_s: round2(base_wall),
+                baseline_wall_s: round2(sums[base_idx].wall_s),
                 loadavg_1m: [load0, loadavg_1m()],
             });
         }
@@ -444,6 +667,73 @@ pub fn table(r: &BenchReport) -> String {
             );
         }
     }
+    s += &floors_table(r);
+    for n in &r.notes {
+        s += &format!("note: {n}\n");
+    }
+    s
+}
+
+/// Every floor and the tick, side by side, one row each per measurement: p50 and p99 (µs),
+/// each over the raw semaphore floor's, and the floor's timed-out ticks and unclean exits.
+pub fn floors_table(r: &BenchReport) -> String {
+    let w = r
+        .columns
+        .iter()
+        .map(|c| "floor ".len() + c.len())
+        .chain(["firefleet tick (datagram)".len()])
+        .max()
+        .unwrap_or(0);
+    let mut s = String::from(
+        "\nthe tick and every floor, side by side: p50, p99 (us) and each over the raw \
+         semaphore floor's\n",
+    );
+    s += &format!(
+        "agents      cells  {:<w$} {:>8} {:>8} {:>8} {:>8}  notes\n",
+        "what", "p50", "p99", "p50/raw", "p99/raw"
+    );
+    for x in &r.results {
+        let row = |name: &str, p: &Percentiles, o50: f64, o99: f64, note: String| {
+            format!(
+                "{:>6} {:>10}  {name:<w$} {:>8.0} {:>8.0} {o50:>7.2}x {o99:>7.2}x  {note}\n",
+                x.agents, x.payload_cells, p.p50, p.p99
+            )
+            .trim_end()
+            .to_string()
+                + "\n"
+        };
+        for name in &r.columns {
+            let Some(f) = x.floors.get(name) else {
+                continue;
+            };
+            let mut note = Vec::new();
+            if f.misses > 0 {
+                note.push(format!("{} ticks timed out", f.misses));
+            }
+            if f.unclean_exits > 0 {
+                note.push(format!("{} unclean exits", f.unclean_exits));
+            }
+            s += &row(
+                &format!("floor {name}"),
+                &f.tick_us,
+                f.over_raw_p50,
+                f.over_raw_p99,
+                note.join(", "),
+            );
+        }
+        let note = if x.deadline_misses > 0 {
+            format!("{} deadline misses", x.deadline_misses)
+        } else {
+            String::new()
+        };
+        s += &row(
+            "firefleet tick (datagram)",
+            &x.tick_us,
+            x.tick_over_raw_p50,
+            x.tick_over_raw_p99,
+            note,
+        );
+    }
     s
 }
 
@@ -470,6 +760,20 @@ mod tests {
 
     #[test]
     fn the_table_has_one_row_per_result() {
+        let col = |wake: &str| FloorColumn {
+            wake: wake.into(),
+            placement: "none".into(),
+            tick_us: Percentiles::default(),
+            misses: 0,
+            unclean_exits: 0,
+            wall_s: 0.0,
+            over_raw_p50: 1.0,
+            over_raw_p99: 1.0,
+        };
+        let floors: BTreeMap<String, FloorColumn> = ["raw", "datagram", "semaphore"]
+            .into_iter()
+            .map(|w| (w.to_string(), col(w)))
+            .collect();
         let r = BenchResult {
             agents: 32,
             payload_cells: 0,
@@ -478,6 +782,10 @@ mod tests {
             baseline_us: Percentiles::default(),
             ratio_p50: 1.0,
             ratio_p99: 1.0,
+            raw_floor_us: Percentiles::default(),
+            tick_over_raw_p50: 1.0,
+            tick_over_raw_p99: 1.0,
+            floors,
             links_us: LinkLatencies::default(),
             deadline_misses: 0,
             baseline_misses: 0,
@@ -488,19 +796,61 @@ mod tests {
         let report = BenchReport {
             machine: machine(),
             ticks: 10,
+            columns: vec!["raw".into(), "datagram".into(), "semaphore".into()],
+            notes: vec![],
             results: vec![r.clone(), r],
         };
         let t = table(&report);
+        // Two rows in the firefleet-vs-floor table; in the floors table, per result, one
+        // per floor column and one for the tick.
         assert_eq!(
             t.lines()
                 .filter(|l| l.trim_start().starts_with("32"))
                 .count(),
-            2
+            2 + 2 * (3 + 1)
         );
+        assert!(t.contains("semaphore") && t.contains("firefleet tick"));
         let json = serde_json::to_value(&report).unwrap();
         assert_eq!(json["results"][0]["agents"], 32);
         assert!(json["results"][0]["baseline_us"]["p50"].is_number());
         assert!(json["results"][0]["links_us"]["agent_compute"]["p99.9"].is_number());
         assert!(json["machine"]["cpus"].as_u64().unwrap() >= 1);
+        assert!(json["results"][0]["floors"]["semaphore"]["over_raw_p50"].is_number());
+        assert!(json["results"][0]["raw_floor_us"]["p99"].is_number());
+    }
+
+    #[test]
+    fn the_columns_always_hold_the_raw_and_the_datagram_floor_once_each() {
+        use clap::Parser;
+        #[derive(Parser)]
+        struct Cli {
+            #[command(flatten)]
+            bench: BenchArgs,
+        }
+        let args = |extra: &[&str]| {
+            let mut v = vec!["bench", "--out", "x.json"];
+            v.extend_from_slice(extra);
+            Cli::try_parse_from(v).unwrap().bench
+        };
+        let names =
+            |a: &BenchArgs| -> Vec<String> { plan_columns(a).0.iter().map(|c| c.name()).collect() };
+        assert_eq!(names(&args(&[])), ["raw", "datagram"]);
+        assert_eq!(
+            names(&args(&["--wake", "semaphore,datagram,semaphore"])),
+            ["raw", "datagram", "semaphore"]
+        );
+        assert_eq!(names(&args(&["--wake", "all"])).len(), 1 + Wake::ALL.len());
+        assert_eq!(
+            names(&args(&["--wake", "semaphore", "--placement", "spread"])),
+            [
+                "raw",
+                "datagram",
+                "semaphore",
+                "raw@spread",
+                "datagram@spread",
+                "semaphore@spread"
+            ]
+        );
+        assert!(Cli::try_parse_from(["bench", "--out", "x", "--wake", "smoke-signals"]).is_err());
     }
 }

@@ -8,6 +8,7 @@ pub mod inproc;
 pub mod ipc_run;
 pub mod machine;
 pub mod plan;
+pub mod rawfloor;
 pub mod signals;
 pub mod spawn;
 pub mod summary;
