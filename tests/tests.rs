@@ -14,3 +14,4 @@ mod safety;
 mod swarm;
 mod top;
 mod util;
+mod wake;
