@@ -10,6 +10,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use firefleet_agent::fixture::Fixture;
 use firefleet_common::presets;
 use firefleet_common::scenario::Scenario;
+use firefleet_common::wake::Wake;
 use firefleet_supervisor::{bench, floor};
 
 use crate::out;
@@ -148,6 +149,12 @@ pub struct RunArgs {
     /// Label of --agent-cmd agents in summary.json `controllers` (`external:NAME`).
     #[arg(long, value_name = "NAME", requires = "agent_cmd")]
     pub agent_label: Option<String>,
+    /// How the run's processes wake each other (ipc): `datagram` (iceoryx2's default event,
+    /// unix datagram sockets, every process in a WaitSet) or `semaphore` (a counting
+    /// semaphore in shared memory per listener, a blocking wait; faster, built-in agents
+    /// only). Both fly bit-identical trajectories (docs/latency.md).
+    #[arg(long, value_name = "PATH", default_value_t = Wake::Datagram, value_parser = parse_swarm_wake)]
+    pub wake: Wake,
     /// Checkpoint the run every S sim seconds (and before each fault), so that a dead world is
     /// restored (with a fault plan's restart policy) and an interrupted run can be resumed
     /// (--resume); 0 turns checkpoints off.
@@ -155,13 +162,25 @@ pub struct RunArgs {
     pub checkpoint_every_s: f64,
     /// Continue the interrupted run in DIR (Ctrl-C, a killed supervisor) from its last
     /// checkpoint, into the same directory, with the flags it was started with.
-    #[arg(long, value_name = "DIR", conflicts_with_all = ["preset", "scenario", "agents", "seed", "duration", "out", "force", "faults", "controller", "agent_cmd", "transport"])]
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["preset", "scenario", "agents", "seed", "duration", "out", "force", "faults", "controller", "agent_cmd", "transport", "wake"])]
     pub resume: Option<PathBuf>,
     /// (testing) Make agent ID misbehave: ID=KIND, KIND one of nan, wrong-tick, silent,
     /// crash-at-start, hang-after-init, ignore-term, flood, forge-others, forge-stop.
     /// Repeatable.
     #[arg(long, value_name = "ID=KIND", hide = true, value_parser = parse_fixture)]
     pub agent_fixture: Vec<(usize, Fixture)>,
+}
+
+fn parse_swarm_wake(s: &str) -> Result<Wake, String> {
+    let w: Wake = s.parse()?;
+    if !w.flies_swarm() {
+        let names: Vec<_> = Wake::SWARM.iter().map(|w| w.name()).collect();
+        return Err(format!(
+            "{w} is a path of the bench's floor only; a run flies one of: {}",
+            names.join(", ")
+        ));
+    }
+    Ok(w)
 }
 
 fn parse_fixture(s: &str) -> Result<(usize, Fixture), String> {

@@ -12,6 +12,7 @@ use anyhow::{Context, bail};
 use firefleet_common::presets;
 use firefleet_common::rundir::{self, Summary};
 use firefleet_common::scenario::Scenario;
+use firefleet_common::wake::Wake;
 use firefleet_supervisor::plan::{
     AgentProgram, SwarmPlan, check_realtime_factor, check_tick_deadline_ms,
 };
@@ -82,6 +83,13 @@ pub struct RunFile {
     pub controller: Option<String>,
     pub agent_cmd: Option<String>,
     pub agent_label: Option<String>,
+    /// `--wake` (absent: datagram).
+    #[serde(default, skip_serializing_if = "is_datagram")]
+    pub wake: Wake,
+}
+
+fn is_datagram(w: &Wake) -> bool {
+    *w == Wake::Datagram
 }
 
 pub const RUN_JSON: &str = "run.json";
@@ -154,6 +162,7 @@ fn resolve_resume(args: &RunArgs, dir: &Path) -> anyhow::Result<RunPlan> {
     swarm.schedule = schedule;
     swarm.programs = rf.programs;
     swarm.fixtures = rf.fixtures;
+    swarm.wake = rf.wake;
     swarm.resume = true;
     Ok(RunPlan {
         swarm,
@@ -232,6 +241,23 @@ pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
             "external agent programs (--agent-cmd, or `command` in [[control.agents]]) need the ipc transport: a program is a process"
         );
     }
+    if args.wake != Wake::Datagram {
+        if !ipc {
+            bail!(
+                "--wake {}: needs the ipc transport (it is how processes wake)",
+                args.wake
+            );
+        }
+        if programs
+            .iter()
+            .any(|p| matches!(p, AgentProgram::External { .. }))
+        {
+            bail!(
+                "--wake {}: built-in agents only (an external program speaks the default iceoryx2 service, docs/protocol.md)",
+                args.wake
+            );
+        }
+    }
     if ipc {
         // Before anything is created: a run that cannot open its connections fails up front.
         ipc_run::ensure_fd_limit(sc.agents)?;
@@ -250,6 +276,7 @@ pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
     swarm.programs = programs;
     swarm.fixtures = args.agent_fixture.clone();
     swarm.checkpoint_every_s = checkpoint_every_s;
+    swarm.wake = args.wake;
     Ok(RunPlan {
         swarm,
         controller: args.controller.clone(),
@@ -344,6 +371,9 @@ fn replay_command(plan: &RunPlan, dir: &Path) -> String {
     if let Some(f) = plan.swarm.realtime_factor {
         s += &format!(" --realtime-factor {f}");
     }
+    if plan.swarm.wake != Wake::Datagram {
+        s += &format!(" --wake {}", plan.swarm.wake);
+    }
     s += &format!(" --out {}", q(&dir.with_extension("replay")));
     s
 }
@@ -391,6 +421,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             controller: plan.controller.clone(),
             agent_cmd: plan.agent_cmd.clone(),
             agent_label: plan.agent_label.clone(),
+            wake: plan.swarm.wake,
         };
         rundir::write_new_file(
             &dir.join(RUN_JSON),

@@ -12,13 +12,16 @@
 
 use std::time::{Duration, Instant};
 
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::prelude::*;
+use iceoryx2::service::Service;
 use iceoryx2::waitset::WaitSetRunResult;
 use serde::{Deserialize, Serialize};
 
 use firefleet_common::agent_to_world::{AgentMessageKind, AgentToWorld};
 use firefleet_common::ipc::{self as ffipc, RunIpc};
 use firefleet_common::supervisor_to_world::{SupervisorCommand, SupervisorToWorld};
+use firefleet_common::wake::{self, Wake, semaphore};
 use firefleet_common::world_to_agent::{HeardVehicle, ViewsHeader, WorldToAgentHeader};
 use firefleet_common::{CellIndex, Control, MAX_AGENTS, PROTOCOL_VERSION, Scenario, VehicleState};
 
@@ -88,6 +91,14 @@ pub struct AgentConfig {
     pub scenario: Scenario,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fixture: Option<Fixture>,
+    /// How the run's processes wake each other (`common::wake`): absent, `datagram` (the
+    /// iceoryx2 default service, WaitSets); `semaphore` only for the built-in agent.
+    #[serde(default, skip_serializing_if = "is_datagram")]
+    pub wake: Wake,
+}
+
+fn is_datagram(w: &Wake) -> bool {
+    *w == Wake::Datagram
 }
 
 impl AgentConfig {
@@ -152,6 +163,95 @@ fn parent_alive(parent: u32) -> bool {
 }
 
 pub fn run(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
+    match c.wake {
+        Wake::Datagram => run_on::<ipc::Service>(c),
+        Wake::Semaphore => run_on::<semaphore::Service>(c),
+        other => Err(AgentError::Config(format!(
+            "wake path {other}: only the bench's floor flies it (a run: datagram or semaphore)"
+        ))),
+    }
+}
+
+/// Sleeps until the broadcast's notification; with a timeout (until the first broadcast,
+/// to say hello again) at most that long. True when a stop signal was caught.
+type WaitFn<'a> = dyn FnMut(Option<Duration>) -> Result<bool, AgentError> + 'a;
+
+/// How the agent sleeps on a wake path (`common::wake`).
+trait AgentWake: Service {
+    fn with_wait<R>(
+        listener: &Listener<Self>,
+        mode: SignalHandlingMode,
+        f: impl FnOnce(&mut WaitFn<'_>) -> Result<R, AgentError>,
+    ) -> Result<R, AgentError>;
+}
+
+impl AgentWake for ipc::Service {
+    /// A WaitSet with the broadcast listener attached, woken at least every
+    /// [`LIVENESS_PERIOD`] to check that the supervisor lives.
+    fn with_wait<R>(
+        listener: &Listener<Self>,
+        mode: SignalHandlingMode,
+        f: impl FnOnce(&mut WaitFn<'_>) -> Result<R, AgentError>,
+    ) -> Result<R, AgentError> {
+        let waitset = ipc!(
+            "waitset",
+            WaitSetBuilder::new()
+                .signal_handling_mode(mode)
+                .create::<ipc::Service>()
+        );
+        let _guard = ipc!("waitset attach", waitset.attach_notification(listener));
+        let mut wait = |_: Option<Duration>| -> Result<bool, AgentError> {
+            let r = ipc!(
+                "wait",
+                waitset.wait_and_process_once_with_timeout(
+                    |_| CallbackProgression::Continue,
+                    LIVENESS_PERIOD
+                )
+            );
+            Ok(r == WaitSetRunResult::TerminationRequest)
+        };
+        f(&mut wait)
+    }
+}
+
+impl AgentWake for semaphore::Service {
+    /// Once the run has started, a `blocking_wait` (a `sem_wait`) on the broadcast listener:
+    /// the world wakes it every tick and at the end, SIGTERM/SIGINT interrupt it (a handler
+    /// without `SA_RESTART`, unless the test fixture ignores SIGTERM), and the agent dies
+    /// with its supervisor by `PR_SET_PDEATHSIG`. Before the first broadcast, a poll every
+    /// millisecond up to the timeout, so the agent can say hello again.
+    fn with_wait<R>(
+        listener: &Listener<Self>,
+        mode: SignalHandlingMode,
+        f: impl FnOnce(&mut WaitFn<'_>) -> Result<R, AgentError>,
+    ) -> Result<R, AgentError> {
+        if mode != SignalHandlingMode::Disabled {
+            wake::install_stop_handler().map_err(|e| AgentError::Ipc(format!("signals: {e}")))?;
+        }
+        let mut wait = |timeout: Option<Duration>| -> Result<bool, AgentError> {
+            if wake::stop_requested() {
+                return Ok(true);
+            }
+            let Some(timeout) = timeout else {
+                return match listener.blocking_wait(|_| {}) {
+                    Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(wake::stop_requested()),
+                    Err(e) => Err(AgentError::Ipc(format!("wait: {e:?}"))),
+                };
+            };
+            let until = Instant::now() + timeout;
+            while Instant::now() < until && !wake::stop_requested() {
+                if ipc!("listener", listener.try_wait(|_| {})) > 0 {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            Ok(wake::stop_requested())
+        };
+        f(&mut wait)
+    }
+}
+
+fn run_on<S: AgentWake>(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
     let fixture = c.fixture;
     if fixture == Some(Fixture::CrashAtStart) {
         std::process::exit(3);
@@ -178,8 +278,12 @@ pub fn run(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
                 NodeName::new(&ffipc::agent_node_name(c.agent_id))
             ))
             .config(&cfg)
-            .signal_handling_mode(mode)
-            .create::<ipc::Service>()
+            .signal_handling_mode(if c.wake == Wake::Datagram {
+                mode
+            } else {
+                SignalHandlingMode::Disabled
+            })
+            .create::<S>()
     );
     let t0 = Instant::now();
     // The supervisor starts agents only once the world has created every service, so the
@@ -240,203 +344,191 @@ pub fn run(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
         "command event"
     );
     let cmd_notifier = ipc!("command notifier", cmd_ev.notifier_builder().create());
-    let waitset = ipc!(
-        "waitset",
-        WaitSetBuilder::new()
-            .signal_handling_mode(mode)
-            .create::<ipc::Service>()
-    );
-    let _guard = ipc!("waitset attach", waitset.attach_notification(&bc_listener));
-
-    let msg =
-        |kind: AgentMessageKind, tick: u64, control: Control, received_ns: u64| AgentToWorld {
-            agent_id: c.agent_id as u32,
-            incarnation: c.incarnation,
-            protocol_version: PROTOCOL_VERSION,
-            kind: kind.code(),
-            token: c.token,
-            tick,
-            control,
-            received_ns,
-            sent_ns: ffipc::monotonic_ns(),
-        };
-    ipc!(
-        "hello",
-        cmd_pub.send_copy(msg(AgentMessageKind::Hello, 0, Control::default(), 0))
-    );
-    ipc!("notify", cmd_notifier.notify());
-
-    if fixture == Some(Fixture::ForgeStop) {
-        forge_stop(&node, &svc(ffipc::SVC_SUPERVISOR)?);
-    }
-    if fixture == Some(Fixture::HangAfterInit) {
-        while parent_alive(c.supervisor_pid) {
-            std::thread::sleep(LIVENESS_PERIOD);
-        }
-        return Ok(AgentEnd::Orphaned);
-    }
-
-    let n = sc.agents.min(MAX_AGENTS);
-    let mut alive = vec![false; n];
-    let mut ages = vec![0u32; n];
-    let mut heard: Vec<VehicleState> = Vec::with_capacity(n);
-    let mut last_tick = None;
-    let mut hello_at = Instant::now();
-    loop {
-        // Until the first broadcast arrives, say hello again now and then: a hello the world
-        // could not place yet (it overtook the supervisor's report) is not lost.
-        if last_tick.is_none() && hello_at.elapsed() >= LIVENESS_PERIOD {
-            ipc!(
-                "hello",
-                cmd_pub.send_copy(msg(AgentMessageKind::Hello, 0, Control::default(), 0))
-            );
-            ipc!("notify", cmd_notifier.notify());
-            hello_at = Instant::now();
-        }
-        let r = ipc!(
-            "wait",
-            waitset.wait_and_process_once_with_timeout(
-                |_| CallbackProgression::Continue,
-                LIVENESS_PERIOD
-            )
+    S::with_wait(&bc_listener, mode, |wait| {
+        let msg =
+            |kind: AgentMessageKind, tick: u64, control: Control, received_ns: u64| AgentToWorld {
+                agent_id: c.agent_id as u32,
+                incarnation: c.incarnation,
+                protocol_version: PROTOCOL_VERSION,
+                kind: kind.code(),
+                token: c.token,
+                tick,
+                control,
+                received_ns,
+                sent_ns: ffipc::monotonic_ns(),
+            };
+        ipc!(
+            "hello",
+            cmd_pub.send_copy(msg(AgentMessageKind::Hello, 0, Control::default(), 0))
         );
-        if r == WaitSetRunResult::TerminationRequest {
-            return Ok(AgentEnd::Terminated);
+        ipc!("notify", cmd_notifier.notify());
+
+        if fixture == Some(Fixture::ForgeStop) {
+            forge_stop(&node, &svc(ffipc::SVC_SUPERVISOR)?);
         }
-        if !parent_alive(c.supervisor_pid) {
+        if fixture == Some(Fixture::HangAfterInit) {
+            while parent_alive(c.supervisor_pid) {
+                std::thread::sleep(LIVENESS_PERIOD);
+            }
             return Ok(AgentEnd::Orphaned);
         }
-        // Events first, then keep only the newest sample. Drain until a try_wait finds no
-        // event, so iceoryx2 0.10's listener flag is clear before the next sleep (see the
-        // world's drain for the lost wake-up this prevents).
-        let mut latest = None;
-        for _ in 0..MAX_DRAIN_ROUNDS {
-            let events = ipc!("listener", bc_listener.try_wait(|_| {}));
-            while let Some(s) = ipc!("receive", bc_sub.receive()) {
-                latest = Some(s);
+
+        let n = sc.agents.min(MAX_AGENTS);
+        let mut alive = vec![false; n];
+        let mut ages = vec![0u32; n];
+        let mut heard: Vec<VehicleState> = Vec::with_capacity(n);
+        let mut last_tick = None;
+        let mut hello_at = Instant::now();
+        loop {
+            // Until the first broadcast arrives, say hello again now and then: a hello the world
+            // could not place yet (it overtook the supervisor's report) is not lost.
+            if last_tick.is_none() && hello_at.elapsed() >= LIVENESS_PERIOD {
+                ipc!(
+                    "hello",
+                    cmd_pub.send_copy(msg(AgentMessageKind::Hello, 0, Control::default(), 0))
+                );
+                ipc!("notify", cmd_notifier.notify());
+                hello_at = Instant::now();
             }
-            if events == 0 {
-                break;
+            let before_start = last_tick.is_none().then_some(LIVENESS_PERIOD);
+            if wait(before_start)? {
+                return Ok(AgentEnd::Terminated);
             }
-        }
-        let Some(sample) = latest else { continue };
-        let received_ns = ffipc::monotonic_ns();
-        let h = sample.user_header();
-        if h.done != 0 {
-            return Ok(AgentEnd::RunDone);
-        }
-        if h.protocol_version != PROTOCOL_VERSION {
-            return Err(AgentError::Config(format!(
-                "the world broadcasts protocol version {}, this agent speaks {PROTOCOL_VERSION}",
-                h.protocol_version
-            )));
-        }
-        if last_tick == Some((h.epoch, h.tick)) || fixture == Some(Fixture::Silent) {
-            continue;
-        }
-        last_tick = Some((h.epoch, h.tick));
-        let agents = (h.agents as usize).min(n);
-        for (id, a) in alive.iter_mut().enumerate().take(agents) {
-            *a = h.is_alive(id);
-        }
-        // What this UAV heard: its row of the views sent just before this broadcast, copied
-        // out so the sample goes back at once (the world's views pool is small).
-        if let Some(vs) = &views_sub {
-            let mut row = false;
-            while let Some(v) = ipc!("views receive", vs.receive()) {
-                let vh = v.user_header();
-                let m = vh.agents as usize;
-                if (vh.epoch, vh.tick) == (h.epoch, h.tick)
-                    && m == agents
-                    && v.payload().len() == m * m
-                {
-                    heard_into(
-                        &v.payload()[c.agent_id * m..(c.agent_id + 1) * m],
-                        h.tick,
-                        &mut heard,
-                        &mut ages,
-                    );
-                    row = true;
+            if !parent_alive(c.supervisor_pid) {
+                return Ok(AgentEnd::Orphaned);
+            }
+            // Events first, then keep only the newest sample. Drain until a try_wait finds no
+            // event, so iceoryx2 0.10's listener flag is clear before the next sleep (see the
+            // world's drain for the lost wake-up this prevents).
+            let mut latest = None;
+            for _ in 0..MAX_DRAIN_ROUNDS {
+                let events = ipc!("listener", bc_listener.try_wait(|_| {}));
+                while let Some(s) = ipc!("receive", bc_sub.receive()) {
+                    latest = Some(s);
+                }
+                if events == 0 {
+                    break;
                 }
             }
-            if !row {
-                // Never fly on what the radio did not deliver: no answer, the world's
-                // deadline policy takes over for this tick.
-                eprintln!(
-                    "firefleet agent {}: no views for tick {} (epoch {}); not answering it",
-                    c.agent_id, h.tick, h.epoch
-                );
+            let Some(sample) = latest else { continue };
+            let received_ns = ffipc::monotonic_ns();
+            let h = sample.user_header();
+            if h.done != 0 {
+                return Ok(AgentEnd::RunDone);
+            }
+            if h.protocol_version != PROTOCOL_VERSION {
+                return Err(AgentError::Config(format!(
+                    "the world broadcasts protocol version {}, this agent speaks {PROTOCOL_VERSION}",
+                    h.protocol_version
+                )));
+            }
+            if last_tick == Some((h.epoch, h.tick)) || fixture == Some(Fixture::Silent) {
                 continue;
             }
-        } else {
-            heard.clear();
-            heard.extend_from_slice(&h.vehicles[..agents]);
-        }
-        let obs = Observation {
-            id: c.agent_id,
-            tick: h.tick,
-            sim_time_s: h.sim_time_s,
-            vehicles: &heard,
-            alive: &alive[..agents],
-            age_ticks: &ages[..agents],
-            front: h.front,
-            burning: sample.payload(),
-            cell_m: sc.terrain.cell_m,
-        };
-        let mut u = flight.command(&obs);
-        let mut tick = h.tick;
-        match fixture {
-            Some(Fixture::Nan) => {
-                u = Control {
-                    ux_mps2: f64::NAN,
-                    uy_mps2: 0.0,
-                }
+            last_tick = Some((h.epoch, h.tick));
+            let agents = (h.agents as usize).min(n);
+            for (id, a) in alive.iter_mut().enumerate().take(agents) {
+                *a = h.is_alive(id);
             }
-            Some(Fixture::WrongTick) => tick += 1000,
-            _ => {}
-        }
-        drop(sample);
-        let copies = if fixture == Some(Fixture::Flood) {
-            50
-        } else {
-            1
-        };
-        for _ in 0..copies {
-            ipc!(
-                "send",
-                cmd_pub.send_copy(msg(AgentMessageKind::Command, tick, u, received_ns))
-            );
-            ipc!("notify", cmd_notifier.notify());
-        }
-        if fixture == Some(Fixture::ForgeOthers) && c.agent_id != 0 {
-            let forged = |kind: AgentMessageKind| AgentToWorld {
-                agent_id: 0,
-                incarnation: u32::MAX,
-                token: c.token ^ 0x5a5a,
-                ..msg(
-                    kind,
-                    tick,
-                    Control {
-                        ux_mps2: 1e3,
-                        uy_mps2: 0.0,
-                    },
-                    received_ns,
-                )
+            // What this UAV heard: its row of the views sent just before this broadcast, copied
+            // out so the sample goes back at once (the world's views pool is small).
+            if let Some(vs) = &views_sub {
+                let mut row = false;
+                while let Some(v) = ipc!("views receive", vs.receive()) {
+                    let vh = v.user_header();
+                    let m = vh.agents as usize;
+                    if (vh.epoch, vh.tick) == (h.epoch, h.tick)
+                        && m == agents
+                        && v.payload().len() == m * m
+                    {
+                        heard_into(
+                            &v.payload()[c.agent_id * m..(c.agent_id + 1) * m],
+                            h.tick,
+                            &mut heard,
+                            &mut ages,
+                        );
+                        row = true;
+                    }
+                }
+                if !row {
+                    // Never fly on what the radio did not deliver: no answer, the world's
+                    // deadline policy takes over for this tick.
+                    eprintln!(
+                        "firefleet agent {}: no views for tick {} (epoch {}); not answering it",
+                        c.agent_id, h.tick, h.epoch
+                    );
+                    continue;
+                }
+            } else {
+                heard.clear();
+                heard.extend_from_slice(&h.vehicles[..agents]);
+            }
+            let obs = Observation {
+                id: c.agent_id,
+                tick: h.tick,
+                sim_time_s: h.sim_time_s,
+                vehicles: &heard,
+                alive: &alive[..agents],
+                age_ticks: &ages[..agents],
+                front: h.front,
+                burning: sample.payload(),
+                cell_m: sc.terrain.cell_m,
             };
-            let _ = cmd_pub.send_copy(forged(AgentMessageKind::Hello));
-            let _ = cmd_pub.send_copy(AgentToWorld {
-                incarnation: 0,
-                ..forged(AgentMessageKind::Command)
-            });
-            let _ = cmd_notifier.notify();
+            let mut u = flight.command(&obs);
+            let mut tick = h.tick;
+            match fixture {
+                Some(Fixture::Nan) => {
+                    u = Control {
+                        ux_mps2: f64::NAN,
+                        uy_mps2: 0.0,
+                    }
+                }
+                Some(Fixture::WrongTick) => tick += 1000,
+                _ => {}
+            }
+            drop(sample);
+            let copies = if fixture == Some(Fixture::Flood) {
+                50
+            } else {
+                1
+            };
+            for _ in 0..copies {
+                ipc!(
+                    "send",
+                    cmd_pub.send_copy(msg(AgentMessageKind::Command, tick, u, received_ns))
+                );
+                ipc!("notify", cmd_notifier.notify());
+            }
+            if fixture == Some(Fixture::ForgeOthers) && c.agent_id != 0 {
+                let forged = |kind: AgentMessageKind| AgentToWorld {
+                    agent_id: 0,
+                    incarnation: u32::MAX,
+                    token: c.token ^ 0x5a5a,
+                    ..msg(
+                        kind,
+                        tick,
+                        Control {
+                            ux_mps2: 1e3,
+                            uy_mps2: 0.0,
+                        },
+                        received_ns,
+                    )
+                };
+                let _ = cmd_pub.send_copy(forged(AgentMessageKind::Hello));
+                let _ = cmd_pub.send_copy(AgentToWorld {
+                    incarnation: 0,
+                    ..forged(AgentMessageKind::Command)
+                });
+                let _ = cmd_notifier.notify();
+            }
         }
-    }
+    })
 }
 
 /// The forge-stop fixture: try to become a second publisher on the supervisor's service and
 /// send stop and resume. The service allows exactly one publisher (the supervisor's), so the
 /// attempt must fail; the outcome goes to stderr for the test to read.
-fn forge_stop(node: &Node<ipc::Service>, name: &ServiceName) {
+fn forge_stop<S: Service>(node: &Node<S>, name: &ServiceName) {
     let attempt = node
         .service_builder(name)
         .publish_subscribe::<SupervisorToWorld>()

@@ -224,9 +224,15 @@ pub struct DeadNode {
 
 /// Lists the run's nodes; removes the stale resources of every dead one and returns them.
 pub fn remove_dead_nodes(cfg: &Config) -> Vec<DeadNode> {
+    remove_dead_nodes_of::<ipc::Service>(cfg)
+}
+
+/// [`remove_dead_nodes`] for a run on another service variant (`crate::wake`): the stale
+/// resources are removed with the concepts they were made with.
+pub fn remove_dead_nodes_of<S: iceoryx2::service::Service>(cfg: &Config) -> Vec<DeadNode> {
     use iceoryx2::node::NodeView;
     let mut dead = Vec::new();
-    let _ = Node::<ipc::Service>::list(cfg, |state| {
+    let _ = Node::<S>::list(cfg, |state| {
         if let NodeState::Dead(view) = state {
             let (name, pid) = view
                 .details()

@@ -108,10 +108,13 @@ service_variant!(
 
 /// A way for the floor's processes to wait for each other. The agent waits for the world's
 /// broadcast, the world for the N answers under a deadline.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum Wake {
     /// Today's path (`ipc::Service`): datagram event, both sides wait in a WaitSet (epoll).
+    #[default]
     Datagram,
     /// The datagram event behind a WaitSet on the `select` reactor ([`select::Service`]).
     DatagramSelect,
@@ -152,6 +155,14 @@ impl Wake {
             Wake::SemaphoreAdaptive => "semaphore-adaptive",
             Wake::SemaphoreSpin => "semaphore-spin",
         }
+    }
+
+    /// The paths a swarm (`firefleet run --wake`) can fly: the others exist for the floor.
+    pub const SWARM: [Wake; 2] = [Wake::Datagram, Wake::Semaphore];
+
+    /// Whether `firefleet run` can fly this path ([`Wake::SWARM`]).
+    pub fn flies_swarm(self) -> bool {
+        Wake::SWARM.contains(&self)
     }
 
     /// Whether this path uses [`semaphore::Service`].

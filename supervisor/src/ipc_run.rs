@@ -24,11 +24,13 @@ use anyhow::{Context, bail};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
+use iceoryx2::service::Service;
 
 use firefleet_agent::process::{AGENT_CONFIG_ENV, AgentConfig, ServiceNames};
 use firefleet_common::ipc::{self as ffipc, RunIpc, RunLock};
 use firefleet_common::rundir::{self, EndReason, FaultRecord, Processes, TickRow, WorldOutcome};
 use firefleet_common::supervisor_to_world::{ExitKind, SupervisorToWorld};
+use firefleet_common::wake::{Wake, semaphore};
 use firefleet_common::world_to_supervisor::WorldEvent;
 use firefleet_common::{MAX_AGENTS, PROTOCOL_VERSION};
 use firefleet_world::process::{WORLD_CONFIG_ENV, WorldConfig};
@@ -94,17 +96,53 @@ pub fn ensure_fd_limit(agents: usize) -> anyhow::Result<()> {
 }
 
 /// The supervisor's two services: its messages to the world and their wake-up.
-struct WorldLink {
-    _node: Node<ipc::Service>,
-    publisher: Publisher<ipc::Service, SupervisorToWorld, ()>,
-    notifier: Notifier<ipc::Service>,
+struct Link<S: Service> {
+    publisher: Publisher<S, SupervisorToWorld, ()>,
+    notifier: Notifier<S>,
+    /// Semaphore path only: a notifier on the world's command event, the one listener the
+    /// world sleeps on there; opened once the world has made the service.
+    command_notifier: std::cell::OnceCell<Notifier<S>>,
+    wake: Wake,
     cfg: iceoryx2::config::Config,
+    // Last: the ports above go before their node.
+    node: Node<S>,
+}
+
+/// [`Link`] on the run's wake path (`common::wake`).
+enum WorldLink {
+    Datagram(Link<ipc::Service>),
+    Semaphore(Link<semaphore::Service>),
 }
 
 impl WorldLink {
+    fn create(ipc: &RunIpc, wake: Wake) -> anyhow::Result<Self> {
+        Ok(match wake {
+            Wake::Semaphore => WorldLink::Semaphore(Link::create(ipc, wake)?),
+            Wake::Datagram => WorldLink::Datagram(Link::create(ipc, wake)?),
+            other => bail!("wake path {other}: only the bench's floor flies it"),
+        })
+    }
+
+    fn tell(&self, m: SupervisorToWorld) {
+        match self {
+            WorldLink::Datagram(l) => l.tell(m),
+            WorldLink::Semaphore(l) => l.tell(m),
+        }
+    }
+
+    /// Removes the stale resources of the run's dead nodes (with the run's concepts).
+    fn remove_dead_nodes(&self) -> Vec<ffipc::DeadNode> {
+        match self {
+            WorldLink::Datagram(l) => ffipc::remove_dead_nodes_of::<ipc::Service>(&l.cfg),
+            WorldLink::Semaphore(l) => ffipc::remove_dead_nodes_of::<semaphore::Service>(&l.cfg),
+        }
+    }
+}
+
+impl<S: Service> Link<S> {
     /// Creates the services with exactly one publisher and one notifier (ours) and one
     /// subscriber and one listener (the world's): no agent can speak for the supervisor.
-    fn create(ipc: &RunIpc) -> anyhow::Result<Self> {
+    fn create(ipc: &RunIpc, wake: Wake) -> anyhow::Result<Self> {
         let cfg = ipc.config(false)?;
         let e = |what: &'static str| {
             move |err: &dyn std::fmt::Debug| anyhow::anyhow!("{what}: {err:?}")
@@ -112,7 +150,7 @@ impl WorldLink {
         let node = NodeBuilder::new()
             .name(&NodeName::new(ffipc::supervisor_node_name()).map_err(|x| e("node name")(&x))?)
             .config(&cfg)
-            .create::<ipc::Service>()
+            .create::<S>()
             .map_err(|x| e("supervisor node")(&x))?;
         let svc = node
             .service_builder(&ServiceName::new(ffipc::SVC_SUPERVISOR).map_err(|x| e("name")(&x))?)
@@ -141,17 +179,43 @@ impl WorldLink {
             .notifier_builder()
             .create()
             .map_err(|x| e("notifier")(&x))?;
-        Ok(WorldLink {
-            _node: node,
+        Ok(Link {
             publisher,
             notifier,
+            command_notifier: std::cell::OnceCell::new(),
+            wake,
             cfg,
+            node,
         })
+    }
+
+    /// The notifier on the world's command event (semaphore path), opened on first use;
+    /// None until the world has made the service (the world then looks again within its
+    /// longest wait, 500 ms).
+    fn command_notifier(&self) -> Option<&Notifier<S>> {
+        if let Some(n) = self.command_notifier.get() {
+            return Some(n);
+        }
+        let n = ServiceName::new(ffipc::SVC_COMMAND_EVENT)
+            .ok()
+            .and_then(|name| self.node.service_builder(&name).event().open().ok())
+            .and_then(|ev| ev.notifier_builder().create().ok())?;
+        Some(self.command_notifier.get_or_init(|| n))
     }
 
     fn tell(&self, m: SupervisorToWorld) {
         if self.publisher.send_copy(m).is_err() || self.notifier.notify().is_err() {
             tracing::warn!(?m, "could not reach the world");
+        }
+        if self.wake.is_semaphore() {
+            match self.command_notifier() {
+                Some(n) => {
+                    if n.notify().is_err() {
+                        tracing::warn!(?m, "could not wake the world");
+                    }
+                }
+                None => tracing::debug!(?m, "the world's command event is not there yet"),
+            }
         }
     }
 }
@@ -225,6 +289,7 @@ impl Executor<'_> {
                     checkpoint_every_s: self.plan.checkpoint_every_s,
                     restore,
                     epoch,
+                    wake: self.plan.wake,
                 };
                 cmd.env(WORLD_CONFIG_ENV, config.to_env_value());
             }
@@ -251,6 +316,7 @@ impl Executor<'_> {
                         .iter()
                         .find(|(i, _)| *i == id)
                         .map(|(_, f)| *f),
+                    wake: self.plan.wake,
                 };
                 match program {
                     AgentProgram::BuiltIn { .. } => {
@@ -367,7 +433,7 @@ impl Executor<'_> {
             Action::Signal { pid, sig } => self.signal(pid, sig),
             Action::Tell(c) => self.link.tell(c.into()),
             Action::CleanDeadNodes => {
-                let dead = ffipc::remove_dead_nodes(&self.link.cfg);
+                let dead = self.link.remove_dead_nodes();
                 tracing::info!(?dead, "removed stale resources");
             }
             Action::Log { event, fields } => {
@@ -422,7 +488,7 @@ pub fn run(
     let dir = std::fs::canonicalize(dir)?;
     let (tx, rx) = mpsc::channel();
     start_signal_thread(tx.clone());
-    let link = WorldLink::create(&lock.ipc())?;
+    let link = WorldLink::create(&lock.ipc(), plan.wake)?;
     let events = if plan.resume {
         EventLog::append(&dir.join(rundir::EVENTS_JSONL))?
     } else {

@@ -55,6 +55,8 @@ pub struct SwarmPlan {
     pub checkpoint_every_s: Option<f64>,
     /// Continue the run directory's interrupted run from its checkpoint.
     pub resume: bool,
+    /// How the run's processes wake each other (`common::wake::Wake::SWARM`).
+    pub wake: firefleet_common::wake::Wake,
 }
 
 impl SwarmPlan {
@@ -79,6 +81,7 @@ impl SwarmPlan {
             synthetic_cells: None,
             checkpoint_every_s: Some(DEFAULT_CHECKPOINT_EVERY_S),
             resume: false,
+            wake: firefleet_common::wake::Wake::Datagram,
         }
     }
 

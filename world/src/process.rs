@@ -19,6 +19,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::Service;
 use iceoryx2::waitset::WaitSetRunResult;
 use serde::{Deserialize, Serialize};
 
@@ -28,6 +29,7 @@ use firefleet_common::limits::MAX_BROADCAST_CELLS;
 use firefleet_common::rundir::CheckpointCost;
 use firefleet_common::rundir::EndReason;
 use firefleet_common::supervisor_to_world::{SupervisorCommand, SupervisorToWorld};
+use firefleet_common::wake::{self, DeadlineAlarm, Wake, semaphore};
 use firefleet_common::world_to_agent::{HeardVehicle, ViewsHeader, WorldToAgentHeader};
 use firefleet_common::world_to_supervisor::{
     AgentAtCheckpoint, AgentStatus, ProcessAction, WorldEvent,
@@ -90,6 +92,11 @@ pub struct WorldConfig {
     pub restore: bool,
     /// This world's incarnation (0, then +1 per restore): the broadcast's `epoch`.
     pub epoch: u32,
+    /// How the run's processes wake each other (`common::wake`; `Wake::SWARM`): datagram
+    /// (WaitSets, the default) or semaphore (the world `blocking_wait`s on its command
+    /// listener, which the supervisor notifies too, its deadline from a [`DeadlineAlarm`]).
+    #[serde(default)]
+    pub wake: Wake,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -180,8 +187,8 @@ impl Probe for ProcProbe {
     }
 }
 
-type BroadcastPublisher = Publisher<ipc::Service, [CellIndex], WorldToAgentHeader>;
-type ViewsPublisher = Publisher<ipc::Service, [HeardVehicle], ViewsHeader>;
+type BroadcastPublisher<S> = Publisher<S, [CellIndex], WorldToAgentHeader>;
+type ViewsPublisher<S> = Publisher<S, [HeardVehicle], ViewsHeader>;
 
 /// Shared memory the views publisher may preallocate. The worst case iceoryx2 sizes for is
 /// every subscriber holding distinct samples (N × 2 × N² entries: 1 GiB at N = 256); an agent
@@ -192,19 +199,25 @@ pub const VIEWS_SEGMENT_BUDGET_BYTES: usize = 64 << 20;
 pub const MIN_VIEWS_SAMPLES: usize = 16;
 
 /// The world's iceoryx2 endpoints, behind what it does with them.
-struct Ports {
-    _node: Node<ipc::Service>,
-    broadcast: BroadcastPublisher,
-    broadcast_notifier: Notifier<ipc::Service>,
+struct Ports<S: Service> {
+    broadcast: BroadcastPublisher<S>,
+    broadcast_notifier: Notifier<S>,
     /// Only when the radio is not perfect.
-    views: Option<ViewsPublisher>,
-    commands: Subscriber<ipc::Service, AgentToWorld, ()>,
-    command_listener: Listener<ipc::Service>,
-    supervisor: Subscriber<ipc::Service, SupervisorToWorld, ()>,
-    supervisor_listener: Listener<ipc::Service>,
+    views: Option<ViewsPublisher<S>>,
+    commands: Subscriber<S, AgentToWorld, ()>,
+    command_listener: Listener<S>,
+    supervisor: Subscriber<S, SupervisorToWorld, ()>,
+    supervisor_listener: Listener<S>,
+    // Last: the ports above go before their node.
+    _node: Node<S>,
 }
 
-impl Ports {
+/// Notifiers and nodes the command event allows beyond the agents' on the semaphore path:
+/// the supervisor's notifier (it wakes the world there, which has no WaitSet to watch the
+/// supervisor's event) and the world's [`DeadlineAlarm`], each with its node.
+pub const SEMAPHORE_EXTRA_NOTIFIERS: usize = 2;
+
+impl<S: Service> Ports<S> {
     fn open(c: &WorldConfig, max_cells: usize, radio: &Radio) -> Result<Self, WorldProcessError> {
         let cfg = c
             .ipc
@@ -215,7 +228,13 @@ impl Ports {
             NodeBuilder::new()
                 .name(&ipc!("node name", NodeName::new(ffipc::world_node_name())))
                 .config(&cfg)
-                .create::<ipc::Service>()
+                // On the semaphore path the world catches SIGTERM itself (wake::install_stop_handler).
+                .signal_handling_mode(if c.wake.is_semaphore() {
+                    SignalHandlingMode::Disabled
+                } else {
+                    SignalHandlingMode::HandleTerminationRequests
+                })
+                .create::<S>()
         );
         let n = c.scenario.agents;
         let ports = n + SPARE_PORTS;
@@ -296,13 +315,18 @@ impl Ports {
                 .open_or_create()
         );
         let commands = ipc!("command subscriber", cmd_svc.subscriber_builder().create());
+        let extra = if c.wake.is_semaphore() {
+            SEMAPHORE_EXTRA_NOTIFIERS
+        } else {
+            0
+        };
         let cmd_ev = ipc!(
             "command event",
             node.service_builder(&name(ffipc::SVC_COMMAND_EVENT)?)
                 .event()
-                .max_notifiers(ports)
+                .max_notifiers(ports + extra)
                 .max_listeners(1)
-                .max_nodes(nodes)
+                .max_nodes(nodes + extra)
                 .open_or_create()
         );
         let command_listener = ipc!("command listener", cmd_ev.listener_builder().create());
@@ -373,11 +397,15 @@ impl Ports {
     }
 }
 
+/// Sleeps until a notification or the timeout; true when a stop signal was caught.
+type WaitFn<'a> = dyn FnMut(Duration) -> Result<bool, WorldProcessError> + 'a;
+
 /// The world process's transport: iceoryx2 to the agents, the supervisor for processes.
-struct IpcControllers<'a> {
-    ports: &'a Ports,
-    /// Both listeners are attached to it for the whole run.
-    waitset: &'a WaitSet<ipc::Service>,
+struct IpcControllers<'a, S: Service> {
+    ports: &'a Ports<S>,
+    /// The wake path's wait: a WaitSet with both listeners attached (datagram), or a
+    /// blocking wait on the command listener under a deadline alarm (semaphore).
+    wait: &'a mut WaitFn<'a>,
     header: Box<WorldToAgentHeader>,
     synthetic: Option<Vec<CellIndex>>,
     tick_deadline: Duration,
@@ -401,7 +429,7 @@ struct IpcControllers<'a> {
 /// How often the world tells the supervisor how each agent is doing (wall time).
 pub const STATUS_PERIOD: Duration = Duration::from_millis(250);
 
-impl IpcControllers<'_> {
+impl<S: Service> IpcControllers<'_, S> {
     fn now_ns(&self) -> u64 {
         self.clock0.elapsed().as_nanos() as u64
     }
@@ -513,14 +541,7 @@ impl IpcControllers<'_> {
     /// Waits until `deadline` for anything; sets the stop flag on SIGTERM/SIGINT.
     fn wait_until(&mut self, deadline: Instant) -> Result<(), WorldProcessError> {
         let left = deadline.saturating_duration_since(Instant::now());
-        let r = ipc!(
-            "wait",
-            self.waitset.wait_and_process_once_with_timeout(
-                |_| CallbackProgression::Continue,
-                left.min(Duration::from_millis(500))
-            )
-        );
-        if r == WaitSetRunResult::TerminationRequest {
+        if (self.wait)(left.min(Duration::from_millis(500)))? {
             self.stop = true;
         }
         Ok(())
@@ -644,7 +665,7 @@ impl IpcControllers<'_> {
     }
 }
 
-impl Controllers for IpcControllers<'_> {
+impl<S: Service> Controllers for IpcControllers<'_, S> {
     type Error = WorldProcessError;
 
     fn act(
@@ -855,6 +876,94 @@ fn begin(c: &WorldConfig, bounds: Deadlines) -> Result<Begin, WorldProcessError>
 /// Runs the world process to its end. The outcome goes to the supervisor in the `Done`
 /// event; the exit status is 0 whenever that event was written.
 pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
+    match c.wake {
+        Wake::Datagram => run_on::<ipc::Service>(c),
+        Wake::Semaphore => run_on::<semaphore::Service>(c),
+        other => Err(WorldProcessError::Config(format!(
+            "wake path {other}: only the bench's floor flies it (a run: datagram or semaphore)"
+        ))),
+    }
+}
+
+/// How the world sleeps on a wake path (`common::wake`).
+trait WorldWake: Service {
+    /// Sets up the world's wait over `ports` and runs `f` with it.
+    fn with_wait<R>(
+        c: &WorldConfig,
+        ports: &Ports<Self>,
+        f: impl FnOnce(&mut WaitFn<'_>) -> Result<R, WorldProcessError>,
+    ) -> Result<R, WorldProcessError>;
+}
+
+impl WorldWake for ipc::Service {
+    /// A WaitSet with both listeners attached; iceoryx2's handler reports SIGTERM/SIGINT.
+    fn with_wait<R>(
+        _: &WorldConfig,
+        ports: &Ports<Self>,
+        f: impl FnOnce(&mut WaitFn<'_>) -> Result<R, WorldProcessError>,
+    ) -> Result<R, WorldProcessError> {
+        let waitset = ipc!("waitset", WaitSetBuilder::new().create::<ipc::Service>());
+        let _commands_attached = ipc!(
+            "waitset attach",
+            waitset.attach_notification(&ports.command_listener)
+        );
+        let _supervisor_attached = ipc!(
+            "waitset attach",
+            waitset.attach_notification(&ports.supervisor_listener)
+        );
+        let mut wait = |timeout: Duration| -> Result<bool, WorldProcessError> {
+            let r = ipc!(
+                "wait",
+                waitset
+                    .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
+            );
+            Ok(r == WaitSetRunResult::TerminationRequest)
+        };
+        f(&mut wait)
+    }
+}
+
+impl WorldWake for semaphore::Service {
+    /// A `blocking_wait` (a `sem_wait`) on the command listener, which the agents and the
+    /// supervisor notify, and a [`DeadlineAlarm`] that notifies it when the timeout passes.
+    /// SIGTERM/SIGINT interrupt the wait (`wake::install_stop_handler`, no `SA_RESTART`); a
+    /// signal the alarm thread took instead is seen within the timeout (at most 500 ms).
+    fn with_wait<R>(
+        c: &WorldConfig,
+        ports: &Ports<Self>,
+        f: impl FnOnce(&mut WaitFn<'_>) -> Result<R, WorldProcessError>,
+    ) -> Result<R, WorldProcessError> {
+        wake::install_stop_handler()?;
+        let cfg = c
+            .ipc
+            .config(false)
+            .map_err(|e| WorldProcessError::Ipc(e.to_string()))?;
+        let alarm = DeadlineAlarm::start::<semaphore::Service>(
+            &cfg,
+            ffipc::SVC_COMMAND_EVENT,
+            &format!("{}-alarm", ffipc::world_node_name()),
+        )
+        .map_err(|e| WorldProcessError::Ipc(e.to_string()))?;
+        let listener = &ports.command_listener;
+        let mut wait = |timeout: Duration| -> Result<bool, WorldProcessError> {
+            if wake::stop_requested() {
+                return Ok(true);
+            }
+            alarm.arm_in(timeout);
+            match listener.blocking_wait(|_| {}) {
+                Ok(_) | Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {
+                    Ok(wake::stop_requested())
+                }
+                Err(e) => Err(ipc_err("wait")(&e)),
+            }
+        };
+        let r = f(&mut wait);
+        drop(alarm);
+        r
+    }
+}
+
+fn run_on<S: WorldWake>(c: &WorldConfig) -> Result<(), WorldProcessError> {
     let sc = &c.scenario;
     let bounds = Deadlines {
         tick_ns: Duration::from_millis(c.tick_deadline_ms.max(1)).as_nanos() as u64,
@@ -874,124 +983,117 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
         Some(s) => s.len().clamp(1, MAX_BROADCAST_CELLS),
         None => (sc.grid_cols() * sc.grid_rows()).clamp(1, MAX_BROADCAST_CELLS),
     };
-    let ports = Ports::open(c, max_cells, &radio)?;
-    let waitset = ipc!("waitset", WaitSetBuilder::new().create::<ipc::Service>());
-    let _commands_attached = ipc!(
-        "waitset attach",
-        waitset.attach_notification(&ports.command_listener)
-    );
-    let _supervisor_attached = ipc!(
-        "waitset attach",
-        waitset.attach_notification(&ports.supervisor_listener)
-    );
-    let mut link = IpcControllers {
-        ports: &ports,
-        waitset: &waitset,
-        header: Box::default(),
-        synthetic,
-        tick_deadline: Duration::from_millis(c.tick_deadline_ms.max(1)),
-        clock0: Instant::now(),
-        stop: false,
-        exits: Vec::new(),
-        hist,
-        resumed: None,
-        rejoin_timeout: Duration::from_secs_f64(c.rejoin_timeout_s),
-        refused_reported: 0,
-        restoring: start == Start::Restored,
-        epoch: c.epoch,
-        agent_latency_us: vec![0; sc.agents],
-        agent_misses: vec![0; sc.agents],
-        last_status: Instant::now() - STATUS_PERIOD,
-    };
-    match start {
-        Start::Fresh => {
-            report_line(&WorldEvent::Ready);
-            link.start(
-                &mut lockstep,
-                sc.agents,
-                Duration::from_secs_f64(c.startup_timeout_s),
-            )?;
+    let ports = Ports::<S>::open(c, max_cells, &radio)?;
+    S::with_wait(c, &ports, |wait| {
+        let mut link = IpcControllers {
+            ports: &ports,
+            wait,
+            header: Box::default(),
+            synthetic,
+            tick_deadline: Duration::from_millis(c.tick_deadline_ms.max(1)),
+            clock0: Instant::now(),
+            stop: false,
+            exits: Vec::new(),
+            hist,
+            resumed: None,
+            rejoin_timeout: Duration::from_secs_f64(c.rejoin_timeout_s),
+            refused_reported: 0,
+            restoring: start == Start::Restored,
+            epoch: c.epoch,
+            agent_latency_us: vec![0; sc.agents],
+            agent_misses: vec![0; sc.agents],
+            last_status: Instant::now() - STATUS_PERIOD,
+        };
+        match start {
+            Start::Fresh => {
+                report_line(&WorldEvent::Ready);
+                link.start(
+                    &mut lockstep,
+                    sc.agents,
+                    Duration::from_secs_f64(c.startup_timeout_s),
+                )?;
+            }
+            Start::Restored => {
+                let agents = timeline
+                    .lives()
+                    .into_iter()
+                    .enumerate()
+                    .map(|(id, (incarnation, life))| AgentAtCheckpoint {
+                        id,
+                        incarnation,
+                        life,
+                    })
+                    .collect();
+                let tick = world.tick();
+                // The supervisor brings each agent's process to what the checkpoint says, then
+                // resumes us at the restored tick.
+                link.resumed = None;
+                report_line(&WorldEvent::Restored {
+                    tick,
+                    sim_time_s: world.sim_time_s(),
+                    agents,
+                });
+                link.await_resume(&mut lockstep, tick)?;
+                link.restoring = false;
+            }
         }
-        Start::Restored => {
-            let agents = timeline
-                .lives()
-                .into_iter()
-                .enumerate()
-                .map(|(id, (incarnation, life))| AgentAtCheckpoint {
-                    id,
-                    incarnation,
-                    life,
-                })
-                .collect();
-            let tick = world.tick();
-            // The supervisor brings each agent's process to what the checkpoint says, then
-            // resumes us at the restored tick.
-            link.resumed = None;
-            report_line(&WorldEvent::Restored {
-                tick,
-                sim_time_s: world.sim_time_s(),
-                agents,
-            });
-            link.await_resume(&mut lockstep, tick)?;
-            link.restoring = false;
+        report_line(&WorldEvent::Started { agents: sc.agents });
+        let checkpointing = c.checkpoint_every_s.map(|every_s| Checkpointing {
+            path: c.out_dir.join(checkpoint::CHECKPOINT_FILE),
+            digest: checkpoint::run_digest(sc, &c.faults),
+            every_ticks: ((every_s / sc.dt_s).round() as u64).max(1),
+        });
+        let (end, ck) = driver::drive(
+            &mut world,
+            &mut timeline,
+            &mut radio,
+            &mut lockstep,
+            &mut link,
+            &mut recorder,
+            &DriveOptions {
+                realtime_factor: c.realtime_factor,
+                checkpointing,
+            },
+            start,
+        )?;
+        if ck.written > 0 {
+            eprintln!(
+                "firefleet world: {} checkpoints, last {} bytes, {:.0} us each on average",
+                ck.written,
+                ck.last_bytes,
+                ck.total_ns as f64 / ck.written as f64 / 1e3
+            );
         }
-    }
-    report_line(&WorldEvent::Started { agents: sc.agents });
-    let checkpointing = c.checkpoint_every_s.map(|every_s| Checkpointing {
-        path: c.out_dir.join(checkpoint::CHECKPOINT_FILE),
-        digest: checkpoint::run_digest(sc, &c.faults),
-        every_ticks: ((every_s / sc.dt_s).round() as u64).max(1),
-    });
-    let (end, ck) = driver::drive(
-        &mut world,
-        &mut timeline,
-        &mut radio,
-        &mut lockstep,
-        &mut link,
-        &mut recorder,
-        &DriveOptions {
-            realtime_factor: c.realtime_factor,
-            checkpointing,
-        },
-        start,
-    )?;
-    if ck.written > 0 {
-        eprintln!(
-            "firefleet world: {} checkpoints, last {} bytes, {:.0} us each on average",
-            ck.written,
-            ck.last_bytes,
-            ck.total_ns as f64 / ck.written as f64 / 1e3
-        );
-    }
-    // Tell the supervisor first (agents exiting from now on are the run ending, not
-    // failures), then the agents; they exit cleanly.
-    report_line(&WorldEvent::Ending {
-        tick: world.tick(),
-        sim_time_s: world.sim_time_s(),
-    });
-    link.fill_header(&world, true);
-    let mut header = *link.header;
-    let _ = link.ports.publish(&mut header, &[]);
-    recorder.finish()?;
-    let end = if link.stop && !end.completed() {
-        EndReason::Interrupted
-    } else {
-        end
-    };
-    let mut outcome = record::outcome(&world, &lockstep.counters, end);
-    outcome.latency_us = Some(link.hist.summary());
-    outcome.comm = radio.stats();
-    outcome.checkpoints = Some(CheckpointCost {
-        written: ck.written,
-        last_bytes: ck.last_bytes,
-        mean_us: if ck.written > 0 {
-            (ck.total_ns as f64 / ck.written as f64 / 1e3).round()
+        // Tell the supervisor first (agents exiting from now on are the run ending, not
+        // failures), then the agents; they exit cleanly.
+        report_line(&WorldEvent::Ending {
+            tick: world.tick(),
+            sim_time_s: world.sim_time_s(),
+        });
+        link.fill_header(&world, true);
+        let mut header = *link.header;
+        let _ = link.ports.publish(&mut header, &[]);
+        recorder.finish()?;
+        let end = if link.stop && !end.completed() {
+            EndReason::Interrupted
         } else {
-            0.0
-        },
-    });
-    report_line(&WorldEvent::Done {
-        outcome: Box::new(outcome),
-    });
-    Ok(())
+            end
+        };
+        let mut outcome = record::outcome(&world, &lockstep.counters, end);
+        outcome.latency_us = Some(link.hist.summary());
+        outcome.comm = radio.stats();
+        outcome.checkpoints = Some(CheckpointCost {
+            written: ck.written,
+            last_bytes: ck.last_bytes,
+            mean_us: if ck.written > 0 {
+                (ck.total_ns as f64 / ck.written as f64 / 1e3).round()
+            } else {
+                0.0
+            },
+        });
+        report_line(&WorldEvent::Done {
+            outcome: Box::new(outcome),
+        });
+        Ok(())
+    })
 }
