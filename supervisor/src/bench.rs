@@ -75,10 +75,10 @@ pub struct BenchArgs {
     /// `run --agent-cmd`): its latency per link against the same floor.
     #[arg(long, value_name = "CMD")]
     pub agent_cmd: Option<String>,
-    /// Wake paths to measure the iceoryx2 floor on, comma-separated: datagram,
-    /// datagram-select, datagram-direct, semaphore, semaphore-adaptive, semaphore-spin, or
-    /// `all`. `datagram` (the swarm's own path) is always measured. Floors only: the swarm
-    /// keeps its path.
+    /// Wake paths to measure, comma-separated: datagram, datagram-select, datagram-direct,
+    /// semaphore, semaphore-adaptive, semaphore-spin, or `all`. The iceoryx2 floor runs on
+    /// each; the swarm too on those a run can fly (datagram, semaphore; built-in agents
+    /// only). `datagram` (the default path) is always measured.
     #[arg(
         long,
         value_name = "LIST",
@@ -105,6 +105,20 @@ fn parse_wakes(s: &str) -> Result<Vec<Wake>, String> {
     } else {
         Ok(vec![s.parse()?])
     }
+}
+
+/// firefleet's tick on one wake path.
+#[derive(Clone, Debug, Serialize)]
+pub struct SwarmColumn {
+    pub tick_us: Percentiles,
+    pub deadline_misses: u64,
+    /// Wall time of the swarm run, start-up included.
+    pub wall_s: f64,
+    /// tick_us / the raw floor's (placement none), p50 and p99.
+    pub over_raw_p50: f64,
+    pub over_raw_p99: f64,
+    /// tick_us.p50 / the iceoryx2 floor's on the same wake path (placement none).
+    pub over_floor_p50: f64,
 }
 
 /// One floor column of a measurement.
@@ -155,6 +169,9 @@ pub struct BenchResult {
     /// Every floor measured, by column name ([`column_name`]): `raw`, `datagram` (=
     /// baseline_us), `semaphore`, `semaphore@spread`, …
     pub floors: BTreeMap<String, FloorColumn>,
+    /// firefleet's tick on every wake path the swarm flew (`--wake` ∩ `Wake::SWARM`), by
+    /// wake path: `datagram` (= tick_us), `semaphore`.
+    pub swarms: BTreeMap<String, SwarmColumn>,
     pub links_us: LinkLatencies,
     /// Ticks of the swarm that hit their deadline, and of the floor that timed out.
     pub deadline_misses: u64,
@@ -417,6 +434,22 @@ pub fn plan_columns(args: &BenchArgs) -> (Vec<Column>, Vec<String>) {
     (columns, notes)
 }
 
+/// The wake paths besides datagram the swarm flies in this bench: those of `--wake` that a
+/// run can fly, with the built-in agent only (an external program speaks the default
+/// service).
+pub fn swarm_wakes(args: &BenchArgs) -> Vec<Wake> {
+    let mut v = Vec::new();
+    if args.agent_cmd.is_some() {
+        return v;
+    }
+    for &w in args.wake.iter().flatten() {
+        if w.flies_swarm() && w != Wake::Datagram && !v.contains(&w) {
+            v.push(w);
+        }
+    }
+    v
+}
+
 /// What the floors of one (N, C) measurement gave, per column, summed over both halves.
 struct FloorSums {
     hist: Histogram<u64>,
@@ -438,6 +471,7 @@ fn measure_all(
     };
     let mut results = Vec::new();
     let k = args.ticks;
+    let swarm_wakes = swarm_wakes(args);
     for &cells in &args.payload_cells {
         for &n in &args.agents {
             let i = results.len();
@@ -497,9 +531,18 @@ fn measure_all(
             floor_half(k.div_ceil(2), "1st half", false)?;
             progress.show(i, &format!("{label}: firefleet"));
             let t0 = Instant::now();
-            let (lat, misses) = swarm(args, exe, scratch, n, cells)?;
+            let (lat, misses) = swarm(args, exe, scratch, n, cells, Wake::Datagram)?;
             let wall_s = t0.elapsed().as_secs_f64();
             stop_check()?;
+            // The swarm on every other wake path it flies (the floors' halves enclose them all).
+            let mut other_swarms = Vec::new();
+            for &w in &swarm_wakes {
+                progress.show(i, &format!("{label}: firefleet ({w})"));
+                let t0 = Instant::now();
+                let (l, m) = swarm(args, exe, scratch, n, cells, w)?;
+                other_swarms.push((w, l, m, t0.elapsed().as_secs_f64()));
+                stop_check()?;
+            }
             floor_half(k / 2, "2nd half", true)?;
             let ratio = |a: f64, b: f64| if b > 0.0 { round2(a / b) } else { 0.0 };
             let raw_idx = columns
@@ -530,6 +573,32 @@ fn measure_all(
             }
             let tick_us: Percentiles = lat.tick;
             let baseline_us = hist_us(&sums[base_idx].hist);
+            let mut swarms = BTreeMap::new();
+            let swarm_col = |t: Percentiles, m: u64, wall: f64| SwarmColumn {
+                tick_us: t,
+                deadline_misses: m,
+                wall_s: round2(wall),
+                over_raw_p50: ratio(t.p50, raw.p50),
+                over_raw_p99: ratio(t.p99, raw.p99),
+                over_floor_p50: 0.0,
+            };
+            swarms.insert(
+                Wake::Datagram.name().to_string(),
+                SwarmColumn {
+                    over_floor_p50: ratio(tick_us.p50, baseline_us.p50),
+                    ..swarm_col(tick_us, misses, wall_s)
+                },
+            );
+            for (w, l, m, wall) in other_swarms {
+                let floor_p50 = floors.get(w.name()).map_or(0.0, |f| f.tick_us.p50);
+                swarms.insert(
+                    w.name().to_string(),
+                    SwarmColumn {
+                        over_floor_p50: ratio(l.tick.p50, floor_p50),
+                        ..swarm_col(l.tick, m, wall)
+                    },
+                );
+            }
             results.push(BenchResult {
                 agents: n,
                 payload_cells: cells,
@@ -542,6 +611,7 @@ fn measure_all(
                 tick_over_raw_p50: ratio(tick_us.p50, raw.p50),
                 tick_over_raw_p99: ratio(tick_us.p99, raw.p99),
                 floors,
+                swarms,
                 links_us: lat,
                 deadline_misses: misses,
                 baseline_misses: sums[base_idx].misses,
@@ -581,9 +651,14 @@ fn swarm(
     scratch: &Path,
     agents: usize,
     cells: usize,
+    wake: Wake,
 ) -> anyhow::Result<(LinkLatencies, u64)> {
     let sc = scenario(agents, args.ticks)?;
-    let name = format!("n{agents}-c{cells}");
+    let name = if wake == Wake::Datagram {
+        format!("n{agents}-c{cells}")
+    } else {
+        format!("n{agents}-c{cells}-{wake}")
+    };
     let dir = match &args.keep_runs {
         Some(d) => d.join(name),
         None => scratch.join(name),
@@ -595,6 +670,7 @@ fn swarm(
     plan.tick_deadline_ms = args.tick_deadline_ms;
     plan.synthetic_cells = Some(cells);
     plan.checkpoint_every_s = None;
+    plan.wake = wake;
     if let Some(cmd) = &args.agent_cmd {
         plan.programs = vec![
             crate::plan::AgentProgram::External {
@@ -681,7 +757,7 @@ pub fn floors_table(r: &BenchReport) -> String {
         .columns
         .iter()
         .map(|c| "floor ".len() + c.len())
-        .chain(["firefleet tick (datagram)".len()])
+        .chain(["firefleet tick (semaphore)".len()])
         .max()
         .unwrap_or(0);
     let mut s = String::from(
@@ -721,18 +797,29 @@ pub fn floors_table(r: &BenchReport) -> String {
                 note.join(", "),
             );
         }
-        let note = if x.deadline_misses > 0 {
-            format!("{} deadline misses", x.deadline_misses)
-        } else {
-            String::new()
+        let note = |misses: u64| {
+            if misses > 0 {
+                format!("{misses} deadline misses")
+            } else {
+                String::new()
+            }
         };
         s += &row(
             "firefleet tick (datagram)",
             &x.tick_us,
             x.tick_over_raw_p50,
             x.tick_over_raw_p99,
-            note,
+            note(x.deadline_misses),
         );
+        for (w, t) in x.swarms.iter().filter(|(w, _)| *w != Wake::Datagram.name()) {
+            s += &row(
+                &format!("firefleet tick ({w})"),
+                &t.tick_us,
+                t.over_raw_p50,
+                t.over_raw_p99,
+                note(t.deadline_misses),
+            );
+        }
     }
     s
 }
@@ -786,6 +873,7 @@ mod tests {
             tick_over_raw_p50: 1.0,
             tick_over_raw_p99: 1.0,
             floors,
+            swarms: BTreeMap::new(),
             links_us: LinkLatencies::default(),
             deadline_misses: 0,
             baseline_misses: 0,
