@@ -230,3 +230,238 @@ fn a_killed_semaphore_world_takes_its_sleeping_agents_with_it() {
     );
     assert_gone(&pids, &run_id);
 }
+
+// ---- The swarm on the semaphore path (`firefleet run --wake semaphore`) ----
+
+const RUN_T: Duration = Duration::from_secs(180);
+
+/// Runs `firefleet run` with `extra`, into `dir/name`; checks that nothing of the run is left
+/// in /dev/shm or the run root, and returns the summary.
+fn run_to(dir: &TempDir, name: &str, extra: &[&str]) -> serde_json::Value {
+    let out = dir.join(name);
+    let mut args = vec![
+        "run",
+        "--quiet",
+        "--no-plots",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let o = run_with_watchdog(&args, RUN_T);
+    assert!(o.status.success(), "{name}: {}", text(&o));
+    let s = crate::util::summary(&out);
+    let id = s["run_id"].as_str().unwrap_or_default().to_string();
+    if !id.is_empty() {
+        assert_eq!(
+            crate::util::shm_files_of_run(&id),
+            Vec::<String>::new(),
+            "{name}: shared memory left behind"
+        );
+        assert!(
+            !crate::util::run_root().join(&id).exists(),
+            "{name}: run directory left behind"
+        );
+    }
+    s
+}
+
+/// Kills, a SIGTERM and a hang: the semaphore path detects, restarts and rejoins as the
+/// datagram path does, and both fly the in-process run's trajectories bit for bit.
+#[test]
+fn the_semaphore_path_flies_the_datagram_paths_trajectories_through_faults() {
+    let dir = TempDir::new("wake-hash");
+    let plan = dir.join("plan.toml");
+    std::fs::write(
+        &plan,
+        "restart = \"on-failure\"\nrestart_delay_s = 0.5\n\
+         [[fault]]\nat_s = 5.0\naction = \"kill\"\ntarget = \"agent:random\"\ncount = 4\nevery_s = 3.0\n\
+         [[fault]]\nat_s = 12.0\naction = \"term\"\ntarget = \"agent:2\"\n\
+         [[fault]]\nat_s = 20.0\naction = \"hang\"\ntarget = \"agent:6\"\nduration_s = 4.0\n",
+    )
+    .unwrap();
+    let plan = plan.to_str().unwrap();
+    let common = ["--seed", "3", "--duration", "30", "--faults", plan];
+    let mut hashes = Vec::new();
+    let mut faults = Vec::new();
+    for (name, extra) in [
+        ("datagram", &["--wake", "datagram"][..]),
+        ("semaphore", &["--wake", "semaphore"][..]),
+        ("inproc", &["--transport", "inproc"][..]),
+    ] {
+        let mut a = common.to_vec();
+        a.extend_from_slice(extra);
+        let s = run_to(&dir, name, &a);
+        hashes.push(s["trajectory_sha256"].as_str().unwrap().to_string());
+        faults.push(s["faults"].clone());
+    }
+    assert_eq!(hashes[0], hashes[1], "datagram vs semaphore");
+    assert_eq!(hashes[0], hashes[2], "ipc vs in-process");
+    // Each fault fares the same on both paths (a SIGTERMed agent exits cleanly, so
+    // "on-failure" leaves it down on both).
+    let fate = |f: &serde_json::Value| {
+        [
+            "action",
+            "target",
+            "injected_tick",
+            "skipped",
+            "detected",
+            "restarted",
+            "rejoin_tick",
+            "rejoin_failed",
+        ]
+        .map(|k| f[k].clone())
+    };
+    let (d, s) = (faults[0].as_array().unwrap(), faults[1].as_array().unwrap());
+    assert_eq!(d.len(), s.len());
+    for (d, s) in d.iter().zip(s) {
+        assert_eq!(fate(d), fate(s), "datagram {d}\nsemaphore {s}");
+        if s["skipped"] != true {
+            assert_eq!(s["detected"], true, "semaphore path: {s}");
+        }
+    }
+    // A fault-free semaphore run flies the same as a fault-free datagram run too.
+    let free: Vec<_> = ["datagram", "semaphore"]
+        .iter()
+        .map(|w| {
+            run_to(
+                &dir,
+                &format!("free-{w}"),
+                &["--seed", "3", "--duration", "10", "--wake", w],
+            )["trajectory_sha256"]
+                .clone()
+        })
+        .collect();
+    assert_eq!(free[0], free[1]);
+}
+
+/// A SIGKILLed world on the semaphore path is restored from its checkpoint; the agents, asleep
+/// in `sem_wait`, are woken by the new world and the run ends with the undisturbed hash.
+#[test]
+fn a_killed_world_on_the_semaphore_path_is_restored_to_the_undisturbed_hash() {
+    let dir = TempDir::new("wake-world");
+    let plan = dir.join("plan.toml");
+    std::fs::write(
+        &plan,
+        "restart = \"on-failure\"\n[[fault]]\nat_s = 7.3\naction = \"kill\"\ntarget = \"world\"\n",
+    )
+    .unwrap();
+    let args = ["--agents", "5", "--duration", "15", "--wake", "semaphore"];
+    let mut a = args.to_vec();
+    a.extend_from_slice(&["--faults", plan.to_str().unwrap()]);
+    let s = run_to(&dir, "killed", &a);
+    assert_eq!(s["faults"][0]["restarted"], true, "{}", s["faults"]);
+    let free = run_to(&dir, "free", &args);
+    assert_eq!(s["trajectory_sha256"], free["trajectory_sha256"]);
+}
+
+/// The supervisor's process tree of a run, once world and `agents` agents are up.
+fn started_run(dir: &TempDir, agents: usize) -> (crate::util::Guarded, Vec<(i32, String)>, String) {
+    let mut cmd = crate::util::ff();
+    let n = agents.to_string();
+    cmd.args([
+        "run",
+        "--agents",
+        &n,
+        "--realtime-factor",
+        "2",
+        "--wake",
+        "semaphore",
+        "--quiet",
+        "--no-plots",
+        "--out",
+        dir.join("r").to_str().unwrap(),
+    ]);
+    let run = crate::util::Guarded::spawn(cmd);
+    let t0 = Instant::now();
+    let mut kids = Vec::new();
+    while t0.elapsed() < Duration::from_secs(30) && kids.len() < agents + 1 {
+        kids = crate::util::children_of(run.pid());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(kids.len(), agents + 1, "watchdog: children {kids:?}");
+    let run_id = kids
+        .iter()
+        .find_map(|(p, c)| {
+            c.contains(" world ")
+                .then(|| crate::util::run_id_of_world(*p))
+                .flatten()
+        })
+        .expect("the world's run id");
+    std::thread::sleep(Duration::from_millis(800));
+    (run, kids, run_id)
+}
+
+/// Ctrl-C on the semaphore path: the supervisor wakes the world through its command
+/// listener, the world stops and writes what it measured, every agent leaves its `sem_wait`.
+#[test]
+fn ctrl_c_stops_a_semaphore_run_cleanly() {
+    let dir = TempDir::new("wake-sigint");
+    let (run, kids, run_id) = started_run(&dir, 4);
+    // SAFETY: SIGINT to our own child, by pid.
+    unsafe { libc::kill(run.pid(), libc::SIGINT) };
+    let out = run.wait(RUN_T);
+    assert!(!out.status.success(), "{}", text(&out));
+    let s = crate::util::summary(&dir.join("r"));
+    assert_eq!(s["end_reason"], "interrupted", "{}", text(&out));
+    assert!(s["ticks"].as_u64().unwrap() > 0);
+    for (pid, _) in &kids {
+        assert!(!alive(*pid), "child {pid} outlived the run");
+    }
+    assert_eq!(crate::util::shm_files_of_run(&run_id), Vec::<String>::new());
+}
+
+/// A SIGKILLed supervisor on the semaphore path: world and agents (asleep in `sem_wait`, no
+/// timeout to notice) die with it by `PR_SET_PDEATHSIG`, and the next run sweeps the dead
+/// run's shared memory.
+#[test]
+fn a_sigkilled_supervisor_takes_its_sleeping_semaphore_agents_with_it() {
+    let dir = TempDir::new("wake-kill");
+    let (run, kids, run_id) = started_run(&dir, 4);
+    // SAFETY: SIGKILL to our own child, by pid.
+    unsafe { libc::kill(run.pid(), libc::SIGKILL) };
+    drop(run); // reaps it
+    let t0 = Instant::now();
+    while kids.iter().any(|(p, _)| alive(*p)) && t0.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let left: Vec<_> = kids.iter().filter(|(p, _)| alive(*p)).collect();
+    for (p, _) in &left {
+        // SAFETY: SIGKILL by pid to our own grandchildren.
+        unsafe { libc::kill(*p, libc::SIGKILL) };
+    }
+    assert!(left.is_empty(), "outlived the supervisor: {left:?}");
+    run_to(
+        &dir,
+        "next",
+        &["--agents", "2", "--duration", "2", "--wake", "semaphore"],
+    );
+    assert_eq!(
+        crate::util::shm_files_of_run(&run_id),
+        Vec::<String>::new(),
+        "the killed run's shared memory was swept"
+    );
+}
+
+#[test]
+fn a_floor_only_wake_path_or_an_external_agent_on_semaphore_is_refused() {
+    let o = run_with_watchdog(
+        &["run", "--wake", "semaphore-spin", "--duration", "1"],
+        RUN_T,
+    );
+    assert!(!o.status.success());
+    assert!(text(&o).contains("floor"), "{}", text(&o));
+    let o = run_with_watchdog(
+        &[
+            "run",
+            "--wake",
+            "semaphore",
+            "--agent-cmd",
+            "true",
+            "--duration",
+            "1",
+        ],
+        RUN_T,
+    );
+    assert!(!o.status.success());
+    assert!(text(&o).contains("built-in agents only"), "{}", text(&o));
+}
