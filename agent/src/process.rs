@@ -37,6 +37,8 @@ pub const OPEN_TIMEOUT: Duration = Duration::from_secs(30);
 pub const MAX_DRAIN_ROUNDS: usize = 64;
 /// Longest wait between two checks that the supervisor still lives.
 pub const LIVENESS_PERIOD: Duration = Duration::from_millis(500);
+/// Semaphore path: the longest sleep between two looks for the first broadcast.
+pub const PRESTART_POLL_MAX: Duration = Duration::from_millis(32);
 
 /// Names of the services an agent opens (in its config, so an external agent needs no
 /// constant of ours).
@@ -218,8 +220,11 @@ impl AgentWake for semaphore::Service {
     /// Once the run has started, a `blocking_wait` (a `sem_wait`) on the broadcast listener:
     /// the world wakes it every tick and at the end, SIGTERM/SIGINT interrupt it (a handler
     /// without `SA_RESTART`, unless the test fixture ignores SIGTERM), and the agent dies
-    /// with its supervisor by `PR_SET_PDEATHSIG`. Before the first broadcast, a poll every
-    /// millisecond up to the timeout, so the agent can say hello again.
+    /// with its supervisor by `PR_SET_PDEATHSIG`. Before the first broadcast, a poll up to
+    /// the timeout, so the agent can say hello again: every millisecond at first, backing
+    /// off to [`PRESTART_POLL_MAX`] (256 agents polling every millisecond while the rest
+    /// are still being spawned slow the start-up down), so the first broadcast may be seen
+    /// that much late, once per agent process.
     fn with_wait<R>(
         listener: &Listener<Self>,
         mode: SignalHandlingMode,
@@ -228,6 +233,7 @@ impl AgentWake for semaphore::Service {
         if mode != SignalHandlingMode::Disabled {
             wake::install_stop_handler().map_err(|e| AgentError::Ipc(format!("signals: {e}")))?;
         }
+        let mut poll = Duration::from_millis(1);
         let mut wait = |timeout: Option<Duration>| -> Result<bool, AgentError> {
             if wake::stop_requested() {
                 return Ok(true);
@@ -243,7 +249,8 @@ impl AgentWake for semaphore::Service {
                 if ipc!("listener", listener.try_wait(|_| {})) > 0 {
                     break;
                 }
-                std::thread::sleep(Duration::from_millis(1));
+                std::thread::sleep(poll);
+                poll = (poll * 2).min(PRESTART_POLL_MAX);
             }
             Ok(wake::stop_requested())
         };
