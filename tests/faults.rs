@@ -204,6 +204,24 @@ fn a_dead_world_stops_the_run_with_a_clear_error_and_a_partial_summary() {
 #[test]
 #[ignore]
 fn soak_hundreds_of_random_kills_leak_nothing() {
+    soak(&[]);
+}
+
+/// The soak on the semaphore wake path (`--wake semaphore`): nothing leaks there either, and
+/// it flies the datagram soak's trajectories.
+#[test]
+#[ignore]
+fn soak_on_the_semaphore_path_leaks_nothing_and_matches_the_datagram_hash() {
+    let datagram = soak(&[]);
+    let semaphore = soak(&["--wake", "semaphore"]);
+    assert_eq!(
+        datagram["trajectory_sha256"], semaphore["trajectory_sha256"],
+        "the same kills, the same trajectories"
+    );
+}
+
+/// Runs the soak with `extra` flags; returns its summary.
+fn soak(extra: &[&str]) -> serde_json::Value {
     let dir = TempDir::new("soak");
     let p = plan(
         &dir,
@@ -211,21 +229,20 @@ fn soak_hundreds_of_random_kills_leak_nothing() {
          [[fault]]\nat_s = 1.0\naction = \"kill\"\ntarget = \"agent:random\"\ncount = 300\nevery_s = 1.0\n",
     );
     let fds_before = std::fs::read_dir("/proc/self/fd").unwrap().count();
-    let (out, s, _) = run(
-        &dir,
-        &[
-            "--agents",
-            "10",
-            "--duration",
-            "310",
-            "--preset",
-            "paper-track-static",
-            "--realtime-factor",
-            "10",
-            "--faults",
-            &p,
-        ],
-    );
+    let mut args = vec![
+        "--agents",
+        "10",
+        "--duration",
+        "310",
+        "--preset",
+        "paper-track-static",
+        "--realtime-factor",
+        "10",
+        "--faults",
+        &p,
+    ];
+    args.extend_from_slice(extra);
+    let (out, s, _) = run(&dir, &args);
     assert!(out.status.success(), "{}", text(&out));
     let faults = s["faults"].as_array().unwrap();
     assert_eq!(faults.len(), 300);
@@ -264,12 +281,13 @@ fn soak_hundreds_of_random_kills_leak_nothing() {
         .count();
     assert_eq!(stray, 0, "processes of the run left behind");
     eprintln!(
-        "soak: {} kills, spawned {}, killed {}, deadline misses {}",
+        "soak {extra:?}: {} kills, spawned {}, killed {}, deadline misses {}",
         faults.len(),
         s["processes"]["spawned"],
         s["processes"]["killed"],
         s["deadline_misses"]
     );
+    s
 }
 
 #[test]
