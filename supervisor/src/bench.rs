@@ -128,6 +128,11 @@ pub struct FloorColumn {
     pub wake: String,
     pub placement: String,
     pub tick_us: Percentiles,
+    /// The world's publish and notify of all N, before it waits at all: p50, p99 (µs).
+    pub fanout_us: [f64; 2],
+    /// How often the world went to sleep per measured tick (a wake that finds only some of
+    /// the answers sleeps again; 1: one wake for all N).
+    pub sleeps_per_tick: f64,
     /// Ticks that timed out.
     pub misses: u64,
     /// Floor processes that did not exit cleanly by themselves (see `floor::FloorResult`).
@@ -453,6 +458,8 @@ pub fn swarm_wakes(args: &BenchArgs) -> Vec<Wake> {
 /// What the floors of one (N, C) measurement gave, per column, summed over both halves.
 struct FloorSums {
     hist: Histogram<u64>,
+    fanout_ns: Histogram<u64>,
+    sleeps: u64,
     misses: u64,
     unclean_exits: usize,
     wall_s: f64,
@@ -481,6 +488,8 @@ fn measure_all(
             for _ in columns {
                 sums.push(FloorSums {
                     hist: Histogram::<u64>::new_with_bounds(1, 100_000_000, 3)?,
+                    fanout_ns: Histogram::<u64>::new_with_bounds(1, 100_000_000_000, 3)?,
+                    sleeps: 0,
                     misses: 0,
                     unclean_exits: 0,
                     wall_s: 0.0,
@@ -496,7 +505,7 @@ fn measure_all(
                     progress.show(i, &format!("{label}: floor {} ({half})", col.name()));
                     let t0 = Instant::now();
                     if ticks > 0 {
-                        let (hist, misses, unclean) = match col.wake {
+                        let (hist, fanout, sleeps, misses, unclean) = match col.wake {
                             None => {
                                 let r = crate::rawfloor::run(
                                     n,
@@ -505,7 +514,7 @@ fn measure_all(
                                     col.placement,
                                     &STOP,
                                 )?;
-                                (r.hist, r.misses, 0)
+                                (r.hist, r.fanout_ns, r.sleeps, r.misses, 0)
                             }
                             Some(wake) => {
                                 let spec = FloorSpec {
@@ -516,10 +525,12 @@ fn measure_all(
                                 };
                                 let r = floor::run(exe, spec, scratch, pids)
                                     .with_context(|| format!("floor {}", col.name()))?;
-                                (r.hist, r.misses, r.unclean_exits)
+                                (r.hist, r.fanout_ns, r.sleeps, r.misses, r.unclean_exits)
                             }
                         };
                         sums[c].hist.add(&hist)?;
+                        sums[c].fanout_ns.add(&fanout)?;
+                        sums[c].sleeps += sleeps;
                         sums[c].misses += misses;
                         sums[c].unclean_exits += unclean;
                     }
@@ -563,6 +574,14 @@ fn measure_all(
                         wake: col.wake.map_or("raw", |w| w.name()).to_string(),
                         placement: col.placement.name().to_string(),
                         tick_us: p,
+                        fanout_us: [50.0, 99.0].map(|q| {
+                            round2(sums[c].fanout_ns.value_at_quantile(q / 100.0) as f64 / 1e3)
+                        }),
+                        sleeps_per_tick: if sums[c].hist.is_empty() {
+                            0.0
+                        } else {
+                            round2(sums[c].sleeps as f64 / sums[c].hist.len() as f64)
+                        },
                         misses: sums[c].misses,
                         unclean_exits: sums[c].unclean_exits,
                         wall_s: round2(sums[c].wall_s),
@@ -762,16 +781,17 @@ pub fn floors_table(r: &BenchReport) -> String {
         .unwrap_or(0);
     let mut s = String::from(
         "\nthe tick and every floor, side by side: p50, p99 (us) and each over the raw \
-         semaphore floor's\n",
+         semaphore floor's; for a floor, the world's fan-out p50 (us: publish and notify all \
+         N) and its sleeps per tick\n",
     );
     s += &format!(
-        "agents      cells  {:<w$} {:>8} {:>8} {:>8} {:>8}  notes\n",
-        "what", "p50", "p99", "p50/raw", "p99/raw"
+        "agents      cells  {:<w$} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7}  notes\n",
+        "what", "p50", "p99", "p50/raw", "p99/raw", "fan-out", "sleeps"
     );
     for x in &r.results {
-        let row = |name: &str, p: &Percentiles, o50: f64, o99: f64, note: String| {
+        let row = |name: &str, p: &Percentiles, o50: f64, o99: f64, extra: String, note: String| {
             format!(
-                "{:>6} {:>10}  {name:<w$} {:>8.0} {:>8.0} {o50:>7.2}x {o99:>7.2}x  {note}\n",
+                "{:>6} {:>10}  {name:<w$} {:>8.0} {:>8.0} {o50:>7.2}x {o99:>7.2}x {extra:>16}  {note}\n",
                 x.agents, x.payload_cells, p.p50, p.p99
             )
             .trim_end()
@@ -794,6 +814,7 @@ pub fn floors_table(r: &BenchReport) -> String {
                 &f.tick_us,
                 f.over_raw_p50,
                 f.over_raw_p99,
+                format!("{:>8.1} {:>7.2}", f.fanout_us[0], f.sleeps_per_tick),
                 note.join(", "),
             );
         }
@@ -809,6 +830,7 @@ pub fn floors_table(r: &BenchReport) -> String {
             &x.tick_us,
             x.tick_over_raw_p50,
             x.tick_over_raw_p99,
+            String::new(),
             note(x.deadline_misses),
         );
         for (w, t) in x.swarms.iter().filter(|(w, _)| *w != Wake::Datagram.name()) {
@@ -817,6 +839,7 @@ pub fn floors_table(r: &BenchReport) -> String {
                 &t.tick_us,
                 t.over_raw_p50,
                 t.over_raw_p99,
+                String::new(),
                 note(t.deadline_misses),
             );
         }
@@ -851,6 +874,8 @@ mod tests {
             wake: wake.into(),
             placement: "none".into(),
             tick_us: Percentiles::default(),
+            fanout_us: [0.0, 0.0],
+            sleeps_per_tick: 1.0,
             misses: 0,
             unclean_exits: 0,
             wall_s: 0.0,

@@ -313,7 +313,9 @@ fn world_ticks<S: Service>(
             go = wait(p, (now + ns(HELLO_POLL)).min(t0 + ns(STARTUP_TIMEOUT)))?;
         }
     }
-    let mut lat_ns = Vec::with_capacity(a.ticks as usize);
+    // Per measured tick: its latency, how long the publish and the notify of all N took
+    // (the fan-out, before the world waits at all), and how often the world slept.
+    let mut lat_ns: Vec<(u64, u64, u64)> = Vec::with_capacity(a.ticks as usize);
     let mut misses = 0u64;
     let mut answered = vec![false; n];
     for k in 0..a.ticks {
@@ -327,6 +329,8 @@ fn world_ticks<S: Service>(
             .send_copy(FloorTick { tick: k, done: 0 })
             .map_err(e("send"))?;
         p.tick_notifier.notify().map_err(e("notify"))?;
+        let fanout_ns = monotonic_ns() - t_pub;
+        let mut sleeps = 0u64;
         let until = t_pub + ns(TICK_TIMEOUT);
         loop {
             // Events first, then samples, and sleep only after a try_wait that found nothing
@@ -342,7 +346,7 @@ fn world_ticks<S: Service>(
                 }
             }
             if left == 0 {
-                lat_ns.push(monotonic_ns() - t_pub);
+                lat_ns.push((monotonic_ns() - t_pub, fanout_ns, sleeps));
                 break;
             }
             if monotonic_ns() >= until {
@@ -352,6 +356,7 @@ fn world_ticks<S: Service>(
             if events > 0 {
                 continue;
             }
+            sleeps += 1;
             if !wait(p, until)? {
                 go = false;
                 break;
@@ -364,8 +369,8 @@ fn world_ticks<S: Service>(
     });
     let _ = p.tick_notifier.notify();
     let mut text = format!("# misses {misses}\n");
-    for ns in &lat_ns {
-        text += &format!("{ns}\n");
+    for (ns, fanout, sleeps) in &lat_ns {
+        text += &format!("{ns} {fanout} {sleeps}\n");
     }
     std::fs::write(&a.out, text).with_context(|| format!("writing {}", a.out.display()))?;
     println!("done");
@@ -715,6 +720,12 @@ pub fn fifo_permitted() -> Result<(), String> {
 pub struct FloorResult {
     /// Tick latencies in µs (1 µs .. 100 s, 3 significant digits).
     pub hist: Histogram<u64>,
+    /// Per measured tick, in ns: how long the world took to publish and notify all N (the
+    /// fan-out, before it waits at all).
+    pub fanout_ns: Histogram<u64>,
+    /// How often the world slept, over all measured ticks (a wake that found only some of
+    /// the answers sleeps again).
+    pub sleeps: u64,
     /// Ticks whose replies did not all arrive within [`TICK_TIMEOUT`].
     pub misses: u64,
     /// Children that did not end by themselves with status 0 (killed by a signal, failed,
@@ -786,16 +797,28 @@ pub fn run(
     let _ = std::fs::remove_file(&out);
     let text = text?;
     let mut hist = Histogram::new_with_bounds(1, 100_000_000, 3).expect("static bounds");
+    let mut fanout_ns = Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("static bounds");
+    let mut sleeps = 0;
     let mut misses = 0;
     for line in text.lines() {
         if let Some(m) = line.strip_prefix("# misses ") {
             misses = m.trim().parse().unwrap_or(0);
-        } else if let Ok(ns) = line.trim().parse::<u64>() {
+            continue;
+        }
+        let v: Vec<u64> = line
+            .split_whitespace()
+            .filter_map(|x| x.parse().ok())
+            .collect();
+        if let [ns, fanout, slept] = v[..] {
             let _ = hist.record((ns / 1000).clamp(1, 100_000_000));
+            let _ = fanout_ns.record(fanout.clamp(1, 100_000_000_000));
+            sleeps += slept;
         }
     }
     Ok(FloorResult {
         hist,
+        fanout_ns,
+        sleeps,
         misses,
         unclean_exits,
     })

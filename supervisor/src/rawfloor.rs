@@ -31,6 +31,11 @@ const EXIT_GRACE: Duration = Duration::from_secs(5);
 pub struct RawFloorResult {
     /// Tick latencies in µs (1 µs .. 100 s, 3 significant digits), as [`crate::floor`].
     pub hist: Histogram<u64>,
+    /// Per measured tick, in ns: the N posts of "go" (the fan-out), as [`crate::floor`].
+    pub fanout_ns: Histogram<u64>,
+    /// How often the world slept, over all measured ticks, as [`crate::floor`]: here every
+    /// `sem_timedwait` that had to block (found the count at 0).
+    pub sleeps: u64,
     /// Ticks whose replies had not all come within the timeout. The late replies are
     /// collected by the next tick (a counting semaphore does not say which tick a post is
     /// for), whose time then includes them.
@@ -234,6 +239,9 @@ pub fn run(
     }
     let world = placement.apply_self();
     let mut hist = Histogram::<u64>::new_with_bounds(1, 100_000_000, 3).expect("static bounds");
+    let mut fanout_ns =
+        Histogram::<u64>::new_with_bounds(1, 100_000_000_000, 3).expect("static bounds");
+    let mut sleeps = 0;
     let mut misses = 0;
     // Replies owed: N per tick, fewer once they came (a miss leaves some owed to the next).
     let mut owed: u64 = 0;
@@ -248,8 +256,16 @@ pub fn run(
             unsafe { libc::sem_post(shared.go(i)) };
         }
         owed += agents as u64;
+        let fanout = t0.elapsed().as_nanos() as u64;
+        let mut slept = 0;
         let deadline = realtime_deadline(timeout);
         while owed > 0 {
+            // SAFETY: as above.
+            if unsafe { libc::sem_trywait(shared.reply()) } == 0 {
+                owed -= 1;
+                continue;
+            }
+            slept += 1;
             // SAFETY: as above; `deadline` is a valid timespec.
             if unsafe { libc::sem_timedwait(shared.reply(), &deadline) } == 0 {
                 owed -= 1;
@@ -268,6 +284,8 @@ pub fn run(
             }
         }
         let _ = hist.record((t0.elapsed().as_nanos() as u64 / 1000).clamp(1, 100_000_000));
+        let _ = fanout_ns.record(fanout.clamp(1, 100_000_000_000));
+        sleeps += slept;
     }
     drop(world);
     // The end: raise "done", wake every child once more, reap them (Drop kills the rest).
@@ -285,7 +303,12 @@ pub fn run(
     if !all_exited {
         bail!("raw floor: children did not exit within {EXIT_GRACE:?} (killed)");
     }
-    Ok(RawFloorResult { hist, misses })
+    Ok(RawFloorResult {
+        hist,
+        fanout_ns,
+        sleeps,
+        misses,
+    })
 }
 
 #[cfg(test)]
