@@ -88,7 +88,7 @@ pub struct BenchArgs {
     )]
     pub wake: Vec<Vec<Wake>>,
     /// CPU placements to measure every floor at, comma-separated: none, spread, isolate,
-    /// packed, fifo, spread-fifo (see `floor::Placement`). Floors only: the swarm runs
+    /// packed, fifo, spread-fifo, world-fifo, batch (see `floor::Placement`). Floors only: the swarm runs
     /// unplaced.
     #[arg(
         long,
@@ -410,7 +410,7 @@ pub fn plan_columns(args: &BenchArgs) -> (Vec<Column>, Vec<String>) {
         && let Err(why) = floor::fifo_permitted()
     {
         notes.push(format!(
-            "SCHED_FIFO refused ({why}): placements fifo and spread-fifo not measured"
+            "SCHED_FIFO refused ({why}): placements fifo, spread-fifo and world-fifo not measured"
         ));
         placements.retain(|p| !p.fifo());
     }

@@ -551,16 +551,26 @@ pub enum Placement {
     Fifo,
     /// [`Placement::Spread`] and SCHED_FIFO.
     SpreadFifo,
+    /// No pinning, only the world SCHED_FIFO (priority 1): an agent it wakes cannot preempt
+    /// it, so it notifies all N before any runs on its CPU (but it preempts them to take
+    /// each answer).
+    WorldFifo,
+    /// No pinning, every floor process SCHED_BATCH (no privilege needed): a woken batch
+    /// process does not preempt the one running, so the world notifies all N before the
+    /// agents run on its CPU, and they answer before it runs again.
+    Batch,
 }
 
 impl Placement {
-    pub const ALL: [Placement; 6] = [
+    pub const ALL: [Placement; 8] = [
         Placement::None,
         Placement::Spread,
         Placement::Isolate,
         Placement::Packed,
         Placement::Fifo,
         Placement::SpreadFifo,
+        Placement::WorldFifo,
+        Placement::Batch,
     ];
 
     pub fn name(self) -> &'static str {
@@ -571,11 +581,26 @@ impl Placement {
             Placement::Packed => "packed",
             Placement::Fifo => "fifo",
             Placement::SpreadFifo => "spread-fifo",
+            Placement::WorldFifo => "world-fifo",
+            Placement::Batch => "batch",
         }
     }
 
+    /// Whether any process of this placement is SCHED_FIFO.
     pub fn fifo(self) -> bool {
-        matches!(self, Placement::Fifo | Placement::SpreadFifo)
+        matches!(
+            self,
+            Placement::Fifo | Placement::SpreadFifo | Placement::WorldFifo
+        )
+    }
+
+    /// Whether the world (`agent` None) or agent `i` is SCHED_FIFO.
+    fn fifo_for(self, agent: Option<usize>) -> bool {
+        match self {
+            Placement::Fifo | Placement::SpreadFifo => true,
+            Placement::WorldFifo => agent.is_none(),
+            _ => false,
+        }
     }
 
     /// The CPU (an index into the CPUs this process may use) of the world, of agent `i`.
@@ -603,8 +628,11 @@ impl Placement {
         if let Some(c) = self.cpu_index(agent, cpus.len()) {
             set_affinity(pid, &[cpus[c]]);
         }
-        if self.fifo() {
+        if self.fifo_for(agent) {
             set_fifo(pid, true);
+        }
+        if self == Placement::Batch {
+            set_policy(pid, libc::SCHED_BATCH, 0);
         }
     }
 
@@ -623,7 +651,7 @@ impl Placement {
         self.apply(0, None);
         SelfPlacement {
             cpus: saved,
-            fifo: self.fifo(),
+            policy_changed: self.fifo_for(None) || self == Placement::Batch,
         }
     }
 }
@@ -651,12 +679,12 @@ impl std::str::FromStr for Placement {
 /// Restores the calling thread's placement on drop (see [`Placement::apply_self`]).
 pub struct SelfPlacement {
     cpus: Vec<usize>,
-    fifo: bool,
+    policy_changed: bool,
 }
 
 impl Drop for SelfPlacement {
     fn drop(&mut self) {
-        if self.fifo {
+        if self.policy_changed {
             set_fifo(0, false);
         }
         set_affinity(0, &self.cpus);
@@ -692,11 +720,14 @@ fn set_affinity(pid: i32, cpus: &[usize]) -> bool {
 }
 
 fn set_fifo(pid: i32, on: bool) -> bool {
-    let (policy, priority) = if on {
-        (libc::SCHED_FIFO, 1)
+    if on {
+        set_policy(pid, libc::SCHED_FIFO, 1)
     } else {
-        (libc::SCHED_OTHER, 0)
-    };
+        set_policy(pid, libc::SCHED_OTHER, 0)
+    }
+}
+
+fn set_policy(pid: i32, policy: libc::c_int, priority: libc::c_int) -> bool {
     let param = libc::sched_param {
         sched_priority: priority,
     };
