@@ -145,7 +145,10 @@ fn bench_measures_the_raw_floor_and_every_wake_path_side_by_side() {
         assert_eq!(counted, 40, "{c}: every tick measured or missed");
         assert_eq!(f["unclean_exits"], 0, "{c}");
         assert!(f["over_raw_p50"].as_f64().unwrap() > 0.0, "{c}");
-        assert!(f["fanout_us"][1].as_f64().unwrap() > 0.0, "{c}: the fan-out measured");
+        assert!(
+            f["fanout_us"][1].as_f64().unwrap() > 0.0,
+            "{c}: the fan-out measured"
+        );
         assert!(f["sleeps_per_tick"].as_f64().is_some(), "{c}");
     }
     assert_eq!(r["floors"]["raw"]["over_raw_p50"], 1.0);
