@@ -66,17 +66,24 @@ fn comm_faults_replay_bit_for_bit_over_ipc_in_process_and_across_a_world_restore
         "ipc-slow",
         &["--faults", &p, "--realtime-factor", "30"],
     );
+    let (sem, _) = run(
+        &dir,
+        "ipc-semaphore",
+        &["--faults", &p, "--wake", "semaphore"],
+    );
     let (c, _) = run(&dir, "inproc", &["--faults", &p, "--transport", "inproc"]);
     let (k, kev) = run(&dir, "ipc-world-kill", &["--faults", &pk]);
     let (free, _) = run(&dir, "free", &["--transport", "inproc"]);
     let hash = |s: &serde_json::Value| s["trajectory_sha256"].as_str().unwrap().to_string();
     assert_eq!(hash(&a), hash(&b), "ipc twice, at different paces");
+    assert_eq!(hash(&a), hash(&sem), "ipc on the semaphore wake path");
     assert_eq!(hash(&a), hash(&c), "ipc and in-process");
     assert_eq!(hash(&a), hash(&k), "across a world restored mid-window");
     assert_ne!(hash(&a), hash(&free), "the radio faults changed the run");
     assert!(kev.contains("\"event\":\"world-restored\""), "{kev}");
     let comm = &a["comm"];
     assert_eq!(comm, &c["comm"], "the same losses in-process");
+    assert_eq!(comm, &sem["comm"], "the same losses on the semaphore path");
     assert_eq!(comm, &k["comm"], "the same losses across the restore");
     assert!(comm["dropped"].as_u64().unwrap() > 0, "{comm}");
     assert!(comm["delayed"].as_u64().unwrap() > 0, "{comm}");

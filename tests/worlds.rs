@@ -65,22 +65,13 @@ y_m = 110.0
     .unwrap();
 }
 
-fn run(scenario: &Path, transport: &str, out: &Path) -> serde_json::Value {
-    let o = run_with_watchdog(
-        &[
-            "run",
-            "--scenario",
-            scenario.to_str().unwrap(),
-            "--transport",
-            transport,
-            "--quiet",
-            "--no-plots",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        T,
-    );
-    assert!(o.status.success(), "{transport}: {}", text(&o));
+/// One run of `scenario` with `how` (e.g. `["--transport", "inproc"]`) into `out`.
+fn run(scenario: &Path, how: &[&str], out: &Path) -> serde_json::Value {
+    let mut args = vec!["run", "--scenario", scenario.to_str().unwrap()];
+    args.extend_from_slice(how);
+    args.extend_from_slice(&["--quiet", "--no-plots", "--out", out.to_str().unwrap()]);
+    let o = run_with_watchdog(&args, T);
+    assert!(o.status.success(), "{how:?}: {}", text(&o));
     summary(out)
 }
 
@@ -115,20 +106,23 @@ fn assert_river_holds(run: &Path) {
     assert!(reached, "the fire never came within 10 m of the river");
 }
 
-/// The same harder world over ipc and in-process: the same trajectory hash, refills logged in
-/// both event logs, the river never burning, the run directory holding its own fuel map —
-/// and the replay command from that directory alone gives the same hash again.
+/// The same harder world over ipc (on both wake paths) and in-process: the same trajectory
+/// hash, refills logged in every event log, the river never burning, the run directory
+/// holding its own fuel map — and the replay command from that directory alone gives the
+/// same hash again.
 #[test]
 fn a_harder_world_runs_alike_over_both_transports_and_the_river_holds() {
     let tmp = TempDir::new("worlds");
     write_world(tmp.path());
     let scn = tmp.join("world.toml");
-    let (a, b) = (tmp.join("inproc"), tmp.join("ipc"));
-    let si = run(&scn, "inproc", &a);
-    let sp = run(&scn, "ipc", &b);
+    let (a, b, c) = (tmp.join("inproc"), tmp.join("ipc"), tmp.join("semaphore"));
+    let si = run(&scn, &["--transport", "inproc"], &a);
+    let sp = run(&scn, &["--transport", "ipc"], &b);
+    let ss = run(&scn, &["--transport", "ipc", "--wake", "semaphore"], &c);
     assert_eq!(si["trajectory_sha256"], sp["trajectory_sha256"]);
+    assert_eq!(si["trajectory_sha256"], ss["trajectory_sha256"]);
     assert_eq!(sp["deadline_misses"], 0, "a disturbed run: rerun it");
-    for (s, dir) in [(&si, &a), (&sp, &b)] {
+    for (s, dir) in [(&si, &a), (&sp, &b), (&ss, &c)] {
         let refills = s["refills"].as_u64().unwrap();
         assert!(refills > 0, "no refill: {s}");
         let events = std::fs::read_to_string(dir.join("events.jsonl")).unwrap();
@@ -165,7 +159,11 @@ fn a_harder_world_runs_alike_over_both_transports_and_the_river_holds() {
     }
     // The run directory alone replays it (the map travels with it).
     let replay = tmp.join("replayed");
-    let s = run(&a.join("scenario.toml"), "inproc", &replay);
+    let s = run(
+        &a.join("scenario.toml"),
+        &["--transport", "inproc"],
+        &replay,
+    );
     assert_eq!(s["trajectory_sha256"], si["trajectory_sha256"]);
 }
 
