@@ -15,4 +15,5 @@ mod safety;
 mod swarm;
 mod top;
 mod util;
+mod wake;
 mod worlds;
