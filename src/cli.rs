@@ -42,9 +42,13 @@ pub enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Run every scenario × controller × seed (in parallel, in-process) into one table with
+    /// statistics, a report and a picture.
+    Eval(firefleet_supervisor::eval::EvalArgs),
     /// Validate a scenario file without running it.
     Check { file: PathBuf },
-    /// Re-render a run directory's pictures (PNG) from its files alone.
+    /// Re-render a run directory's pictures (PNG) from its files alone (an eval directory:
+    /// eval.png, and eval-faults.png with several fault plans).
     Plot {
         /// The run directory (as `run --out DIR` left it).
         dir: PathBuf,
@@ -253,6 +257,24 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             crate::top::run(dir)?;
             Ok(ExitCode::SUCCESS)
         }
+        Cmd::Eval(args) => {
+            let exe = std::env::current_exe().context("locating the firefleet executable")?;
+            let command = std::env::args().collect::<Vec<_>>().join(" ");
+            let plan = firefleet_supervisor::eval::resolve(&args, exe, command)?;
+            let o = firefleet_supervisor::eval::run(&plan)?;
+            if let Err(e) = firefleet_plot::render_eval(&o.dir) {
+                eprintln!("firefleet: warning: drawing eval.png: {e:#}");
+            }
+            if let Err(e) = firefleet_plot::render_eval_faults(&o.dir) {
+                eprintln!("firefleet: warning: drawing eval-faults.png: {e:#}");
+            }
+            out!("{}", firefleet_supervisor::eval::ending(&o));
+            Ok(if o.failed.is_empty() && !o.interrupted {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
+        }
         Cmd::World => {
             let c = firefleet_world::process::WorldConfig::from_env()?;
             firefleet_world::process::run(&c)?;
@@ -278,6 +300,21 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Cmd::Plot { dir } => {
             let t0 = Instant::now();
+            // An eval directory (`firefleet eval --out DIR`): its pictures from results.csv.
+            if dir
+                .join(firefleet_common::rundir::EVAL_RESULTS_CSV)
+                .is_file()
+            {
+                let mut pngs = vec![firefleet_plot::render_eval(&dir)?];
+                pngs.extend(firefleet_plot::render_eval_faults(&dir)?);
+                out!(
+                    "firefleet: drew {} files in {:.2} s: {}",
+                    pngs.len(),
+                    t0.elapsed().as_secs_f64(),
+                    crate::run::list_paths(&pngs)
+                );
+                return Ok(ExitCode::SUCCESS);
+            }
             let pngs = firefleet_plot::render(&dir).with_context(|| {
                 format!(
                     "rendering the pictures and replay page of {}",
