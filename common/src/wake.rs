@@ -132,8 +132,9 @@ pub enum Wake {
     SemaphoreSpin,
 }
 
-/// How long the `semaphore-spin` path polls before it blocks: a few round trips of the
-/// busy-poll latency measured on a machine with two cores (~2.4 µs, `IPC-NOTES.md`).
+/// How long the `semaphore-spin` path polls before it blocks: a few round trips of a
+/// busy-polled iceoryx2 sample on a two-core machine (a few µs; docs/latency.md has what
+/// spinning measured: worse than blocking here).
 pub const SPIN_BUDGET: Duration = Duration::from_micros(20);
 
 impl Wake {
