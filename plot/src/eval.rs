@@ -248,21 +248,7 @@ pub fn render_eval_faults(dir: &Path) -> Result<Option<PathBuf>> {
                 .y_label_area_size(90)
                 .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), (lo - pad).max(0.0)..(hi + pad))?;
             let names: Vec<String> = plans.iter().map(|p| p.to_string()).collect();
-            chart
-                .configure_mesh()
-                .disable_x_mesh()
-                .x_labels(n + 2)
-                .x_label_formatter(&|x| {
-                    let k = x.round();
-                    if (x - k).abs() < 1e-6 && k >= 0.0 && (k as usize) < names.len() {
-                        names[k as usize].clone()
-                    } else {
-                        String::new()
-                    }
-                })
-                .label_style(font(18.0))
-                .light_line_style(RGBColor(235, 235, 235))
-                .draw()?;
+            category_mesh(&mut chart, &names)?;
             let series = scenarios.len() * controllers.len();
             for (si, s) in scenarios.iter().enumerate() {
                 for (ci, c) in controllers.iter().enumerate() {
@@ -359,6 +345,34 @@ where
 }
 
 /// Linear-interpolation quantile of sorted values.
+/// The mesh of a chart whose x axis is categories at 0, 1, …: each named under its integer,
+/// no vertical grid lines (both eval charts).
+fn category_mesh(
+    chart: &mut ChartContext<
+        '_,
+        BitMapBackend<'_>,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    names: &[String],
+) -> Result<()> {
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(names.len() + 2)
+        .x_label_formatter(&|x| {
+            let k = x.round();
+            if (x - k).abs() < 1e-6 && k >= 0.0 && (k as usize) < names.len() {
+                names[k as usize].clone()
+            } else {
+                String::new()
+            }
+        })
+        .label_style(font(18.0))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()?;
+    Ok(())
+}
+
 fn q(sorted: &[f64], p: f64) -> f64 {
     let h = (sorted.len() - 1) as f64 * p;
     let lo = h.floor() as usize;
@@ -404,21 +418,7 @@ fn strip_panel(
         .y_label_area_size(90)
         .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), y0..(hi + pad))?;
     let names: Vec<String> = controllers.iter().map(|c| c.to_string()).collect();
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .x_labels(n + 2)
-        .x_label_formatter(&|x| {
-            let k = x.round();
-            if (x - k).abs() < 1e-6 && k >= 0.0 && (k as usize) < names.len() {
-                names[k as usize].clone()
-            } else {
-                String::new()
-            }
-        })
-        .label_style(font(18.0))
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()?;
+    category_mesh(&mut chart, &names)?;
     if let Some(t) = limit {
         chart.draw_series(DashedLineSeries::new(
             vec![(-0.5, t), (n as f64 - 0.5, t)],

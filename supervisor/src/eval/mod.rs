@@ -620,8 +620,17 @@ pub fn ending(o: &EvalOutcome) -> String {
     if o.interrupted {
         s += "  interrupted: the statistics are over the runs that completed\n";
     }
+    // Two plans or more: the eval also draws the medians across them.
+    let plans: std::collections::BTreeSet<&str> =
+        o.rows.iter().map(|r| r.faults.as_str()).collect();
+    let faults_png = if plans.len() >= 2 {
+        ", eval-faults.png"
+    } else {
+        ""
+    };
     s += &format!(
-        "firefleet: eval: {} runs in {:.1} s -> {} (results.csv, summary.json, report.md, eval.png)",
+        "firefleet: eval: {} runs in {:.1} s -> {} (results.csv, summary.json, report.md, \
+         eval.png{faults_png})",
         o.rows.len(),
         o.wall_time_s,
         o.dir.display()
