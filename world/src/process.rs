@@ -665,7 +665,8 @@ impl<S: Service> IpcControllers<'_, S> {
         });
     }
 
-    /// After a restore: until the supervisor says `Resume` for `tick` (it re-announces or
+    /// After a restore or a process action (a kill, a term, a hang the supervisor performs):
+    /// until the supervisor says `Resume` for `tick` (after a restore it re-announces or
     /// restarts every agent first).
     fn await_resume(
         &mut self,
@@ -744,19 +745,7 @@ impl<S: Service> Controllers for IpcControllers<'_, S> {
             sim_time_s,
             actions: actions.to_vec(),
         });
-        let until = Instant::now() + ACT_TIMEOUT;
-        while self.resumed != Some(tick) && !self.stop {
-            let heard = self.drain(lockstep)?;
-            self.report_heard(&heard);
-            if self.resumed == Some(tick) || self.stop {
-                break;
-            }
-            if Instant::now() >= until {
-                return Err(WorldProcessError::ActTimeout { tick });
-            }
-            self.wait_until(until)?;
-        }
-        Ok(())
+        self.await_resume(lockstep, tick)
     }
 
     fn attach(&mut self, lockstep: &mut Lockstep) -> Result<Vec<usize>, WorldProcessError> {
