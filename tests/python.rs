@@ -231,6 +231,36 @@ fn python_agents_hear_through_the_radio_as_rust_agents_do() {
     assert_same_flight(&rs, &py);
 }
 
+/// A harder world — fuel map, wind shift, 120 m sensing, finite tanks and two bases: the
+/// Python paper agent filters what it senses, flies home when empty and fights again when
+/// refilled, exactly as the Rust law does. The far field is off (the Python port sums every
+/// cell exactly; `paper_agent.py` says so).
+#[test]
+fn python_agents_fly_home_to_refill_as_the_rust_law_does() {
+    let dir = TempDir::new("py-tanks");
+    let scenario = dir.join("tanks.toml");
+    std::fs::write(
+        &scenario,
+        "preset = \"hard-tanks-small\"\nduration_s = 100.0\n[control]\nfar_field_theta = 0.0\n",
+    )
+    .unwrap();
+    let common = ["--scenario", scenario.to_str().unwrap()];
+    let cmd = paper_agent_cmd();
+    let (py, _) = run(&dir, "py", &[&common[..], &["--agent-cmd", &cmd]].concat());
+    let (rs, _) = run(&dir, "rs", &common);
+    let s = summary(&py);
+    assert_eq!(s["completed"], true, "{s}");
+    assert!(s["refills"].as_u64().unwrap() > 0, "no UAV went home: {s}");
+    assert_eq!(s["refills"], summary(&rs)["refills"]);
+    assert_eq!(s["rejected_commands"], 0);
+    assert_same_flight(&rs, &py);
+    assert_eq!(
+        s["trajectory_sha256"],
+        summary(&rs)["trajectory_sha256"],
+        "bit for bit over the whole run"
+    );
+}
+
 #[test]
 fn a_mixed_swarm_of_rust_and_python_agents_flies_as_the_rust_one() {
     let dir = TempDir::new("py-mixed");

@@ -8,6 +8,13 @@ agent program: `firefleet run --agent-cmd "python examples/python/paper_agent.py
 * suppress (task 2): every burning cell pulls with f'(r) = b(1/r − d/r²) toward itself;
   V = a(ln r + d0/r) keeps the swarm together yet spread over the fire.
 * vehicles flown by the failsafe (alive mask clear) only repel, within dead_repulsion_m.
+* finite tanks (suppress): an empty UAV flies to the nearest base, damped, the others only
+  repelling within dead_repulsion_m; the world refills it there and it fights again.
+
+What it leaves out: the far field (`[control] far_field_theta`, Barnes–Hut groups of far
+cells), which the Rust law switches to above `far_field_min_cells` sensed cells. Here every
+sum is exact, so in such worlds the two differ by the far field's error (within 1 %);
+with `far_field_theta = 0` they fly the same again.
 
 A port of agent/src/laws/paper.rs and common/src/potential.rs that flies bit for bit what the
 Rust law flies. What that takes, beyond the same formulas in the same order of operations:
@@ -76,8 +83,10 @@ def track_pull(front, k_h, x, y):
     return -(k_h * (s * (gu * ca - gv * sa))), -(k_h * (s * (gu * sa + gv * ca)))
 
 
-def pair_push(obs, g, i, x, y):
-    """Per other vehicle j (by id): the terms −V'(r)·(q_i − q_j)/r, as (jx, jy)."""
+def pair_push(obs, g, i, x, y, alive=None):
+    """Per other vehicle j (by id): the terms −V'(r)·(q_i − q_j)/r, as (jx, jy).
+
+    `alive` overrides the broadcast's mask (all False: collision avoidance only)."""
     n = obs.n
     others = np.array([j for j in range(n) if j != i], dtype=np.int64)
     if len(others) == 0:
@@ -85,7 +94,7 @@ def pair_push(obs, g, i, x, y):
     dx = x - obs.x[others]
     dy = y - obs.y[others]
     r = np.hypot(dx, dy)
-    alive = obs.alive[others]
+    alive = (obs.alive if alive is None else alive)[others]
     with np.errstate(invalid="ignore", divide="ignore"):
         ex, ey = dx / r, dy / r
     for k in np.flatnonzero(r == 0.0):
@@ -109,11 +118,41 @@ def pair_push(obs, g, i, x, y):
     return -(dv * ex)[use], -(dv * ey)[use]
 
 
+#: Cruise speed to a base when the scenario sets no speed limit (Rust: RETURN_SPEED_MPS).
+RETURN_SPEED_MPS = 5.0
+
+
+def to_base(obs, g):
+    """An empty UAV's command: to the nearest base (ties: the lower index), damped, clear of
+    the others within dead_repulsion_m (as if they were dead). None without a base."""
+    if len(obs.bases) == 0:
+        return None
+    x, y, vx, vy = obs.me()
+    dist = np.hypot(obs.bases[:, 0] - x, obs.bases[:, 1] - y)
+    bx, by = (float(v) for v in obs.bases[int(np.argmin(dist))])
+    vmax = float(obs.scenario["vehicle"]["max_speed_mps"])
+    cruise = vmax if vmax > 0.0 else RETURN_SPEED_MPS
+    c = g["c_damping"]
+    k = 0.25 * c * c
+    fx, fy = k * (bx - x), k * (by - y)
+    f = float(np.hypot(fx, fy))
+    cap = c * cruise
+    if f > cap:
+        fx, fy = fx * (cap / f), fy * (cap / f)
+    ux, uy = fx - c * vx, fy - c * vy
+    px, py = pair_push(obs, g, obs.id, x, y, alive=np.zeros(obs.n, dtype=bool))
+    return in_order(ux, px), in_order(uy, py)
+
+
 def control(obs):
     g = obs.scenario["control"]
     i = obs.id
     x, y, vx, vy = obs.me()
     c = g["c_damping"]
+    if obs.task == "suppress" and obs.tank is not None and obs.tank[0] == 0:
+        u = to_base(obs, g)
+        if u is not None:
+            return u
     ux, uy = -c * vx, -c * vy
     if obs.task == "track":
         pull = track_pull(obs.front, g["track_k_h"], x, y)
