@@ -296,6 +296,9 @@ fn the_semaphore_path_flies_the_datagram_paths_trajectories_through_faults() {
         let mut a = common.to_vec();
         a.extend_from_slice(extra);
         let s = run_to(&dir, name, &a);
+        // summary.json says which path flew it (none in-process).
+        let wake = (name != "inproc").then_some(name);
+        assert_eq!(s["wake"], serde_json::json!(wake), "{name}");
         hashes.push(s["trajectory_sha256"].as_str().unwrap().to_string());
         faults.push(s["faults"].clone());
     }

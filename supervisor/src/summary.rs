@@ -26,6 +26,7 @@ pub fn summary(r: RunRecord) -> Summary {
         agents: sc.agents,
         seed: sc.seed,
         transport: r.transport.into(),
+        wake: (r.transport == "ipc").then(|| r.plan.wake.to_string()),
         ticks: o.ticks,
         dt_s: sc.dt_s,
         sim_time_s: o.sim_time_s,

@@ -202,6 +202,10 @@ pub struct Summary {
     pub seed: u64,
     /// `ipc` or `inproc`.
     pub transport: String,
+    /// How the processes of an ipc run woke each other (`datagram`, the default, or
+    /// `semaphore`; `docs/latency.md`); null in-process. Same trajectories either way.
+    #[serde(default)]
+    pub wake: Option<String>,
     pub ticks: u64,
     pub dt_s: f64,
     pub sim_time_s: f64,
