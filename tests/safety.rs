@@ -308,7 +308,9 @@ fn no_agent_can_speak_for_another_or_for_the_supervisor() {
     let (sa, sb) = (summary(&a), summary(&b));
     // Every forged hello and command for agent 0 was refused: agent 0 flew as it would have.
     assert_eq!(sa["trajectory_sha256"], sb["trajectory_sha256"]);
-    assert!(sa["rejected_commands"].as_u64().unwrap() >= 150, "{sa}");
+    // One forged command per tick, sent after agent 3's own: the world may take its last
+    // step (and end) before the last one arrives, so 149 or 150 of the 150 are counted.
+    assert!(sa["rejected_commands"].as_u64().unwrap() >= 149, "{sa}");
     let events = std::fs::read_to_string(a.join("events.jsonl")).unwrap();
     assert!(events.contains("\"event\":\"agent-rejected\""), "{events}");
     assert_eq!(sa["ticks"], 150);
