@@ -6,8 +6,8 @@
 //! `FIREFLEET_AGENT_CONFIG` environment variable (JSON) and read once — the same contract an
 //! external agent program gets (`docs/protocol.md`).
 //!
-//! It dies with its supervisor (`PR_SET_PDEATHSIG`, set before exec, plus a parent check on
-//! every wake-up) and exits cleanly on SIGTERM (the WaitSet reports the termination request).
+//! It dies with its supervisor (`PR_SET_PDEATHSIG`, set before exec, plus a parent check at
+//! least every [`LIVENESS_PERIOD`]) and exits cleanly on SIGTERM (the WaitSet reports the termination request).
 //! A [`Fixture`] turns it into a deliberately misbehaving agent for the tests.
 
 use std::time::{Duration, Instant};
@@ -386,6 +386,7 @@ fn run_on<S: AgentWake>(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
         let mut heard: Vec<VehicleState> = Vec::with_capacity(n);
         let mut last_tick = None;
         let mut hello_at = Instant::now();
+        let mut parent_checked = Instant::now();
         let mut senses = Senses::default();
         loop {
             // Until the first broadcast arrives, say hello again now and then: a hello the world
@@ -402,8 +403,13 @@ fn run_on<S: AgentWake>(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
             if wait(before_start)? {
                 return Ok(AgentEnd::Terminated);
             }
-            if !parent_alive(c.supervisor_pid) {
-                return Ok(AgentEnd::Orphaned);
+            // PR_SET_PDEATHSIG ends an orphan; the check by getppid is the second line, at
+            // most once per liveness period (a system call per tick bought nothing).
+            if parent_checked.elapsed() >= LIVENESS_PERIOD {
+                if !parent_alive(c.supervisor_pid) {
+                    return Ok(AgentEnd::Orphaned);
+                }
+                parent_checked = Instant::now();
             }
             // Events first, then keep only the newest sample. Drain until a try_wait finds no
             // event, so iceoryx2 0.10's listener flag is clear before the next sleep (see the

@@ -45,6 +45,14 @@ pub const SVC_SUPERVISOR: &str = "firefleet/supervisor_to_world/control";
 /// "A supervisor message is waiting" (the supervisor notifies, the world listens).
 pub const SVC_SUPERVISOR_EVENT: &str = "firefleet/supervisor_to_world/event";
 
+/// The largest event id any firefleet event service carries: 0, the default every notifier
+/// uses, and 1 for [`crate::wake::ALARM_EVENT_ID`]. Every event service is created with it
+/// (`event_id_max_value`), not with iceoryx2's default 255, because both of iceoryx2 0.10's
+/// event concepts keep one counter per possible id and *every* wait and `try_wait` swaps all
+/// of them to zero (`CountingBitSet::reset_all`): 256 atomic swaps per wait, several per agent
+/// per tick, were the largest single cost of a tick above the wake itself (docs/latency.md).
+pub const EVENT_ID_MAX: usize = 1;
+
 /// Iceoryx2 node name of agent `id` (the supervisor maps dead nodes back to ids by it).
 pub fn agent_node_name(id: usize) -> String {
     format!("agent-{id}")

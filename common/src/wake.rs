@@ -249,9 +249,10 @@ pub fn spin_for(budget: Duration, mut ready: impl FnMut() -> bool) -> bool {
 }
 
 /// The event id a [`DeadlineAlarm`] notifies with, so that a listener can tell its wake-up
-/// from a peer's (which use the default id 0). Must be at most the service's
-/// `event_id_max_value` (iceoryx2's default: 255).
-pub const ALARM_EVENT_ID: usize = 254;
+/// from a peer's (which use the default id 0). At most [`crate::ipc::EVENT_ID_MAX`], the
+/// `event_id_max_value` every firefleet event service is created with.
+pub const ALARM_EVENT_ID: usize = 1;
+const _: () = assert!(ALARM_EVENT_ID <= crate::ipc::EVENT_ID_MAX);
 
 /// Why a [`DeadlineAlarm`] could not start.
 #[derive(Debug, thiserror::Error)]
@@ -526,6 +527,7 @@ mod tests {
             let listener = node
                 .service_builder(&ev)
                 .event()
+                .event_id_max_value(crate::ipc::EVENT_ID_MAX)
                 .create()
                 .unwrap()
                 .listener_builder()
@@ -586,6 +588,7 @@ mod tests {
             let listener = node
                 .service_builder(&ServiceName::new("t/event").unwrap())
                 .event()
+                .event_id_max_value(crate::ipc::EVENT_ID_MAX)
                 .create()
                 .unwrap()
                 .listener_builder()

@@ -160,6 +160,7 @@ fn open_world<S: Service>(a: &FloorWorldArgs) -> anyhow::Result<WorldPorts<S>> {
     let tick_ev = node
         .service_builder(&svc(SVC_TICK_EVENT)?)
         .event()
+        .event_id_max_value(ffipc::EVENT_ID_MAX)
         .max_notifiers(1)
         .max_listeners(ports)
         .max_nodes(nodes)
@@ -187,6 +188,7 @@ fn open_world<S: Service>(a: &FloorWorldArgs) -> anyhow::Result<WorldPorts<S>> {
     let reply_ev = node
         .service_builder(&svc(SVC_REPLY_EVENT)?)
         .event()
+        .event_id_max_value(ffipc::EVENT_ID_MAX)
         .max_notifiers(ports + 2)
         .max_listeners(1)
         .max_nodes(nodes + 1)

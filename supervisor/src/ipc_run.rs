@@ -171,6 +171,7 @@ impl<S: Service> Link<S> {
                 &ServiceName::new(ffipc::SVC_SUPERVISOR_EVENT).map_err(|x| e("name")(&x))?,
             )
             .event()
+            .event_id_max_value(ffipc::EVENT_ID_MAX)
             .max_notifiers(1)
             .max_listeners(1)
             .create()

@@ -206,19 +206,20 @@ fn shm_free_bytes() -> Option<u64> {
 /// The broadcast's slice capacity after publishing `n` cells: unchanged if they fit, else
 /// the next power of two (what iceoryx2's `PowerOfTwo` strategy allocates) — refused with the
 /// numbers if the new segment would not fit in `/dev/shm`'s free space (a full tmpfs would
-/// otherwise SIGBUS the world when it writes the sample).
+/// otherwise SIGBUS the world when it writes the sample). `shm_free` is asked only for a
+/// growth: a `statvfs` every tick was a system call inside the tick for nothing.
 fn broadcast_growth(
     n: usize,
     capacity: usize,
     samples: usize,
-    shm_free: Option<u64>,
+    shm_free: impl FnOnce() -> Option<u64>,
 ) -> Result<usize, String> {
     if n <= capacity {
         return Ok(capacity);
     }
     let cap = n.next_power_of_two().min(MAX_BROADCAST_CELLS);
     let need = (samples * (cap * size_of::<CellIndex>() + size_of::<WorldToAgentHeader>())) as u64;
-    match shm_free {
+    match shm_free() {
         Some(free) if need > free => Err(format!(
             "the broadcast of {n} burning cells needs a {} MB shared-memory segment ({samples} \
              samples), and /dev/shm has {} MB free: fewer agents, a coarser terrain.cell_m, or \
@@ -317,6 +318,7 @@ impl<S: Service> Ports<S> {
             "broadcast event",
             node.service_builder(&name(ffipc::SVC_BROADCAST_EVENT)?)
                 .event()
+                .event_id_max_value(ffipc::EVENT_ID_MAX)
                 .max_notifiers(1)
                 .max_listeners(ports)
                 .max_nodes(nodes)
@@ -373,6 +375,7 @@ impl<S: Service> Ports<S> {
             "command event",
             node.service_builder(&name(ffipc::SVC_COMMAND_EVENT)?)
                 .event()
+                .event_id_max_value(ffipc::EVENT_ID_MAX)
                 .max_notifiers(ports + extra)
                 .max_listeners(1)
                 .max_nodes(nodes + extra)
@@ -427,32 +430,35 @@ impl<S: Service> Ports<S> {
         Ok(())
     }
 
-    /// Loans a sample, writes header and cells, sends, notifies; returns the publish time.
+    /// Loans a sample, lets `fill` write its header in place (the loan starts it from
+    /// `Default`; a header of 14 KB copied through the stack twice a tick was measurable at
+    /// N = 10), writes the cells, sends, notifies; returns the publish time.
     fn publish(
         &self,
-        h: &mut WorldToAgentHeader,
+        fill: impl FnOnce(&mut WorldToAgentHeader),
         cells: &[CellIndex],
     ) -> Result<u64, WorldProcessError> {
         let n = cells.len().min(MAX_BROADCAST_CELLS);
-        h.cells_truncated = (cells.len() - n) as u64;
         let cap = broadcast_growth(
             n,
             self.broadcast_capacity.get(),
             self.broadcast_samples,
-            shm_free_bytes(),
+            shm_free_bytes,
         )
         .map_err(WorldProcessError::Ipc)?;
         self.broadcast_capacity.set(cap);
         let mut sample = ipc!("loan", self.broadcast.loan_slice_uninit(n));
-        *sample.user_header_mut() = *h;
+        let h = sample.user_header_mut();
+        fill(h);
+        h.cells_truncated = (cells.len() - n) as u64;
         let mut sample = sample.write_from_slice(&cells[..n]);
         // Stamped once the cells are written: the world → agent link is transport only,
         // however large the fire map.
-        h.published_ns = ffipc::monotonic_ns();
-        sample.user_header_mut().published_ns = h.published_ns;
+        let published_ns = ffipc::monotonic_ns();
+        sample.user_header_mut().published_ns = published_ns;
         ipc!("send", sample.send());
         ipc!("notify", self.broadcast_notifier.notify());
-        Ok(h.published_ns)
+        Ok(published_ns)
     }
 }
 
@@ -465,7 +471,9 @@ struct IpcControllers<'a, S: Service> {
     /// The wake path's wait: a WaitSet with both listeners attached (datagram), or a
     /// blocking wait on the command listener under a deadline alarm (semaphore).
     wait: &'a mut WaitFn<'a>,
-    header: Box<WorldToAgentHeader>,
+    /// When the current tick's broadcast went out (CLOCK_MONOTONIC ns): the start of every
+    /// link latency.
+    published_ns: u64,
     synthetic: Option<Vec<CellIndex>>,
     tick_deadline: Duration,
     clock0: Instant,
@@ -575,7 +583,7 @@ impl<S: Service> IpcControllers<'_, S> {
                 ..
             } = h
             {
-                let pub_ns = self.header.published_ns;
+                let pub_ns = self.published_ns;
                 if let Some(l) = self.agent_latency_us.get_mut(id) {
                     *l = (recv_ns.saturating_sub(pub_ns) / 1000).min(u32::MAX as u64) as u32;
                 }
@@ -621,10 +629,11 @@ impl<S: Service> IpcControllers<'_, S> {
         }
     }
 
-    fn fill_header(&mut self, w: &World, done: bool) {
-        let h = &mut self.header;
+    /// Writes tick `w.tick()`'s broadcast header into `h`, which starts from `Default` (a
+    /// fresh loan): every field not written here stays zero.
+    fn fill_header(h: &mut WorldToAgentHeader, epoch: u32, w: &World, done: bool) {
         h.protocol_version = PROTOCOL_VERSION;
-        h.epoch = self.epoch;
+        h.epoch = epoch;
         h.tick = w.tick();
         h.sim_time_s = w.sim_time_s();
         h.agents = w.vehicles().len() as u32;
@@ -778,7 +787,6 @@ impl<S: Service> Controllers for IpcControllers<'_, S> {
         lockstep: &mut Lockstep,
     ) -> Result<Closed, WorldProcessError> {
         let t_pub = Instant::now();
-        self.fill_header(world, false);
         self.ports.publish_views(
             ViewsHeader {
                 tick: world.tick(),
@@ -791,10 +799,10 @@ impl<S: Service> Controllers for IpcControllers<'_, S> {
             Some(c) => c,
             None => world.burning(),
         };
-        let mut header = *self.header;
-        self.ports.publish(&mut header, cells)?;
-        self.header.published_ns = header.published_ns;
-        self.header.cells_truncated = header.cells_truncated;
+        let epoch = self.epoch;
+        self.published_ns = self
+            .ports
+            .publish(|h| Self::fill_header(h, epoch, world, false), cells)?;
         lockstep.begin_tick(world.tick(), self.now_ns());
         let mut closed = Closed::default();
         let mut wake = t_pub + self.tick_deadline;
@@ -1046,7 +1054,7 @@ fn run_on<S: WorldWake>(c: &WorldConfig) -> Result<(), WorldProcessError> {
         let mut link = IpcControllers {
             ports: &ports,
             wait,
-            header: Box::default(),
+            published_ns: 0,
             synthetic,
             tick_deadline: Duration::from_millis(c.tick_deadline_ms.max(1)),
             clock0: Instant::now(),
@@ -1128,9 +1136,11 @@ fn run_on<S: WorldWake>(c: &WorldConfig) -> Result<(), WorldProcessError> {
             tick: world.tick(),
             sim_time_s: world.sim_time_s(),
         });
-        link.fill_header(&world, true);
-        let mut header = *link.header;
-        let _ = link.ports.publish(&mut header, &[]);
+        let epoch = link.epoch;
+        let _ = link.ports.publish(
+            |h| IpcControllers::<S>::fill_header(h, epoch, &world, true),
+            &[],
+        );
         recorder.finish()?;
         let end = if link.stop && !end.completed() {
             EndReason::Interrupted
@@ -1163,13 +1173,13 @@ mod tests {
     #[test]
     fn the_broadcast_grows_by_powers_of_two_and_never_past_dev_shm() {
         assert_eq!(
-            broadcast_growth(100, 4096, 37, Some(0)),
+            broadcast_growth(100, 4096, 37, || panic!("asked /dev/shm without a growth")),
             Ok(4096),
             "fits: no growth"
         );
-        assert_eq!(broadcast_growth(5000, 4096, 37, None), Ok(8192));
-        assert_eq!(broadcast_growth(5000, 4096, 37, Some(1 << 30)), Ok(8192));
-        let e = broadcast_growth(3_000_000, 4096, 793, Some(1 << 30)).unwrap_err();
+        assert_eq!(broadcast_growth(5000, 4096, 37, || None), Ok(8192));
+        assert_eq!(broadcast_growth(5000, 4096, 37, || Some(1 << 30)), Ok(8192));
+        let e = broadcast_growth(3_000_000, 4096, 793, || Some(1 << 30)).unwrap_err();
         assert!(
             e.contains("3000000 burning cells") && e.contains("1024 MB free"),
             "{e}"
