@@ -156,9 +156,10 @@ pub struct RunArgs {
     /// How the run's processes wake each other (ipc): `datagram` (iceoryx2's default event,
     /// unix datagram sockets, every process in a WaitSet) or `semaphore` (a counting
     /// semaphore in shared memory per listener, a blocking wait; faster, built-in agents
-    /// only). Both fly bit-identical trajectories (docs/latency.md).
-    #[arg(long, value_name = "PATH", default_value_t = Wake::Datagram, value_parser = parse_swarm_wake)]
-    pub wake: Wake,
+    /// only). Both fly bit-identical trajectories (docs/latency.md). Default: the scenario's
+    /// `[ipc] wake`, else datagram.
+    #[arg(long, value_name = "PATH", value_parser = parse_swarm_wake)]
+    pub wake: Option<Wake>,
     /// Checkpoint the run every S sim seconds (and before each fault), so that a dead world is
     /// restored (with a fault plan's restart policy) and an interrupted run can be resumed
     /// (--resume); 0 turns checkpoints off.

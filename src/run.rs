@@ -241,22 +241,31 @@ pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
             "external agent programs (--agent-cmd, or `command` in [[control.agents]]) need the ipc transport: a program is a process"
         );
     }
-    if args.wake != Wake::Datagram {
-        if !ipc {
-            bail!(
-                "--wake {}: needs the ipc transport (it is how processes wake)",
-                args.wake
-            );
+    // `--wake`, else the scenario's `[ipc] wake` (which the in-process transport ignores).
+    let wake = match args.wake {
+        Some(w) => {
+            if w != Wake::Datagram && !ipc {
+                bail!("--wake {w}: needs the ipc transport (it is how processes wake)");
+            }
+            w
         }
-        if programs
+        None if ipc => sc.ipc.wake,
+        None => Wake::Datagram,
+    };
+    if wake != Wake::Datagram
+        && programs
             .iter()
             .any(|p| matches!(p, AgentProgram::External { .. }))
-        {
-            bail!(
-                "--wake {}: built-in agents only (an external program speaks the default iceoryx2 service, docs/protocol.md)",
-                args.wake
-            );
-        }
+    {
+        let whence = match args.wake {
+            Some(_) => format!("--wake {wake}"),
+            None => format!(
+                "the scenario's `[ipc] wake = \"{wake}\"` (give --wake datagram to override it)"
+            ),
+        };
+        bail!(
+            "{whence}: built-in agents only (an external program speaks the default iceoryx2 service, docs/protocol.md)"
+        );
     }
     if ipc {
         // Before anything is created: a run that cannot open its connections fails up front.
@@ -276,7 +285,7 @@ pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
     swarm.programs = programs;
     swarm.fixtures = args.agent_fixture.clone();
     swarm.checkpoint_every_s = checkpoint_every_s;
-    swarm.wake = args.wake;
+    swarm.wake = wake;
     Ok(RunPlan {
         swarm,
         controller: args.controller.clone(),

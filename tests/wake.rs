@@ -473,3 +473,56 @@ fn a_floor_only_wake_path_or_an_external_agent_on_semaphore_is_refused() {
     assert!(!o.status.success());
     assert!(text(&o).contains("built-in agents only"), "{}", text(&o));
 }
+
+/// `[ipc] wake` in a scenario is the default of `--wake`: an ipc run flies it, `--wake`
+/// overrides it, the in-process transport ignores it, and a value a run cannot fly (a
+/// floor-only path, or semaphore with an external program) is refused naming the key.
+#[test]
+fn the_scenarios_ipc_wake_is_the_default_the_flag_overrides() {
+    let dir = TempDir::new("wake-key");
+    let scn = dir.join("sem.toml");
+    std::fs::write(
+        &scn,
+        "agents = 3\nduration_s = 3.0\n[ipc]\nwake = \"semaphore\"\n",
+    )
+    .unwrap();
+    let scn = scn.to_str().unwrap();
+    let sem = run_to(&dir, "from-key", &["--scenario", scn]);
+    assert_eq!(sem["wake"], "semaphore");
+    let dg = run_to(&dir, "flag", &["--scenario", scn, "--wake", "datagram"]);
+    assert_eq!(dg["wake"], "datagram");
+    let inproc = run_to(
+        &dir,
+        "inproc",
+        &["--scenario", scn, "--transport", "inproc"],
+    );
+    assert_eq!(inproc["wake"], serde_json::Value::Null);
+    assert_eq!(sem["trajectory_sha256"], dg["trajectory_sha256"]);
+    assert_eq!(sem["trajectory_sha256"], inproc["trajectory_sha256"]);
+
+    let o = run_with_watchdog(&["run", "--scenario", scn, "--agent-cmd", "true"], RUN_T);
+    assert!(!o.status.success());
+    assert!(
+        text(&o).contains("[ipc] wake") && text(&o).contains("--wake datagram"),
+        "{}",
+        text(&o)
+    );
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "agents = 3\n[ipc]\nwake = \"semaphore-spin\"\n").unwrap();
+    let o = run_with_watchdog(&["check", bad.to_str().unwrap()], RUN_T);
+    assert!(!o.status.success());
+    assert!(
+        text(&o).contains("ipc.wake") && text(&o).contains("floor only"),
+        "{}",
+        text(&o)
+    );
+    let typo = dir.join("typo.toml");
+    std::fs::write(&typo, "agents = 3\n[ipc]\nwake = \"semafore\"\n").unwrap();
+    let o = run_with_watchdog(&["check", typo.to_str().unwrap()], RUN_T);
+    assert!(!o.status.success());
+    assert!(
+        text(&o).contains("typo.toml") && text(&o).contains("line 3"),
+        "{}",
+        text(&o)
+    );
+}

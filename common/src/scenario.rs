@@ -87,6 +87,9 @@ pub struct Scenario {
     pub bases: Vec<Base>,
     /// The radio between the UAVs (the paper: all-to-all, perfect).
     pub comm: Comm,
+    /// How an ipc run's processes wake each other (`[ipc]`). Not part of the world: every
+    /// path flies the same trajectory, and the in-process transport ignores it.
+    pub ipc: IpcSettings,
 }
 
 /// `[[bases]]`: a refill base, a point on the terrain. A UAV within its suppression radius of
@@ -124,6 +127,15 @@ pub struct WindChange {
     pub speed_mps: f64,
     /// Direction the fire is pushed toward, degrees clockwise from north.
     pub dir_deg: f64,
+}
+
+/// `[ipc]`: the process layer's defaults for a scenario (`firefleet run --wake` overrides).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IpcSettings {
+    /// The wake path (`docs/latency.md`): `datagram` (iceoryx2's default event; any agent
+    /// program) or `semaphore` (faster; built-in agents only).
+    pub wake: crate::wake::Wake,
 }
 
 /// `[comm]`: what the UAVs' radios reach.
@@ -912,6 +924,17 @@ impl Scenario {
             return bad(
                 "control.track_k",
                 format!("must be in (0, 4], found {}", g.track_k),
+            );
+        }
+        if !self.ipc.wake.flies_swarm() {
+            let names: Vec<_> = crate::wake::Wake::SWARM.iter().map(|w| w.name()).collect();
+            return bad(
+                "ipc.wake",
+                format!(
+                    "`{}` is a path of the bench's floor only; a run flies one of: {}",
+                    self.ipc.wake,
+                    names.join(", ")
+                ),
             );
         }
         if !(0.0..=1e7).contains(&self.comm.range_m) {

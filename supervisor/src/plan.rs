@@ -55,7 +55,8 @@ pub struct SwarmPlan {
     pub checkpoint_every_s: Option<f64>,
     /// Continue the run directory's interrupted run from its checkpoint.
     pub resume: bool,
-    /// How the run's processes wake each other (`common::wake::Wake::SWARM`).
+    /// How the run's processes wake each other (`common::wake::Wake::SWARM`); from the
+    /// scenario's `[ipc] wake` unless set after.
     pub wake: firefleet_common::wake::Wake,
 }
 
@@ -68,6 +69,7 @@ impl SwarmPlan {
             };
             scenario.agents
         ];
+        let wake = scenario.ipc.wake;
         SwarmPlan {
             scenario,
             exe,
@@ -81,7 +83,7 @@ impl SwarmPlan {
             synthetic_cells: None,
             checkpoint_every_s: Some(DEFAULT_CHECKPOINT_EVERY_S),
             resume: false,
-            wake: firefleet_common::wake::Wake::Datagram,
+            wake,
         }
     }
 
