@@ -119,6 +119,9 @@ pub struct SwarmColumn {
     pub over_raw_p99: f64,
     /// tick_us.p50 / the iceoryx2 floor's on the same wake path (placement none).
     pub over_floor_p50: f64,
+    /// Every link and the world's phases (`world_publish`, `world_fanout`,
+    /// `between_ticks`): where the tick and the period between ticks go.
+    pub links_us: LinkLatencies,
 }
 
 /// One floor column of a measurement.
@@ -593,19 +596,20 @@ fn measure_all(
             let tick_us: Percentiles = lat.tick;
             let baseline_us = hist_us(&sums[base_idx].hist);
             let mut swarms = BTreeMap::new();
-            let swarm_col = |t: Percentiles, m: u64, wall: f64| SwarmColumn {
-                tick_us: t,
+            let swarm_col = |l: LinkLatencies, m: u64, wall: f64| SwarmColumn {
+                tick_us: l.tick,
+                links_us: l,
                 deadline_misses: m,
                 wall_s: round2(wall),
-                over_raw_p50: ratio(t.p50, raw.p50),
-                over_raw_p99: ratio(t.p99, raw.p99),
+                over_raw_p50: ratio(l.tick.p50, raw.p50),
+                over_raw_p99: ratio(l.tick.p99, raw.p99),
                 over_floor_p50: 0.0,
             };
             swarms.insert(
                 Wake::Datagram.name().to_string(),
                 SwarmColumn {
                     over_floor_p50: ratio(tick_us.p50, baseline_us.p50),
-                    ..swarm_col(tick_us, misses, wall_s)
+                    ..swarm_col(lat, misses, wall_s)
                 },
             );
             for (w, l, m, wall) in other_swarms {
@@ -614,7 +618,7 @@ fn measure_all(
                     w.name().to_string(),
                     SwarmColumn {
                         over_floor_p50: ratio(l.tick.p50, floor_p50),
-                        ..swarm_col(l.tick, m, wall)
+                        ..swarm_col(l, m, wall)
                     },
                 );
             }
@@ -781,8 +785,10 @@ pub fn floors_table(r: &BenchReport) -> String {
         .unwrap_or(0);
     let mut s = String::from(
         "\nthe tick and every floor, side by side: p50, p99 (us) and each over the raw \
-         semaphore floor's; for a floor, the world's fan-out p50 (us: publish and notify all \
-         N) and its sleeps per tick\n",
+         semaphore floor's; the world's fan-out p50 (us: publish and notify all N; for the \
+         swarm: the send and notify, after its broadcast was written in `publish`); for a \
+         floor its sleeps per tick; for the swarm the world's publish and its time between \
+         ticks p50 (us)\n",
     );
     s += &format!(
         "agents      cells  {:<w$} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7}  notes\n",
@@ -818,29 +824,29 @@ pub fn floors_table(r: &BenchReport) -> String {
                 note.join(", "),
             );
         }
-        let note = |misses: u64| {
-            if misses > 0 {
-                format!("{misses} deadline misses")
-            } else {
-                String::new()
+        let note = |t: &SwarmColumn| {
+            let mut n = format!(
+                "publish {:.0}, between ticks {:.0}",
+                t.links_us.world_publish.p50, t.links_us.between_ticks.p50
+            );
+            if t.deadline_misses > 0 {
+                n += &format!(", {} deadline misses", t.deadline_misses);
             }
+            n
         };
-        s += &row(
-            "firefleet tick (datagram)",
-            &x.tick_us,
-            x.tick_over_raw_p50,
-            x.tick_over_raw_p99,
-            String::new(),
-            note(x.deadline_misses),
-        );
-        for (w, t) in x.swarms.iter().filter(|(w, _)| *w != Wake::Datagram.name()) {
+        let datagram_first = x
+            .swarms
+            .iter()
+            .filter(|(w, _)| *w == Wake::Datagram.name())
+            .chain(x.swarms.iter().filter(|(w, _)| *w != Wake::Datagram.name()));
+        for (w, t) in datagram_first {
             s += &row(
                 &format!("firefleet tick ({w})"),
                 &t.tick_us,
                 t.over_raw_p50,
                 t.over_raw_p99,
-                String::new(),
-                note(t.deadline_misses),
+                format!("{:>8.1} {:>7}", t.links_us.world_fanout.p50, ""),
+                note(t),
             );
         }
     }
@@ -898,7 +904,23 @@ mod tests {
             tick_over_raw_p50: 1.0,
             tick_over_raw_p99: 1.0,
             floors,
-            swarms: BTreeMap::new(),
+            swarms: ["datagram", "semaphore"]
+                .into_iter()
+                .map(|w| {
+                    let mut links_us = LinkLatencies::default();
+                    links_us.between_ticks.p50 = 377.0;
+                    let c = SwarmColumn {
+                        tick_us: Percentiles::default(),
+                        deadline_misses: 0,
+                        wall_s: 0.0,
+                        over_raw_p50: 1.0,
+                        over_raw_p99: 1.0,
+                        over_floor_p50: 1.0,
+                        links_us,
+                    };
+                    (w.to_string(), c)
+                })
+                .collect(),
             links_us: LinkLatencies::default(),
             deadline_misses: 0,
             baseline_misses: 0,
@@ -915,14 +937,16 @@ mod tests {
         };
         let t = table(&report);
         // Two rows in the firefleet-vs-floor table; in the floors table, per result, one
-        // per floor column and one for the tick.
+        // per floor column and one per wake path the swarm flew (datagram first).
         assert_eq!(
             t.lines()
                 .filter(|l| l.trim_start().starts_with("32"))
                 .count(),
-            2 + 2 * (3 + 1)
+            2 + 2 * (3 + 2)
         );
-        assert!(t.contains("semaphore") && t.contains("firefleet tick"));
+        let dg = t.find("firefleet tick (datagram)").unwrap();
+        assert!(dg < t.find("firefleet tick (semaphore)").unwrap());
+        assert!(t.contains("between ticks 377"), "{t}");
         let json = serde_json::to_value(&report).unwrap();
         assert_eq!(json["results"][0]["agents"], 32);
         assert!(json["results"][0]["baseline_us"]["p50"].is_number());

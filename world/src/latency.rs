@@ -14,6 +14,12 @@ pub struct LinkHistograms {
     pub agent_compute: Histogram<u64>,
     /// Agent sent → world received.
     pub agent_to_world: Histogram<u64>,
+    /// The tick's start → its broadcast written (`LinkLatencies::world_publish`).
+    pub world_publish: Histogram<u64>,
+    /// Broadcast written → every agent notified (`LinkLatencies::world_fanout`).
+    pub world_fanout: Histogram<u64>,
+    /// One tick's last command → the next tick's start (`LinkLatencies::between_ticks`).
+    pub between_ticks: Histogram<u64>,
 }
 
 impl Default for LinkHistograms {
@@ -34,6 +40,9 @@ impl LinkHistograms {
             world_to_agent: hist(),
             agent_compute: hist(),
             agent_to_world: hist(),
+            world_publish: hist(),
+            world_fanout: hist(),
+            between_ticks: hist(),
         }
     }
 
@@ -49,6 +58,9 @@ impl LinkHistograms {
             world_to_agent: percentiles(&self.world_to_agent),
             agent_compute: percentiles(&self.agent_compute),
             agent_to_world: percentiles(&self.agent_to_world),
+            world_publish: percentiles(&self.world_publish),
+            world_fanout: percentiles(&self.world_fanout),
+            between_ticks: percentiles(&self.between_ticks),
         }
     }
 }
@@ -67,11 +79,11 @@ pub fn percentiles(h: &Histogram<u64>) -> Percentiles {
     }
 }
 
-/// The histograms as a checkpoint holds them: (value µs, count) pairs per link, so a resumed
-/// run's latencies cover the whole run.
+/// The histograms as a checkpoint holds them: (value µs, count) pairs per link, in the order
+/// of [`LinkHistograms`]' fields, so a resumed run's latencies cover the whole run.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct HistogramsState {
-    pub links: [Vec<(u64, u64)>; 4],
+    pub links: Vec<Vec<(u64, u64)>>,
 }
 
 impl LinkHistograms {
@@ -82,11 +94,14 @@ impl LinkHistograms {
                 .collect()
         };
         HistogramsState {
-            links: [
+            links: vec![
                 dump(&self.tick),
                 dump(&self.world_to_agent),
                 dump(&self.agent_compute),
                 dump(&self.agent_to_world),
+                dump(&self.world_publish),
+                dump(&self.world_fanout),
+                dump(&self.between_ticks),
             ],
         }
     }
@@ -98,6 +113,9 @@ impl LinkHistograms {
             &mut h.world_to_agent,
             &mut h.agent_compute,
             &mut h.agent_to_world,
+            &mut h.world_publish,
+            &mut h.world_fanout,
+            &mut h.between_ticks,
         ]
         .into_iter()
         .zip(&s.links)

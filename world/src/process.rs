@@ -474,6 +474,9 @@ struct IpcControllers<'a, S: Service> {
     /// When the current tick's broadcast went out (CLOCK_MONOTONIC ns): the start of every
     /// link latency.
     published_ns: u64,
+    /// When the last tick closed (CLOCK_MONOTONIC ns), for `between_ticks`; None after a
+    /// restore or an act, whose waits are not the world's own work.
+    closed_ns: Option<u64>,
     synthetic: Option<Vec<CellIndex>>,
     tick_deadline: Duration,
     clock0: Instant,
@@ -749,6 +752,7 @@ impl<S: Service> Controllers for IpcControllers<'_, S> {
         lockstep: &mut Lockstep,
     ) -> Result<(), WorldProcessError> {
         self.resumed = None;
+        self.closed_ns = None;
         report_line(&WorldEvent::Act {
             tick,
             sim_time_s,
@@ -761,6 +765,7 @@ impl<S: Service> Controllers for IpcControllers<'_, S> {
         if lockstep.awaiting_hello().is_empty() {
             return Ok(vec![]);
         }
+        self.closed_ns = None;
         let until = Instant::now() + self.rejoin_timeout;
         while !lockstep.awaiting_hello().is_empty() && !self.stop {
             let heard = self.drain(lockstep)?;
@@ -787,6 +792,10 @@ impl<S: Service> Controllers for IpcControllers<'_, S> {
         lockstep: &mut Lockstep,
     ) -> Result<Closed, WorldProcessError> {
         let t_pub = Instant::now();
+        let t_pub_ns = ffipc::monotonic_ns();
+        if let Some(closed_ns) = self.closed_ns.take() {
+            LinkHistograms::record_ns(&mut self.hist.between_ticks, t_pub_ns - closed_ns);
+        }
         self.ports.publish_views(
             ViewsHeader {
                 tick: world.tick(),
@@ -803,6 +812,15 @@ impl<S: Service> Controllers for IpcControllers<'_, S> {
         self.published_ns = self
             .ports
             .publish(|h| Self::fill_header(h, epoch, world, false), cells)?;
+        let fanned_ns = ffipc::monotonic_ns();
+        LinkHistograms::record_ns(
+            &mut self.hist.world_publish,
+            self.published_ns.saturating_sub(t_pub_ns),
+        );
+        LinkHistograms::record_ns(
+            &mut self.hist.world_fanout,
+            fanned_ns.saturating_sub(self.published_ns),
+        );
         lockstep.begin_tick(world.tick(), self.now_ns());
         let mut closed = Closed::default();
         let mut wake = t_pub + self.tick_deadline;
@@ -823,6 +841,7 @@ impl<S: Service> Controllers for IpcControllers<'_, S> {
             }
             if lockstep.complete() {
                 LinkHistograms::record_ns(&mut self.hist.tick, t_pub.elapsed().as_nanos() as u64);
+                self.closed_ns = Some(ffipc::monotonic_ns());
                 self.status(world, lockstep);
                 return Ok(closed);
             }
@@ -842,6 +861,7 @@ impl<S: Service> Controllers for IpcControllers<'_, S> {
                         }
                         closed.misses = misses;
                         closed.rejoin_failures = rejoin_failures;
+                        self.closed_ns = Some(ffipc::monotonic_ns());
                         self.status(world, lockstep);
                         return Ok(closed);
                     }
@@ -1055,6 +1075,7 @@ fn run_on<S: WorldWake>(c: &WorldConfig) -> Result<(), WorldProcessError> {
             ports: &ports,
             wait,
             published_ns: 0,
+            closed_ns: None,
             synthetic,
             tick_deadline: Duration::from_millis(c.tick_deadline_ms.max(1)),
             clock0: Instant::now(),

@@ -52,6 +52,20 @@ pub struct LinkLatencies {
     pub agent_compute: Percentiles,
     /// Agent sent → world received.
     pub agent_to_world: Percentiles,
+    /// Inside the tick, in the world: from the tick's start until its broadcast is written
+    /// (the header filled in the loan, the views, the cells), before any wake-up.
+    #[serde(default)]
+    pub world_publish: Percentiles,
+    /// Inside the tick, in the world: the send and the notify of every agent (the fan-out;
+    /// on few cores the agents it wakes run inside it).
+    #[serde(default)]
+    pub world_fanout: Percentiles,
+    /// Between two ticks, in the world: from the last command of one tick to the start of
+    /// the next (the world's step, its records, checkpoints, and the pacing sleep of
+    /// `--realtime-factor`); ticks after a fault's act or a rejoin are left out. Tick plus
+    /// this is the period a lockstep run goes at.
+    #[serde(default)]
+    pub between_ticks: Percentiles,
 }
 
 impl LinkLatencies {
@@ -65,6 +79,9 @@ impl LinkLatencies {
             ("world_to_agent", &self.world_to_agent),
             ("agent_compute", &self.agent_compute),
             ("agent_to_world", &self.agent_to_world),
+            ("world_publish", &self.world_publish),
+            ("world_fanout", &self.world_fanout),
+            ("between_ticks", &self.between_ticks),
         ] {
             s += &format!(
                 "{name:<14} {:>8} {:>10.0} {:>10.0} {:>10.0} {:>10.0} {:>10.0}\n",
