@@ -748,8 +748,45 @@ fn advance_grid(g: &mut FireGrid, t_s: f64, sc: &Scenario, next: &mut usize) {
     g.advance_to(t_s);
 }
 
-/// Smallest distance between any two vehicles (∞ for one vehicle).
+/// Smallest distance between any two vehicles (∞ for one vehicle), bit for bit the minimum
+/// of `hypot` over every pair ([`separation_min_m_exhaustive`]) at a fraction of its cost:
+/// the world measures it every tick, and at N = 256 the 32 640 `hypot`s were a third of the
+/// time between two ticks. A first pass finds the smallest squared distance; `hypot` is then
+/// taken only for the pairs whose squared distance lies within a relative 1e-9 of it, a
+/// margin a million times wider than the rounding of either (a few units of 1e-16), so the
+/// pair with the smallest `hypot` is always among them. Where squares could under- or
+/// overflow (or a coordinate is not finite), every pair is measured.
 pub fn separation_min_m(vehicles: &[VehicleState]) -> f64 {
+    let sq = |a: &VehicleState, b: &VehicleState| {
+        let (dx, dy) = (a.x_m - b.x_m, a.y_m - b.y_m);
+        dx * dx + dy * dy
+    };
+    let mut best_sq = f64::INFINITY;
+    for (i, a) in vehicles.iter().enumerate() {
+        for b in &vehicles[i + 1..] {
+            best_sq = best_sq.min(sq(a, b));
+        }
+    }
+    if vehicles.len() < 2 {
+        return f64::INFINITY;
+    }
+    if !(1e-280..=1e280).contains(&best_sq) {
+        return separation_min_m_exhaustive(vehicles);
+    }
+    let within = best_sq * (1.0 + 1e-9);
+    let mut best = f64::INFINITY;
+    for (i, a) in vehicles.iter().enumerate() {
+        for b in &vehicles[i + 1..] {
+            if sq(a, b) <= within {
+                best = best.min((a.x_m - b.x_m).hypot(a.y_m - b.y_m));
+            }
+        }
+    }
+    best
+}
+
+/// The minimum of `hypot` over every pair: the definition [`separation_min_m`] equals.
+pub fn separation_min_m_exhaustive(vehicles: &[VehicleState]) -> f64 {
     let mut best = f64::INFINITY;
     for i in 0..vehicles.len() {
         for j in i + 1..vehicles.len() {
@@ -789,6 +826,57 @@ fn start_positions(sc: &Scenario) -> Result<Vec<VehicleState>, WorldError> {
 
 #[cfg(test)]
 pub(crate) mod tests {
+    /// The fast minimum separation equals the exhaustive one bit for bit: random swarms at
+    /// every scale, ties at equal distances in different directions, coincident vehicles,
+    /// tiny and huge offsets (the fallbacks), one vehicle and none.
+    #[test]
+    fn the_fast_minimum_separation_is_bit_for_bit_the_exhaustive_one() {
+        let at = |x: f64, y: f64| VehicleState {
+            x_m: x,
+            y_m: y,
+            ..VehicleState::default()
+        };
+        let mut rng = firefleet_common::rng::SplitMix64::new(7);
+        let mut cases: Vec<Vec<VehicleState>> = vec![vec![], vec![at(1.0, 2.0)]];
+        for n in [2usize, 3, 10, 100, 256] {
+            for scale in [1e-3, 1.0, 123.456, 1e5] {
+                for _ in 0..20 {
+                    cases.push(
+                        (0..n)
+                            .map(|_| at(rng.uniform(0.0, scale), rng.uniform(0.0, scale)))
+                            .collect(),
+                    );
+                }
+            }
+        }
+        // Equal distances along different directions (3-4-5 and 5-0), and near-ties.
+        cases.push(vec![
+            at(0.0, 0.0),
+            at(3.0, 4.0),
+            at(10.0, 0.0),
+            at(15.0, 0.0),
+        ]);
+        cases.push(vec![
+            at(0.1, 0.2),
+            at(0.4, 0.6),
+            at(5.1, 0.2),
+            at(5.1 + 0.5, 0.2),
+        ]);
+        cases.push(vec![
+            at(1.0, 1.0),
+            at(1.0 + 1e-12, 1.0),
+            at(7.0, 7.0),
+            at(7.0, 7.0 + 1e-12 * (1.0 + 1e-15)),
+        ]);
+        cases.push(vec![at(2.0, 2.0), at(2.0, 2.0), at(9.0, 9.0)]);
+        cases.push(vec![at(0.0, 0.0), at(1e-170, 0.0), at(5.0, 5.0)]);
+        cases.push(vec![at(0.0, 0.0), at(3e150, 0.0), at(-3e150, 1.0)]);
+        for (k, c) in cases.iter().enumerate() {
+            let (fast, slow) = (separation_min_m(c), separation_min_m_exhaustive(c));
+            assert_eq!(fast.to_bits(), slow.to_bits(), "case {k}: {fast} vs {slow}");
+        }
+    }
+
     use super::*;
     use crate::fire::grid::CellState;
 
