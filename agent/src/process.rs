@@ -445,8 +445,10 @@ fn run_on<S: AgentWake>(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
                 *a = h.is_alive(id);
             }
             // What this UAV heard: its row of the views sent just before this broadcast, copied
-            // out so the sample goes back at once (the world's views pool is small).
-            if let Some(vs) = &views_sub {
+            // out so the sample goes back at once (the world's views pool is small). With a
+            // perfect radio, the broadcast's own states, read in place: copying N states into
+            // this process's cold memory every tick cost more than the law reading them.
+            let vehicles: &[VehicleState] = if let Some(vs) = &views_sub {
                 let mut row = false;
                 while let Some(v) = ipc!("views receive", vs.receive()) {
                     let vh = v.user_header();
@@ -473,17 +475,17 @@ fn run_on<S: AgentWake>(c: &AgentConfig) -> Result<AgentEnd, AgentError> {
                     );
                     continue;
                 }
+                &heard
             } else {
-                heard.clear();
-                heard.extend_from_slice(&h.vehicles[..agents]);
-            }
+                &h.vehicles[..agents]
+            };
             let me = h.vehicles[c.agent_id.min(MAX_AGENTS - 1)].pos();
             let (burning, far_field) = senses.sense(sc, sample.payload(), me, None);
             let obs = Observation {
                 id: c.agent_id,
                 tick: h.tick,
                 sim_time_s: h.sim_time_s,
-                vehicles: &heard,
+                vehicles,
                 alive: &alive[..agents],
                 age_ticks: &ages[..agents],
                 front: h.front,
