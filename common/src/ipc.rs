@@ -242,11 +242,17 @@ pub fn remove_dead_nodes_of<S: iceoryx2::service::Service>(cfg: &Config) -> Vec<
     let mut dead = Vec::new();
     let _ = Node::<S>::list(cfg, |state| {
         if let NodeState::Dead(view) = state {
-            let (name, pid) = view
+            // A node that died while being created has no details yet; iceoryx2 0.10 would
+            // clean it up with its *global* configuration (`Node::cleanup_dead_node` falls
+            // back to `Config::global_config()`), i.e. in iceoryx2's default namespace, not
+            // the run's: leave it, it holds no ports, and the run's own files go with the run.
+            let Some((name, pid)) = view
                 .details()
                 .as_ref()
                 .map(|d| (d.name().as_str().to_string(), d.process_id().value()))
-                .unwrap_or_default();
+            else {
+                return CallbackProgression::Continue;
+            };
             let _ = view.try_remove_stale_resources();
             dead.push(DeadNode { name, pid });
         }
