@@ -507,22 +507,16 @@ fn the_scenarios_ipc_wake_is_the_default_the_flag_overrides() {
         "{}",
         text(&o)
     );
-    let bad = dir.join("bad.toml");
-    std::fs::write(&bad, "agents = 3\n[ipc]\nwake = \"semaphore-spin\"\n").unwrap();
-    let o = run_with_watchdog(&["check", bad.to_str().unwrap()], RUN_T);
-    assert!(!o.status.success());
-    assert!(
-        text(&o).contains("ipc.wake") && text(&o).contains("floor only"),
-        "{}",
-        text(&o)
-    );
-    let typo = dir.join("typo.toml");
-    std::fs::write(&typo, "agents = 3\n[ipc]\nwake = \"semafore\"\n").unwrap();
-    let o = run_with_watchdog(&["check", typo.to_str().unwrap()], RUN_T);
-    assert!(!o.status.success());
-    assert!(
-        text(&o).contains("typo.toml") && text(&o).contains("line 3"),
-        "{}",
-        text(&o)
-    );
+    // `firefleet check FILE` refuses `wake = VALUE` with an error holding every `needle`.
+    let refused = |file: &str, value: &str, needles: &[&str]| {
+        let path = dir.join(file);
+        std::fs::write(&path, format!("agents = 3\n[ipc]\nwake = \"{value}\"\n")).unwrap();
+        let o = run_with_watchdog(&["check", path.to_str().unwrap()], RUN_T);
+        assert!(!o.status.success(), "{value} accepted");
+        for n in needles {
+            assert!(text(&o).contains(n), "{value}: no {n:?} in {}", text(&o));
+        }
+    };
+    refused("bad.toml", "semaphore-spin", &["ipc.wake", "floor only"]);
+    refused("typo.toml", "semafore", &["typo.toml", "line 3"]);
 }
