@@ -106,9 +106,10 @@ impl RunIpc {
         }
     }
 
-    /// The iceoryx2 configuration of the run. `lean` (agents) turns off the dead-node scans
-    /// that every node creation and service open would otherwise do: with N agents starting at
-    /// once they cost O(N²) (256 agents: ~20 s instead of ~3 s); the supervisor cleans up.
+    /// The iceoryx2 configuration of the run. `lean` (agents, the supervisor) turns off the
+    /// dead-node scans that every node creation and service open would otherwise do: with N
+    /// agents starting at once they cost O(N²) (256 agents: ~20 s instead of ~3 s); the
+    /// supervisor cleans up explicitly (`remove_dead_nodes_of`).
     pub fn config(&self, lean: bool) -> Result<Config, IpcSetupError> {
         let mut cfg = Config::default();
         cfg.global.prefix = FileName::new(self.prefix.as_bytes())
@@ -123,6 +124,32 @@ impl RunIpc {
             cfg.global.service.cleanup_dead_nodes_on_open = false;
         }
         Ok(cfg)
+    }
+
+    /// Makes `cfg` (this run's) iceoryx2's *global* configuration in this process, so that
+    /// nothing iceoryx2 does on its own can leave the run's namespace. iceoryx2 0.10 falls
+    /// back to `Config::global_config()` when it cleans up a dead node that died before it
+    /// had written its details (an agent killed while starting), and the global default is
+    /// iceoryx2's shared namespace (`/tmp/iceoryx2`, `/dev/shm/iox2_*`), not the run's. For
+    /// a process of one run (the world): iceoryx2 takes a global configuration only from a
+    /// file, so `cfg` goes through one in the run's directory, read back and removed. Once
+    /// per process: a later call keeps the first (returns false).
+    pub fn pin_global_config(&self, cfg: &Config) -> Result<bool, IpcSetupError> {
+        let text = toml::to_string(cfg).map_err(|e| IpcSetupError(format!("config: {e}")))?;
+        let path = PathBuf::from(&self.root_path)
+            .join(format!("iceoryx2-global-{}.toml", std::process::id()));
+        crate::rundir::write_replace(&path, text.as_bytes())
+            .map_err(|e| IpcSetupError(format!("{}: {e}", path.display())))?;
+        let r = FilePath::new(path.as_os_str().as_encoded_bytes())
+            .map_err(|e| IpcSetupError(format!("config path: {e:?}")))
+            .and_then(|f| {
+                Config::setup_global_config_from_file(&f)
+                    .map_err(|e| IpcSetupError(format!("{}: {e:?}", path.display())))
+            });
+        let _ = std::fs::remove_file(&path);
+        let global = r?;
+        Ok(global.global.prefix == cfg.global.prefix
+            && global.global.root_path() == cfg.global.root_path())
     }
 }
 
@@ -463,6 +490,37 @@ mod tests {
         let _ = std::fs::remove_dir_all(&p);
         std::fs::DirBuilder::new().mode(0o700).create(&p).unwrap();
         p
+    }
+
+    /// The only test of this binary that touches iceoryx2's global configuration: after the
+    /// pin it is the run's (its prefix and root path), and the file it went through is gone.
+    #[test]
+    fn pinning_makes_the_runs_config_iceoryx2s_global_one() {
+        let root = tmp_root("pin");
+        let id = new_run_id();
+        let ipc = RunIpc::new(&root, &id);
+        std::fs::DirBuilder::new()
+            .mode(0o700)
+            .create(root.join(&id))
+            .unwrap();
+        let cfg = ipc.config(false).unwrap();
+        assert!(ipc.pin_global_config(&cfg).unwrap());
+        let global = Config::global_config();
+        assert_eq!(global.global.prefix, cfg.global.prefix);
+        assert_eq!(global.global.root_path(), cfg.global.root_path());
+        assert_eq!(std::fs::read_dir(root.join(&id)).unwrap().count(), 0);
+        // A second run's config cannot replace it (once per process).
+        let other = RunIpc::new(&root, &new_run_id());
+        std::fs::DirBuilder::new()
+            .mode(0o700)
+            .create(root.join(&other.run_id))
+            .unwrap();
+        assert!(
+            !other
+                .pin_global_config(&other.config(false).unwrap())
+                .unwrap()
+        );
+        let _ = std::fs::remove_dir_all(&root);
     }
 
     #[test]

@@ -143,7 +143,11 @@ impl<S: Service> Link<S> {
     /// Creates the services with exactly one publisher and one notifier (ours) and one
     /// subscriber and one listener (the world's): no agent can speak for the supervisor.
     fn create(ipc: &RunIpc, wake: Wake) -> anyhow::Result<Self> {
-        let cfg = ipc.config(false)?;
+        // Lean: no automatic dead-node clean-up in the supervisor's node (iceoryx2 would do
+        // one on its destruction, falling back to its global, shared namespace for a node
+        // without details). The supervisor cleans dead nodes itself (`remove_dead_nodes`, on
+        // every death it reaps), and the run's directory and shared memory go with the run.
+        let cfg = ipc.config(true)?;
         let e = |what: &'static str| {
             move |err: &dyn std::fmt::Debug| anyhow::anyhow!("{what}: {err:?}")
         };

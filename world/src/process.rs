@@ -269,6 +269,11 @@ impl<S: Service> Ports<S> {
             .ipc
             .config(false)
             .map_err(|e| WorldProcessError::Ipc(e.to_string()))?;
+        // The world's node cleans up dead nodes on its own (on creation, on every open, on
+        // destruction): keep iceoryx2's fallback for a node without details inside the run.
+        c.ipc
+            .pin_global_config(&cfg)
+            .map_err(|e| WorldProcessError::Ipc(e.to_string()))?;
         let node = ipc!(
             "node",
             NodeBuilder::new()
