@@ -133,7 +133,10 @@ struct WorldPorts<S: Service> {
 /// the reply event for a [`DeadlineAlarm`]).
 fn open_world<S: Service>(a: &FloorWorldArgs) -> anyhow::Result<WorldPorts<S>> {
     let n = a.agents;
-    let cfg = RunIpc::new(&ffipc::run_root_path(), &a.run_id).config(false)?;
+    let ipc = RunIpc::new(&ffipc::run_root_path(), &a.run_id);
+    let cfg = ipc.config(false)?;
+    // As the world: iceoryx2's own clean-ups stay inside the run (`RunIpc::pin_global_config`).
+    ipc.pin_global_config(&cfg)?;
     let node = NodeBuilder::new()
         .name(&NodeName::new("floor-world").map_err(e("node name"))?)
         .config(&cfg)
