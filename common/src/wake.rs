@@ -505,6 +505,20 @@ mod tests {
             .expect("watchdog: still waiting after 30 s")
     }
 
+    /// Creates the tests' event service `t/event` (sized as firefleet's) and its listener.
+    fn event_listener(
+        node: &Node<semaphore::Service>,
+    ) -> iceoryx2::port::listener::Listener<semaphore::Service> {
+        node.service_builder(&ServiceName::new("t/event").unwrap())
+            .event()
+            .event_id_max_value(crate::ipc::EVENT_ID_MAX)
+            .create()
+            .unwrap()
+            .listener_builder()
+            .create()
+            .unwrap()
+    }
+
     #[test]
     fn the_semaphore_service_carries_samples_and_wakes_a_blocked_listener() {
         let run = TestRun::new("sem");
@@ -523,16 +537,7 @@ mod tests {
                 .subscriber_builder()
                 .create()
                 .unwrap();
-            let ev = ServiceName::new("t/event").unwrap();
-            let listener = node
-                .service_builder(&ev)
-                .event()
-                .event_id_max_value(crate::ipc::EVENT_ID_MAX)
-                .create()
-                .unwrap()
-                .listener_builder()
-                .create()
-                .unwrap();
+            let listener = event_listener(&node);
             let cfg2 = cfg.clone();
             // The peer keeps its publisher until the sample was taken (a dropped publisher
             // takes its unread samples with it).
@@ -585,15 +590,7 @@ mod tests {
                 .config(&cfg)
                 .create::<semaphore::Service>()
                 .unwrap();
-            let listener = node
-                .service_builder(&ServiceName::new("t/event").unwrap())
-                .event()
-                .event_id_max_value(crate::ipc::EVENT_ID_MAX)
-                .create()
-                .unwrap()
-                .listener_builder()
-                .create()
-                .unwrap();
+            let listener = event_listener(&node);
             let alarm =
                 DeadlineAlarm::start::<semaphore::Service>(&cfg, "t/event", "alarm").unwrap();
             alarm.arm_in(Duration::from_millis(20));
