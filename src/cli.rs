@@ -177,15 +177,7 @@ pub struct RunArgs {
 }
 
 fn parse_swarm_wake(s: &str) -> Result<Wake, String> {
-    let w: Wake = s.parse()?;
-    if !w.flies_swarm() {
-        let names: Vec<_> = Wake::SWARM.iter().map(|w| w.name()).collect();
-        return Err(format!(
-            "{w} is a path of the bench's floor only; a run flies one of: {}",
-            names.join(", ")
-        ));
-    }
-    Ok(w)
+    Wake::parse_swarm(s)
 }
 
 fn parse_fixture(s: &str) -> Result<(usize, Fixture), String> {

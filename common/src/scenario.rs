@@ -135,6 +135,7 @@ pub struct WindChange {
 pub struct IpcSettings {
     /// The wake path (`docs/latency.md`): `datagram` (iceoryx2's default event; any agent
     /// program) or `semaphore` (faster; built-in agents only).
+    #[serde(deserialize_with = "crate::wake::Wake::deserialize_swarm")]
     pub wake: crate::wake::Wake,
 }
 

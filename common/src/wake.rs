@@ -166,6 +166,29 @@ impl Wake {
         Wake::SWARM.contains(&self)
     }
 
+    /// Parses a path a swarm can fly (`run --wake`, a scenario's `[ipc] wake`): a floor-only
+    /// or unknown name is refused with the names a run can fly.
+    pub fn parse_swarm(s: &str) -> Result<Wake, String> {
+        let names: Vec<_> = Wake::SWARM.iter().map(|w| w.name()).collect();
+        match s.parse::<Wake>() {
+            Ok(w) if w.flies_swarm() => Ok(w),
+            Ok(w) => Err(format!(
+                "{w} is a path of the bench's floor only; a run flies one of: {}",
+                names.join(", ")
+            )),
+            Err(_) => Err(format!(
+                "unknown wake path {s:?} (a run flies one of: {})",
+                names.join(", ")
+            )),
+        }
+    }
+
+    /// Serde's `deserialize_with` for a field that holds a path a swarm flies.
+    pub fn deserialize_swarm<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Wake, D::Error> {
+        let s = <String as serde::Deserialize>::deserialize(d)?;
+        Wake::parse_swarm(&s).map_err(serde::de::Error::custom)
+    }
+
     /// Whether this path uses [`semaphore::Service`].
     pub fn is_semaphore(self) -> bool {
         matches!(
@@ -447,6 +470,19 @@ mod tests {
                 .parse::<Wake>()
                 .unwrap_err()
                 .contains("semaphore")
+        );
+    }
+
+    #[test]
+    fn a_swarm_path_parses_and_a_floor_only_or_unknown_one_is_refused_with_the_run_paths() {
+        assert_eq!(Wake::parse_swarm("semaphore"), Ok(Wake::Semaphore));
+        assert_eq!(Wake::parse_swarm("datagram"), Ok(Wake::Datagram));
+        let floor = Wake::parse_swarm("semaphore-spin").unwrap_err();
+        assert!(floor.contains("floor only"), "{floor}");
+        let typo = Wake::parse_swarm("semafore").unwrap_err();
+        assert!(
+            typo.contains("datagram, semaphore") && !typo.contains("adaptive"),
+            "{typo}"
         );
     }
 
