@@ -158,7 +158,7 @@ pub struct RunArgs {
     /// semaphore in shared memory per listener, a blocking wait; faster, built-in agents
     /// only). Both fly bit-identical trajectories (docs/latency.md). Default: the scenario's
     /// `[ipc] wake`, else datagram.
-    #[arg(long, value_name = "PATH", value_parser = parse_swarm_wake)]
+    #[arg(long, value_name = "PATH", value_parser = Wake::parse_swarm)]
     pub wake: Option<Wake>,
     /// Checkpoint the run every S sim seconds (and before each fault), so that a dead world is
     /// restored (with a fault plan's restart policy) and an interrupted run can be resumed
@@ -174,10 +174,6 @@ pub struct RunArgs {
     /// Repeatable.
     #[arg(long, value_name = "ID=KIND", hide = true, value_parser = parse_fixture)]
     pub agent_fixture: Vec<(usize, Fixture)>,
-}
-
-fn parse_swarm_wake(s: &str) -> Result<Wake, String> {
-    Wake::parse_swarm(s)
 }
 
 fn parse_fixture(s: &str) -> Result<(usize, Fixture), String> {

@@ -7,7 +7,8 @@
 //! external agent program gets (`docs/protocol.md`).
 //!
 //! It dies with its supervisor (`PR_SET_PDEATHSIG`, set before exec, plus a parent check at
-//! least every [`LIVENESS_PERIOD`]) and exits cleanly on SIGTERM (the WaitSet reports the termination request).
+//! least every [`LIVENESS_PERIOD`]) and exits cleanly on SIGTERM (the WaitSet reports the
+//! termination request).
 //! A [`Fixture`] turns it into a deliberately misbehaving agent for the tests.
 
 use std::time::{Duration, Instant};

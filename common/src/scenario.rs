@@ -927,17 +927,6 @@ impl Scenario {
                 format!("must be in (0, 4], found {}", g.track_k),
             );
         }
-        if !self.ipc.wake.flies_swarm() {
-            let names: Vec<_> = crate::wake::Wake::SWARM.iter().map(|w| w.name()).collect();
-            return bad(
-                "ipc.wake",
-                format!(
-                    "`{}` is a path of the bench's floor only; a run flies one of: {}",
-                    self.ipc.wake,
-                    names.join(", ")
-                ),
-            );
-        }
         if !(0.0..=1e7).contains(&self.comm.range_m) {
             return bad(
                 "comm.range_m",

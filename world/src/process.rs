@@ -845,8 +845,10 @@ impl<S: Service> Controllers for IpcControllers<'_, S> {
                 return Ok(closed);
             }
             if lockstep.complete() {
-                LinkHistograms::record_ns(&mut self.hist.tick, t_pub.elapsed().as_nanos() as u64);
-                self.closed_ns = Some(ffipc::monotonic_ns());
+                // One stamp ends the tick and starts `between_ticks`: tick + between = period.
+                let closed_ns = ffipc::monotonic_ns();
+                LinkHistograms::record_ns(&mut self.hist.tick, closed_ns - t_pub_ns);
+                self.closed_ns = Some(closed_ns);
                 self.status(world, lockstep);
                 return Ok(closed);
             }

@@ -761,14 +761,14 @@ pub fn separation_min_m(vehicles: &[VehicleState]) -> f64 {
         let (dx, dy) = (a.x_m - b.x_m, a.y_m - b.y_m);
         dx * dx + dy * dy
     };
+    if vehicles.len() < 2 {
+        return f64::INFINITY;
+    }
     let mut best_sq = f64::INFINITY;
     for (i, a) in vehicles.iter().enumerate() {
         for b in &vehicles[i + 1..] {
             best_sq = best_sq.min(sq(a, b));
         }
-    }
-    if vehicles.len() < 2 {
-        return f64::INFINITY;
     }
     if !(1e-280..=1e280).contains(&best_sq) {
         return separation_min_m_exhaustive(vehicles);
