@@ -126,7 +126,7 @@ struct WorldPorts<S: Service> {
     reply_sub: Subscriber<S, FloorReply, ()>,
     listener: Listener<S>,
     // Last: the ports above must go before their node.
-    _node: Node<S>,
+    node: Node<S>,
 }
 
 /// Creates the floor's services, sized like firefleet's (plus one notifier and one node on
@@ -206,7 +206,7 @@ fn open_world<S: Service>(a: &FloorWorldArgs) -> anyhow::Result<WorldPorts<S>> {
         tick_notifier,
         reply_sub,
         listener,
-        _node: node,
+        node,
     })
 }
 
@@ -227,9 +227,8 @@ pub fn world_main(a: &FloorWorldArgs) -> anyhow::Result<()> {
         Wake::Semaphore | Wake::SemaphoreSpin => {
             wake::install_stop_handler()?;
             let p = open_world::<semaphore::Service>(a)?;
-            let cfg = RunIpc::new(&ffipc::run_root_path(), &a.run_id).config(false)?;
             let alarm = DeadlineAlarm::start::<semaphore::Service>(
-                &cfg,
+                p.node.config(),
                 SVC_REPLY_EVENT,
                 "floor-world-alarm",
             )?;

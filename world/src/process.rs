@@ -255,7 +255,7 @@ struct Ports<S: Service> {
     supervisor: Subscriber<S, SupervisorToWorld, ()>,
     supervisor_listener: Listener<S>,
     // Last: the ports above go before their node.
-    _node: Node<S>,
+    node: Node<S>,
 }
 
 /// Notifiers and nodes the command event allows beyond the agents' on the semaphore path:
@@ -406,7 +406,7 @@ impl<S: Service> Ports<S> {
         );
         let supervisor_listener = ipc!("supervisor listener", sup_ev.listener_builder().create());
         Ok(Ports {
-            _node: node,
+            node,
             broadcast,
             broadcast_capacity: std::cell::Cell::new(initial_cells),
             broadcast_samples,
@@ -982,7 +982,6 @@ pub fn run(c: &WorldConfig) -> Result<(), WorldProcessError> {
 trait WorldWake: Service {
     /// Sets up the world's wait over `ports` and runs `f` with it.
     fn with_wait<R>(
-        c: &WorldConfig,
         ports: &Ports<Self>,
         f: impl FnOnce(&mut WaitFn<'_>) -> Result<R, WorldProcessError>,
     ) -> Result<R, WorldProcessError>;
@@ -991,7 +990,6 @@ trait WorldWake: Service {
 impl WorldWake for ipc::Service {
     /// A WaitSet with both listeners attached; iceoryx2's handler reports SIGTERM/SIGINT.
     fn with_wait<R>(
-        _: &WorldConfig,
         ports: &Ports<Self>,
         f: impl FnOnce(&mut WaitFn<'_>) -> Result<R, WorldProcessError>,
     ) -> Result<R, WorldProcessError> {
@@ -1022,17 +1020,12 @@ impl WorldWake for semaphore::Service {
     /// SIGTERM/SIGINT interrupt the wait (`wake::install_stop_handler`, no `SA_RESTART`); a
     /// signal the alarm thread took instead is seen within the timeout (at most 500 ms).
     fn with_wait<R>(
-        c: &WorldConfig,
         ports: &Ports<Self>,
         f: impl FnOnce(&mut WaitFn<'_>) -> Result<R, WorldProcessError>,
     ) -> Result<R, WorldProcessError> {
         wake::install_stop_handler()?;
-        let cfg = c
-            .ipc
-            .config(false)
-            .map_err(|e| WorldProcessError::Ipc(e.to_string()))?;
         let alarm = DeadlineAlarm::start::<semaphore::Service>(
-            &cfg,
+            ports.node.config(),
             ffipc::SVC_COMMAND_EVENT,
             &format!("{}-alarm", ffipc::world_node_name()),
         )
@@ -1077,7 +1070,7 @@ fn run_on<S: WorldWake>(c: &WorldConfig) -> Result<(), WorldProcessError> {
         None => (sc.grid_cols() * sc.grid_rows()).clamp(1, MAX_BROADCAST_CELLS),
     };
     let ports = Ports::<S>::open(c, max_cells, &radio)?;
-    S::with_wait(c, &ports, |wait| {
+    S::with_wait(&ports, |wait| {
         let mut link = IpcControllers {
             ports: &ports,
             wait,
