@@ -238,17 +238,9 @@ pub fn render_eval_faults(dir: &Path) -> Result<Option<PathBuf>> {
             let lo = all.iter().copied().fold(f64::INFINITY, f64::min);
             let hi = all.iter().copied().fold(f64::NEG_INFINITY, f64::max);
             let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) };
-            let pad = ((hi - lo) * 0.08).max(hi.abs() * 0.02).max(1e-9);
-            let n = plans.len();
-            let mut chart = ChartBuilder::on(area)
-                .caption(title, font(22.0))
-                .margin(14)
-                .margin_right(30)
-                .x_label_area_size(46)
-                .y_label_area_size(90)
-                .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), (lo - pad).max(0.0)..(hi + pad))?;
+            let pad = y_pad(lo, hi);
             let names: Vec<String> = plans.iter().map(|p| p.to_string()).collect();
-            category_mesh(&mut chart, &names)?;
+            let mut chart = category_chart(area, title, &names, (lo - pad).max(0.0)..(hi + pad))?;
             let series = scenarios.len() * controllers.len();
             for (si, s) in scenarios.iter().enumerate() {
                 for (ci, c) in controllers.iter().enumerate() {
@@ -344,17 +336,39 @@ where
     Ok(())
 }
 
-/// Linear-interpolation quantile of sorted values.
-/// The mesh of a chart whose x axis is categories at 0, 1, …: each named under its integer,
-/// no vertical grid lines (both eval charts).
-fn category_mesh(
-    chart: &mut ChartContext<
-        '_,
-        BitMapBackend<'_>,
-        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
-    >,
+/// The room both eval charts leave above and below their values.
+fn y_pad(lo: f64, hi: f64) -> f64 {
+    ((hi - lo) * 0.08).max(hi.abs() * 0.02).max(1e-9)
+}
+
+type CategoryChart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// A chart (both eval charts) whose x axis is the categories `names` at 0, 1, …, over `y`,
+/// with its mesh drawn ([`category_mesh`]).
+fn category_chart<'a, 'b>(
+    area: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    title: &str,
     names: &[String],
-) -> Result<()> {
+    y: std::ops::Range<f64>,
+) -> Result<CategoryChart<'a, 'b>> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, font(22.0))
+        .margin(14)
+        .margin_right(30)
+        .x_label_area_size(46)
+        .y_label_area_size(90)
+        .build_cartesian_2d(-0.5f64..(names.len() as f64 - 0.5), y)?;
+    category_mesh(&mut chart, names)?;
+    Ok(chart)
+}
+
+/// The mesh of a chart whose x axis is categories at 0, 1, …: each named under its integer,
+/// no vertical grid lines.
+fn category_mesh(chart: &mut CategoryChart<'_, '_>, names: &[String]) -> Result<()> {
     chart
         .configure_mesh()
         .disable_x_mesh()
@@ -373,6 +387,7 @@ fn category_mesh(
     Ok(())
 }
 
+/// Linear-interpolation quantile of sorted values.
 fn q(sorted: &[f64], p: f64) -> f64 {
     let h = (sorted.len() - 1) as f64 * p;
     let lo = h.floor() as usize;
@@ -404,21 +419,14 @@ fn strip_panel(
     } else {
         (0.0, 1.0)
     };
-    let pad = ((hi - lo) * 0.08).max(hi.abs() * 0.02).max(1e-9);
+    let pad = y_pad(lo, hi);
     let y0 = if lo >= 0.0 {
         0.0f64.max(lo - pad)
     } else {
         lo - pad
     };
-    let mut chart = ChartBuilder::on(area)
-        .caption(title, font(22.0))
-        .margin(14)
-        .margin_right(30)
-        .x_label_area_size(46)
-        .y_label_area_size(90)
-        .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), y0..(hi + pad))?;
     let names: Vec<String> = controllers.iter().map(|c| c.to_string()).collect();
-    category_mesh(&mut chart, &names)?;
+    let mut chart = category_chart(area, title, &names, y0..(hi + pad))?;
     if let Some(t) = limit {
         chart.draw_series(DashedLineSeries::new(
             vec![(-0.5, t), (n as f64 - 0.5, t)],
