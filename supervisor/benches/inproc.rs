@@ -29,25 +29,25 @@ fn whole_run(c: &mut Criterion) {
         let dir =
             std::env::temp_dir().join(format!("firefleet-bench-{}-{preset}", std::process::id()));
         group.bench_function(preset, |b| {
-            b.iter(|| {
-                // Every run writes its files afresh (a run never overwrites another).
-                let _ = std::fs::remove_dir_all(&dir);
-                std::fs::create_dir_all(&dir).expect("bench dir");
-                inproc::run(&plan, &dir, &mut |_| {}, &|| false).expect("run")
-            });
+            b.iter(|| run_fresh(&plan, &dir));
         });
         let _ = std::fs::remove_dir_all(&dir);
     }
     group.finish();
 }
 
-/// Runs `sc` once in `dir`; returns sim seconds per wall second (the pre-burn's wall time
-/// included).
-fn realtime_factor(plan: &SwarmPlan, dir: &std::path::Path) -> f64 {
+/// Runs `plan` once in a fresh `dir` (a run never overwrites another's files).
+fn run_fresh(plan: &SwarmPlan, dir: &std::path::Path) -> inproc::InprocResult {
     let _ = std::fs::remove_dir_all(dir);
     std::fs::create_dir_all(dir).expect("bench dir");
+    inproc::run(plan, dir, &mut |_| {}, &|| false).expect("run")
+}
+
+/// Runs `plan` once; returns sim seconds per wall second (the pre-burn's wall time
+/// included).
+fn realtime_factor(plan: &SwarmPlan, dir: &std::path::Path) -> f64 {
     let t0 = Instant::now();
-    let r = inproc::run(plan, dir, &mut |_| {}, &|| false).expect("run");
+    let r = run_fresh(plan, dir);
     r.outcome.sim_time_s / t0.elapsed().as_secs_f64()
 }
 
@@ -75,11 +75,7 @@ fn harder_worlds(c: &mut Criterion) {
             let x = realtime_factor(&plan, &dir);
             eprintln!("{name} {label}: {duration_s} sim-s at {x:.1}x real time (one run)");
             group.bench_function(format!("{name}/{label}"), |b| {
-                b.iter(|| {
-                    let _ = std::fs::remove_dir_all(&dir);
-                    std::fs::create_dir_all(&dir).expect("bench dir");
-                    inproc::run(&plan, &dir, &mut |_| {}, &|| false).expect("run")
-                });
+                b.iter(|| run_fresh(&plan, &dir));
             });
             let _ = std::fs::remove_dir_all(&dir);
         }
