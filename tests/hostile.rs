@@ -398,3 +398,89 @@ fn resume_checks_run_json_as_flags_and_shows_commands_before_running_them() {
         "--trust-commands did not start the program"
     );
 }
+
+/// The run's iceoryx2 management segment (`…global_mgmt`, made 0666 by iceoryx2) is made
+/// private as soon as the run has started; emptied under a live run (what another user could
+/// do before), the run ends within its duration with an error that names the segment rather
+/// than hanging in iceoryx2's open, and its files are gone afterwards, so the next run's
+/// sweep does not hang either.
+#[test]
+fn an_emptied_management_segment_ends_the_run_with_an_error_not_a_hang() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = TempDir::new("mgmt");
+    let plan = dir.join("plan.toml");
+    std::fs::write(
+        &plan,
+        "restart = \"on-failure\"\n[[fault]]\nat_s = 6.0\naction = \"kill\"\ntarget = \"agent:1\"\n",
+    )
+    .unwrap();
+    let out_dir = dir.join("run");
+    let mut c = ff();
+    c.args([
+        "run",
+        "--agents",
+        "3",
+        "--duration",
+        "16",
+        "--realtime-factor",
+        "2",
+        "--faults",
+        plan.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    let g = Guarded::spawn(c);
+    let t0 = std::time::Instant::now();
+    // The world's config names the run; its management segment appears with the first node.
+    let (run_id, seg) = loop {
+        assert!(t0.elapsed() < T, "no management segment appeared");
+        let found = crate::util::children_of(g.pid())
+            .into_iter()
+            .find_map(|(pid, _)| crate::util::run_id_of_world(pid))
+            .and_then(|id| {
+                crate::util::shm_files_of_run(&id)
+                    .into_iter()
+                    .find(|f| f.ends_with("global_mgmt"))
+                    .map(|f| (id, f))
+            });
+        if let Some(x) = found {
+            break x;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let seg = Path::new("/dev/shm").join(seg);
+    // Once the world ticks, every process of the run has its node (and the supervisor made
+    // the segment private right after the run's first one). Emptied earlier, a process
+    // between its check and its node would wait in iceoryx2 until the start-up timeout;
+    // once private, only this user can empty it.
+    let ticks = out_dir.join("ticks.csv");
+    while std::fs::read_to_string(&ticks).map_or(0, |t| t.lines().count()) < 3 {
+        assert!(t0.elapsed() < T, "the run never ticked");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mode = std::fs::metadata(&seg).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o600, "{} is {mode:o}", seg.display());
+    std::fs::OpenOptions::new()
+        .write(true)
+        .truncate(true)
+        .open(&seg)
+        .unwrap();
+    // The kill at 6 s makes a new agent node, which would open the emptied segment.
+    let out = g.wait(T);
+    let all = text(&out);
+    assert!(
+        all.contains("management segment is empty"),
+        "the error names the emptied segment:\n{all}"
+    );
+    assert!(
+        crate::util::shm_files_of_run(&run_id).is_empty(),
+        "{:?}",
+        crate::util::shm_files_of_run(&run_id)
+    );
+    // The next run's sweep of dead runs does not wait on anything of the first.
+    let next = ff_in(
+        dir.path(),
+        &["run", "--agents", "2", "--duration", "2", "--out", "next"],
+    );
+    assert!(next.status.success(), "{}", text(&next));
+}

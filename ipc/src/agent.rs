@@ -289,6 +289,9 @@ impl<S: Service> Ports<S> {
             .ipc
             .config(true)
             .map_err(|e| AgentError::Ipc(e.to_string()))?;
+        c.ipc
+            .guard_segments()
+            .map_err(|e| AgentError::Ipc(e.to_string()))?;
         let node = ipc!(
             "node",
             NodeBuilder::new()

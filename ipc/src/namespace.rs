@@ -252,6 +252,74 @@ pub fn check_private_dir(path: &StdPath) -> Result<(), RunRootError> {
     Ok(())
 }
 
+/// iceoryx2 0.10 makes each run's node-counter segment (`/dev/shm/<prefix>…global_mgmt`)
+/// readable and writable by everyone (0666: `enable_global_access`), and *every* later node
+/// of the run, and iceoryx2's own dead-node clean-up, waits for ever on opening one that is
+/// empty (a zero-size mapping is retried without its timeout). So another user who truncated
+/// it hung the run beyond two Ctrl-C, and every later run of the user in its sweep.
+///
+/// [`RunIpc::guard_segments`] makes it 0600 as soon as it exists (the supervisor calls it
+/// right after the run's first node), and before any step that would open it again checks
+/// that it is this user's and not empty: an error that names it, never a wait without bound.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {why}")]
+pub struct SegmentError {
+    pub path: String,
+    pub why: String,
+}
+
+impl RunIpc {
+    pub fn guard_segments(&self) -> Result<(), SegmentError> {
+        let Ok(dir) = std::fs::read_dir("/dev/shm") else {
+            return Ok(());
+        };
+        for e in dir.flatten() {
+            let name = e.file_name().to_string_lossy().to_string();
+            if name.starts_with(&self.prefix) && name.ends_with("global_mgmt") {
+                guard_segment(&e.path())?;
+            }
+        }
+        Ok(())
+    }
+}
+
+fn guard_segment(path: &StdPath) -> Result<(), SegmentError> {
+    let err = |why: String| SegmentError {
+        path: path.display().to_string(),
+        why,
+    };
+    let f = OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK | libc::O_CLOEXEC)
+        .open(path)
+        .map_err(|e| {
+            err(format!(
+                "cannot open the run's iceoryx2 management segment: {e}"
+            ))
+        })?;
+    let m = f.metadata().map_err(|e| err(e.to_string()))?;
+    if m.uid() != uid() || !m.file_type().is_file() {
+        return Err(err(
+            "the run's iceoryx2 management segment is not this user's file".into(),
+        ));
+    }
+    if m.len() == 0 {
+        return Err(err(
+            "the run's iceoryx2 management segment is empty (truncated by another process); iceoryx2 would wait for it for ever".into(),
+        ));
+    }
+    if m.mode() & 0o077 != 0 {
+        // SAFETY: fchmod on a file descriptor we own.
+        if unsafe { libc::fchmod(f.as_raw_fd(), 0o600) } != 0 {
+            return Err(err(format!(
+                "cannot make it private: {}",
+                io::Error::last_os_error()
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// What removing a dead node found.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct DeadNode {
@@ -307,7 +375,9 @@ pub fn alive_nodes(cfg: &Config) -> usize {
 /// it are removed, never followed). Only call once no process of the run is alive.
 pub fn remove_run(root: &StdPath, run_id: &str) {
     let ipc = RunIpc::new(root, run_id);
-    if let Ok(cfg) = ipc.config(false) {
+    // A management segment someone emptied would hang iceoryx2's clean-up: then the files
+    // below go without it.
+    if let (Ok(cfg), Ok(())) = (ipc.config(false), ipc.guard_segments()) {
         remove_dead_nodes(&cfg);
         // SAFETY: no process of this run is alive any more (the caller's contract), so nobody
         // uses the segment.

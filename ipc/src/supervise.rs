@@ -166,6 +166,8 @@ impl<S: Service> Link<S> {
             .config(&cfg)
             .create::<S>()
             .map_err(|x| e("supervisor node")(&x))?;
+        // The run's first node made its management segment: private from now on.
+        ipc.guard_segments()?;
         let svc = node
             .service_builder(&ServiceName::new(ffipc::SVC_SUPERVISOR).map_err(|x| e("name")(&x))?)
             .publish_subscribe::<SupervisorToWorld>()
@@ -490,10 +492,14 @@ impl Executor<'_> {
             Action::Spawn(role) => fed.extend(self.spawn(role)),
             Action::Signal { pid, sig } => self.signal(pid, sig),
             Action::Tell(c) => self.link.tell(c.into()),
-            Action::CleanDeadNodes => {
-                let dead = self.link.remove_dead_nodes();
-                tracing::info!(?dead, "removed stale resources");
-            }
+            Action::CleanDeadNodes => match self.ipc.guard_segments() {
+                Ok(()) => {
+                    let dead = self.link.remove_dead_nodes();
+                    tracing::info!(?dead, "removed stale resources");
+                }
+                // iceoryx2's clean-up would wait for ever: the run goes on without it.
+                Err(e) => eprintln!("firefleet: warning: not cleaning dead nodes: {e}"),
+            },
             Action::Log(at, e) => self.log(at, e),
             Action::WriteStatus => self.write_status(machine, None),
             Action::Warn(m) => eprintln!("firefleet: {m}"),

@@ -492,6 +492,9 @@ impl<S: Service> Ports<S> {
         c.ipc
             .pin_global_config(&cfg)
             .map_err(|e| WorldProcessError::Ipc(e.to_string()))?;
+        c.ipc
+            .guard_segments()
+            .map_err(|e| WorldProcessError::Ipc(e.to_string()))?;
         let node = ipc!(
             "node",
             NodeBuilder::new()

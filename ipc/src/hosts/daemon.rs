@@ -495,13 +495,16 @@ fn start_relays(
 
 fn node(ipc: &RunIpc, name: &str) -> anyhow::Result<Node<ipc::Service>> {
     let cfg = ipc.config(true).context("iceoryx2 configuration")?;
-    NodeBuilder::new()
+    ipc.guard_segments()?;
+    let node = NodeBuilder::new()
         .name(&NodeName::new(name).map_err(|e| anyhow::anyhow!("node name: {e:?}"))?)
         .config(&cfg)
         // The daemon takes the stop signals itself (a sigwait thread).
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("node: {e:?}"))
+        .map_err(|e| anyhow::anyhow!("node: {e:?}"))?;
+    ipc.guard_segments()?;
+    Ok(node)
 }
 
 /// Down: each frame from the run, published to this host's agents (views first, then the

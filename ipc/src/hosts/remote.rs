@@ -637,6 +637,7 @@ impl Relay {
 
 fn node(ipc: &RunIpc, name: &str) -> anyhow::Result<Node<ipc::Service>> {
     let cfg = ipc.config(true).context("iceoryx2 configuration")?;
+    ipc.guard_segments()?;
     NodeBuilder::new()
         .name(&NodeName::new(name).map_err(|e| anyhow::anyhow!("node name: {e:?}"))?)
         .config(&cfg)
