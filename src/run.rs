@@ -531,10 +531,14 @@ fn bring_files(sc: &mut Scenario, dir: &Path) -> anyhow::Result<()> {
         .0
         .clone()
         .context("the fuel map was not loaded")?;
-    rundir::write_new_file(
-        &dir.join(firefleet_common::fuel::RUN_DIR_FUEL_MAP),
-        loaded.text.as_bytes(),
-    )
+    // The copy is as private as the map it came from (made so before a byte is written).
+    (|| {
+        use std::io::Write as _;
+        use std::os::unix::fs::PermissionsExt as _;
+        let mut f = rundir::create_new_file(&dir.join(firefleet_common::fuel::RUN_DIR_FUEL_MAP))?;
+        f.set_permissions(std::fs::Permissions::from_mode(loaded.mode & 0o666))?;
+        f.write_all(loaded.text.as_bytes())
+    })()
     .with_context(|| format!("writing {}", firefleet_common::fuel::RUN_DIR_FUEL_MAP))?;
     sc.fire.fuel_map = firefleet_common::fuel::RUN_DIR_FUEL_MAP.to_string();
     Ok(())

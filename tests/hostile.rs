@@ -484,3 +484,59 @@ fn an_emptied_management_segment_ends_the_run_with_an_error_not_a_hang() {
     );
     assert!(next.status.success(), "{}", text(&next));
 }
+
+/// A file named as a fuel map by mistake is not quoted in the error (a password hash, the
+/// environment): the error names the file, line and column. A private map stays private in
+/// the run directory.
+#[test]
+fn a_fuel_map_error_says_where_not_the_bytes_and_a_private_map_stays_private() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = TempDir::new("fuel");
+    for (name, body) in [
+        ("shadow", "root:$6$hunter2hash:20228:0:99999:7:::\n"),
+        ("environ", "SECRET_TOKEN=hunter2\0HOME=/root\0"),
+        ("late", "ncols 60\nnrows hunter2\n"),
+    ] {
+        std::fs::write(dir.join(name), body).unwrap();
+        std::fs::write(
+            dir.join("s.toml"),
+            format!("preset = \"hard-tanks-small\"\n[fire]\nfuel_map = \"{name}\"\n"),
+        )
+        .unwrap();
+        let out = ff_in(dir.path(), &["run", "--scenario", "s.toml", "--out", "r"]);
+        let all = text(&out);
+        assert_eq!(out.status.code(), Some(1), "{all}");
+        assert!(all.contains(name) && all.contains("line "), "{all}");
+        for secret in ["hunter2", "root", "SECRET", "20228"] {
+            assert!(!all.contains(secret), "quotes the file: {all}");
+        }
+    }
+    let map = dir.join("private.asc");
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/worlds/river-small.asc"),
+        &map,
+    )
+    .unwrap();
+    std::fs::set_permissions(&map, std::fs::Permissions::from_mode(0o600)).unwrap();
+    std::fs::write(
+        dir.join("s.toml"),
+        "preset = \"hard-tanks-small\"\nduration_s = 2.0\n[fire]\nfuel_map = \"private.asc\"\n",
+    )
+    .unwrap();
+    let out = ff_in(
+        dir.path(),
+        &[
+            "run",
+            "--scenario",
+            "s.toml",
+            "--transport",
+            "inproc",
+            "--out",
+            "ok",
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let copy = dir.join("ok/fuel_map.asc");
+    let mode = std::fs::metadata(&copy).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o600, "{} is {mode:o}", copy.display());
+}

@@ -43,13 +43,21 @@ fn too_large(cap: u64) -> io::Error {
 /// The bytes of `path`, a regular file of at most `cap` bytes ([`open_regular`]); a file that
 /// grows past `cap` while it is read is refused too.
 pub fn read(path: &Path, cap: u64) -> io::Result<Vec<u8>> {
+    read_with_mode(path, cap).map(|(b, _)| b)
+}
+
+/// [`read`], with the file's permission bits (`st_mode & 0o777`): a copy of the file (a fuel
+/// map into a run directory) keeps them, so a private file does not become readable to all.
+pub fn read_with_mode(path: &Path, cap: u64) -> io::Result<(Vec<u8>, u32)> {
+    use std::os::unix::fs::MetadataExt;
     let f = open_regular(path, cap)?;
+    let mode = f.metadata()?.mode() & 0o777;
     let mut out = Vec::new();
     f.take(cap.saturating_add(1)).read_to_end(&mut out)?;
     if out.len() as u64 > cap {
         return Err(too_large(cap));
     }
-    Ok(out)
+    Ok((out, mode))
 }
 
 /// [`read`] as UTF-8 text.

@@ -42,6 +42,9 @@ pub const BUILTIN_MAPS: &[(&str, &str)] = &[
 pub struct LoadedFuel {
     pub grid: AscGrid,
     pub text: Arc<str>,
+    /// The permission bits of the file it was read from (0o644 for a built-in map): the copy
+    /// in the run directory gets the same, so a private map stays private.
+    pub mode: u32,
 }
 
 /// The loaded map a scenario carries once it was read from a file or built from a preset. Not
@@ -79,26 +82,34 @@ pub fn source_path(value: &str, base_dir: &Path) -> PathBuf {
 /// every value finite and in [0, [`MAX_FUEL_MULTIPLIER`]] (NODATA is unburnable). The error
 /// names the file and, for a malformed grid, the line.
 pub fn load(value: &str, base_dir: &Path) -> Result<LoadedFuel, String> {
-    let (name, text): (String, Arc<str>) = if let Some(b) = value.strip_prefix(BUILTIN_PREFIX) {
-        let Some((_, t)) = BUILTIN_MAPS.iter().find(|(n, _)| *n == b) else {
-            return Err(format!(
-                "no built-in map `{b}` (built in: {})",
-                BUILTIN_MAPS
-                    .iter()
-                    .map(|(n, _)| format!("{BUILTIN_PREFIX}{n}"))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ));
+    let (name, text, mode): (String, Arc<str>, u32) =
+        if let Some(b) = value.strip_prefix(BUILTIN_PREFIX) {
+            let Some((_, t)) = BUILTIN_MAPS.iter().find(|(n, _)| *n == b) else {
+                return Err(format!(
+                    "no built-in map `{b}` (built in: {})",
+                    BUILTIN_MAPS
+                        .iter()
+                        .map(|(n, _)| format!("{BUILTIN_PREFIX}{n}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ));
+            };
+            (value.to_string(), Arc::from(*t), 0o644)
+        } else {
+            let path = source_path(value, base_dir);
+            let shown = path.display().to_string();
+            let (bytes, mode) = crate::bounded::read_with_mode(&path, MAX_FUEL_MAP_BYTES)
+                .map_err(|e| format!("{shown}: cannot read: {e}"))?;
+            let text = String::from_utf8(bytes).map_err(|e| {
+                let upto = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+                let line = upto.iter().filter(|b| **b == b'\n').count() + 1;
+                format!("{shown}: line {line}: not UTF-8 text")
+            })?;
+            (shown, Arc::from(text), mode)
         };
-        (value.to_string(), Arc::from(*t))
-    } else {
-        let path = source_path(value, base_dir);
-        let shown = path.display().to_string();
-        let text = crate::bounded::read_to_string(&path, MAX_FUEL_MAP_BYTES)
-            .map_err(|e| format!("{shown}: cannot read: {e}"))?;
-        (shown, Arc::from(text))
-    };
-    parse(&name, text)
+    let mut loaded = parse(&name, text)?;
+    loaded.mode = mode;
+    Ok(loaded)
 }
 
 /// Parses and checks a fuel map's text (`name` only names it in errors).
@@ -118,7 +129,11 @@ pub fn parse(name: &str, text: Arc<str>) -> Result<LoadedFuel, String> {
             }
         }
     }
-    Ok(LoadedFuel { grid, text })
+    Ok(LoadedFuel {
+        grid,
+        text,
+        mode: 0o644,
+    })
 }
 
 /// The map does not cover the terrain `width_m × height_m` (origin at its south-west corner):

@@ -76,18 +76,48 @@ impl AscGrid {
     }
 }
 
-/// Why a grid could not be read; `line` is 1-based.
+/// Why a grid could not be read; `line` and `column` (in characters) are 1-based. The
+/// message says what is wrong, never the bytes found: the file may be anything a user named
+/// by mistake (`/etc/shadow`, `/proc/self/environ`), and errors are printed.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("line {line}: {message}")]
+#[error("line {line}, column {column}: {message}")]
 pub struct AscError {
     pub line: usize,
+    pub column: usize,
     pub message: String,
+}
+
+/// The header keys of the format (any case).
+const HEADER_KEYS: [&str; 8] = [
+    "ncols",
+    "nrows",
+    "xllcorner",
+    "yllcorner",
+    "xllcenter",
+    "yllcenter",
+    "cellsize",
+    "nodata_value",
+];
+
+/// 1-based character column of `tok` (a slice of `line`).
+fn column_of(line: &str, tok: &str) -> usize {
+    let at = (tok.as_ptr() as usize).saturating_sub(line.as_ptr() as usize);
+    line.get(..at).map_or(1, |s| s.chars().count() + 1)
 }
 
 /// Parses an ESRI ASCII grid (the header keys in any order and case; corner- or
 /// centre-registered). At most [`MAX_GRID_SIDE_CELLS`] columns and rows.
 pub fn read_asc(text: &str) -> Result<AscGrid, AscError> {
-    let err = |line: usize, message: String| AscError { line, message };
+    let err = |line: usize, message: String| AscError {
+        line,
+        column: 1,
+        message,
+    };
+    let at = |line: usize, column: usize, message: String| AscError {
+        line,
+        column,
+        message,
+    };
     let mut header: HashMap<String, f64> = HashMap::new();
     let mut lines = text.lines().enumerate().peekable();
     let mut header_end = 1;
@@ -100,12 +130,33 @@ pub fn read_asc(text: &str) -> Result<AscGrid, AscError> {
         if !key.starts_with(|c: char| c.is_ascii_alphabetic()) {
             break;
         }
-        let v: f64 = it
-            .next()
-            .and_then(|v| v.parse().ok())
+        let key_lc = key.to_ascii_lowercase();
+        if !HEADER_KEYS.contains(&key_lc.as_str()) {
+            return Err(at(
+                i + 1,
+                column_of(line, key),
+                format!("not a header key (one of {})", HEADER_KEYS.join(", ")),
+            ));
+        }
+        let Some(tok) = it.next() else {
+            return Err(at(
+                i + 1,
+                line.chars().count() + 1,
+                "a header line is a key and a number; the number is missing".into(),
+            ));
+        };
+        let v: f64 = tok
+            .parse()
+            .ok()
             .filter(|v: &f64| v.is_finite())
-            .ok_or_else(|| err(i + 1, format!("header line `{line}` has no finite number")))?;
-        header.insert(key.to_ascii_lowercase(), v);
+            .ok_or_else(|| {
+                at(
+                    i + 1,
+                    column_of(line, tok),
+                    "a header value must be a finite number".into(),
+                )
+            })?;
+        header.insert(key_lc, v);
         lines.next();
         header_end = i + 2;
     }
@@ -153,9 +204,13 @@ pub fn read_asc(text: &str) -> Result<AscGrid, AscError> {
             if n >= total {
                 return Err(err(i + 1, format!("more than {cols}×{rows} values")));
             }
-            let v: f64 = tok
-                .parse()
-                .map_err(|_| err(i + 1, format!("bad value `{tok}`")))?;
+            let v: f64 = tok.parse().map_err(|_| {
+                at(
+                    i + 1,
+                    column_of(line, tok),
+                    "a cell value must be a number".into(),
+                )
+            })?;
             let (row_from_north, ix) = (n / cols, n % cols);
             if Some(v) != nodata && v.is_finite() {
                 values[(rows - 1 - row_from_north) * cols + ix] = v as f32;
@@ -234,6 +289,29 @@ mod tests {
         ] {
             let e = read_asc(text).unwrap_err().to_string();
             assert!(e.contains(needle), "{text:?}: {e}");
+        }
+    }
+
+    /// A file named by mistake is not echoed: the error says where (line, column) and what
+    /// is wrong, never the bytes (a password hash, an environment variable).
+    #[test]
+    fn an_error_says_where_not_what_the_file_holds() {
+        for (text, line, column) in [
+            ("root:$6$hash:20228:0:99999:7:::\n", 1, 1),
+            ("SECRET_TOKEN=hunter2\0HOME=/root\n", 1, 1),
+            ("ncols 1\nnrows hunter2\n", 2, 7),
+            (
+                "ncols 2\nnrows 1\nxllcorner 0\nyllcorner 0\ncellsize 1\n0  hunter2\n",
+                6,
+                4,
+            ),
+        ] {
+            let e = read_asc(text).unwrap_err();
+            let shown = e.to_string();
+            assert_eq!((e.line, e.column), (line, column), "{text:?}: {shown}");
+            for secret in ["hunter2", "root", "hash", "SECRET", "/root"] {
+                assert!(!shown.contains(secret), "{text:?}: {shown}");
+            }
         }
     }
 }
