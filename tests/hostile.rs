@@ -540,3 +540,61 @@ fn a_fuel_map_error_says_where_not_the_bytes_and_a_private_map_stays_private() {
     let mode = std::fs::metadata(&copy).unwrap().permissions().mode() & 0o777;
     assert_eq!(mode, 0o600, "{} is {mode:o}", copy.display());
 }
+
+/// `plot` draws any finite number a run directory's `ticks.csv` may hold (it may come from
+/// elsewhere): huge, tiny and subnormal values in every column end in pictures, not in a
+/// drawing loop that does not end (a Ψ of 1e306 used to) or a panic.
+#[test]
+fn plot_draws_extreme_numbers_in_every_column_and_ends() {
+    let dir = TempDir::new("extreme");
+    let out = ff_in(
+        dir.path(),
+        &[
+            "run",
+            "--preset",
+            "paper-track-static",
+            "--agents",
+            "3",
+            "--duration",
+            "4",
+            "--transport",
+            "inproc",
+            "--out",
+            "base",
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let ticks = std::fs::read_to_string(dir.join("base/ticks.csv")).unwrap();
+    let mut lines: Vec<&str> = ticks.lines().collect();
+    let header: Vec<&str> = lines.remove(0).split(',').collect();
+    for (col, name) in header.iter().enumerate() {
+        for v in ["1e306", "1.7e308", "-1.7e308", "1e-320", "5e-324"] {
+            let mut body = header.join(",") + "\n";
+            for (i, l) in lines.iter().enumerate() {
+                let mut cells: Vec<String> = l.split(',').map(str::to_string).collect();
+                if i == 3 {
+                    cells[col] = v.to_string();
+                }
+                body += &(cells.join(",") + "\n");
+            }
+            let case = dir.join("case");
+            let _ = std::fs::remove_dir_all(&case);
+            std::fs::create_dir(&case).unwrap();
+            for e in std::fs::read_dir(dir.join("base")).unwrap().flatten() {
+                if e.file_type().unwrap().is_file() {
+                    std::fs::copy(e.path(), case.join(e.file_name())).unwrap();
+                }
+            }
+            std::fs::write(case.join("ticks.csv"), body).unwrap();
+            let mut c: Command = ff();
+            c.current_dir(dir.path()).args(["plot", "case"]);
+            let out = Guarded::spawn(c).wait(Duration::from_secs(30));
+            let all = text(&out);
+            // A value a column cannot hold (a cell count of 1e306) is refused by name.
+            assert!(
+                out.status.success() || (out.status.code() == Some(1) && all.contains(name)),
+                "{name} = {v}: {all}"
+            );
+        }
+    }
+}

@@ -683,6 +683,25 @@ fn minutes_of(ticks: &Table) -> Vec<f64> {
     ticks.col("sim_time_s").iter().map(|t| t / 60.0).collect()
 }
 
+/// The span a log axis shows: at most [`LOG_DECADES`] decades ending at the largest value,
+/// within [`LOG_LIMIT`]⁻¹..[`LOG_LIMIT`]. A run directory may come from elsewhere: a Ψ of
+/// 1e306 or 1e-320 in its `ticks.csv` made the axis span hundreds of decades (or overflow to
+/// infinity), and drawing it did not end. Values outside are drawn at the edge.
+fn log_window(lo: f64, hi: f64) -> (f64, f64) {
+    let hi = hi.clamp(1.0 / LOG_LIMIT, LOG_LIMIT);
+    let lo = lo.clamp(hi / 10f64.powi(LOG_DECADES), hi);
+    if lo < hi {
+        (lo, hi)
+    } else {
+        (hi / 10.0, hi * 10.0)
+    }
+}
+
+/// Largest magnitude a log axis shows (Ψ of a real run stays far below).
+const LOG_LIMIT: f64 = 1e100;
+/// Most decades a log axis spans.
+const LOG_DECADES: i32 = 16;
+
 /// (min, max) of the finite values of several series, padded; never empty.
 fn y_range(series: &[&[(f64, f64)]], from_zero: bool) -> std::ops::Range<f64> {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -695,6 +714,10 @@ fn y_range(series: &[&[(f64, f64)]], from_zero: bool) -> std::ops::Range<f64> {
     if !lo.is_finite() {
         return 0.0..1.0;
     }
+    // Hostile numbers (±1e308: their span overflows) are drawn at the edge of a span that
+    // stays finite.
+    let (lo, hi) = (lo.max(-LINEAR_LIMIT), hi.min(LINEAR_LIMIT));
+    let mut lo = lo.min(hi);
     if from_zero {
         lo = lo.min(0.0);
     }
@@ -706,6 +729,9 @@ fn y_range(series: &[&[(f64, f64)]], from_zero: bool) -> std::ops::Range<f64> {
     };
     lo..hi + pad
 }
+
+/// Largest magnitude a linear axis shows.
+const LINEAR_LIMIT: f64 = 1e100;
 
 fn t_range(run: &Run) -> std::ops::Range<f64> {
     let t = run.ticks.col("sim_time_s").last().copied().unwrap_or(0.0);
@@ -959,6 +985,11 @@ fn separation_figure(run: &Run, root: &DrawingArea<BitMapBackend<'_>, Shift>) ->
     if !lo.is_finite() {
         (lo, hi) = (1e-3, 1.0);
     }
+    let (lo, hi) = log_window(lo, hi);
+    let series: Vec<Vec<(f64, f64)>> = series
+        .into_iter()
+        .map(|s| s.into_iter().map(|(t, v)| (t, v.clamp(lo, hi))).collect())
+        .collect();
     let mut chart = ChartBuilder::on(&bottom)
         .caption(
             "Ψ, what the control law drives down, and its parts (log scale)",
