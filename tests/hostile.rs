@@ -460,6 +460,30 @@ fn an_emptied_management_segment_ends_the_run_with_an_error_not_a_hang() {
     }
     let mode = std::fs::metadata(&seg).unwrap().permissions().mode() & 0o777;
     assert_eq!(mode, 0o600, "{} is {mode:o}", seg.display());
+    // As another user (when the tests run as root, as CI does): refused by the mode.
+    if let Some(setpriv) = crate::util::on_path("setpriv")
+        // SAFETY: getuid has no preconditions.
+        && unsafe { libc::getuid() } == 0
+    {
+        let other = Command::new(setpriv)
+            .args([
+                "--reuid=65534",
+                "--regid=65534",
+                "--clear-groups",
+                "truncate",
+                "-s",
+                "0",
+            ])
+            .arg(&seg)
+            .output()
+            .unwrap();
+        assert!(
+            !other.status.success(),
+            "another user emptied {}",
+            seg.display()
+        );
+        assert!(std::fs::metadata(&seg).unwrap().len() > 0);
+    }
     std::fs::OpenOptions::new()
         .write(true)
         .truncate(true)
@@ -597,4 +621,38 @@ fn plot_draws_extreme_numbers_in_every_column_and_ends() {
             );
         }
     }
+}
+
+/// Ctrl-C ends an in-process run in its pre-burn (a day of fire on a 4096² grid takes far
+/// longer than anyone waits): the run stops within the watchdog with exit 1 and says so, and
+/// its empty directory goes.
+#[test]
+fn ctrl_c_ends_an_in_process_pre_burn() {
+    let dir = TempDir::new("preburn");
+    std::fs::write(
+        dir.join("big.toml"),
+        "preset = \"hard-tanks-km2\"\nduration_s = 1.0\n[terrain]\nwidth_m = 8192.0\n\
+         height_m = 8192.0\ncell_m = 2.0\n[fire]\nfuel_map = \"\"\npreburn_s = 86400.0\n",
+    )
+    .unwrap();
+    let mut c: Command = ff();
+    c.current_dir(dir.path()).args([
+        "run",
+        "--scenario",
+        "big.toml",
+        "--transport",
+        "inproc",
+        "--no-plots",
+        "--out",
+        "r",
+    ]);
+    let g = Guarded::spawn(c);
+    std::thread::sleep(Duration::from_millis(1500));
+    // SAFETY: a signal to our own child, by its pid.
+    unsafe { libc::kill(g.pid(), libc::SIGINT) };
+    let out = g.wait(Duration::from_secs(30));
+    let all = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{all}");
+    assert!(all.contains("pre-burn"), "{all}");
+    assert!(!dir.join("r").exists(), "{all}");
 }

@@ -1132,6 +1132,9 @@ fn run_on<S: WorldWake>(c: &WorldConfig) -> Result<(), WorldProcessError> {
         },
         realtime_factor: c.realtime_factor,
         checkpoint_every_s: c.checkpoint_every_s,
+        // Before the world's node exists a stop signal has its default action (it ends the
+        // process in the pre-burn); the flag covers the semaphore path's handler.
+        stop: &wake::stop_requested,
     })?;
     let hist = b
         .latency
@@ -1146,7 +1149,7 @@ fn run_on<S: WorldWake>(c: &WorldConfig) -> Result<(), WorldProcessError> {
         None => (sc.grid_cols() * sc.grid_rows()).clamp(1, MAX_BROADCAST_CELLS),
     };
     let ports = Ports::<S>::open(c, max_cells, &b.radio)?;
-    S::with_wait(&ports, |wait| {
+    let r = S::with_wait(&ports, |wait| {
         let mut link = IpcControllers {
             ports: &ports,
             wait,
@@ -1235,7 +1238,15 @@ fn run_on<S: WorldWake>(c: &WorldConfig) -> Result<(), WorldProcessError> {
             outcome: Box::new(outcome),
         });
         Ok(())
-    })
+    });
+    // The world's node cleans up dead nodes when it is dropped, and iceoryx2 would wait for
+    // ever on an emptied management segment (`RunIpc::guard_segments`): then the process
+    // ends without that clean-up, and the supervisor removes the run's files itself.
+    if let Err(e) = c.ipc.guard_segments() {
+        eprintln!("firefleet world: not cleaning up through iceoryx2: {e}");
+        std::mem::forget(ports);
+    }
+    r
 }
 
 #[cfg(test)]

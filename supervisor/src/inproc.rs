@@ -387,6 +387,7 @@ pub fn run(
         deadlines: INPROC_DEADLINES,
         realtime_factor: plan.realtime_factor,
         checkpoint_every_s: plan.checkpoint_every_s,
+        stop,
     })
     .map_err(|e| match e {
         BeginError::Restore(_) | BeginError::Mismatch(_) => anyhow::anyhow!("{e}"),

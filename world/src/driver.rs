@@ -147,7 +147,7 @@ pub struct DriveOptions {
 
 /// What a run's world starts from: the scenario, the plan, where its files go, and whether
 /// it continues from the checkpoint there.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy)]
 pub struct RunSpec<'a> {
     pub scenario: &'a Scenario,
     pub faults: &'a FaultPlan,
@@ -160,6 +160,9 @@ pub struct RunSpec<'a> {
     pub realtime_factor: Option<f64>,
     /// Checkpoint every this many sim seconds (and before each fault); `None`: never.
     pub checkpoint_every_s: Option<f64>,
+    /// Asked during the set-up's long loops (the pre-burn): yes ends it with
+    /// [`WorldError::Stopped`](crate::sim::WorldError::Stopped).
+    pub stop: &'a dyn Fn() -> bool,
 }
 
 /// Why a run's world could not be set up.
@@ -243,9 +246,9 @@ impl Begin {
             with_files
                 .load_files(spec.out_dir)
                 .map_err(|(key, message)| BeginError::Scenario { key, message })?;
-            World::new(&with_files)?
+            World::new_until(&with_files, spec.stop)?
         } else {
-            World::new(sc)?
+            World::new_until(sc, spec.stop)?
         };
         let schedule = spec
             .faults

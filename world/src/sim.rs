@@ -57,6 +57,8 @@ pub enum WorldError {
     },
     #[error("`fire.fuel_map` = {0:?} was not loaded (Scenario::load_files)")]
     FuelNotLoaded(String),
+    #[error("stopped during the fire's pre-burn, before tick 0 (nothing was recorded)")]
+    Stopped,
 }
 
 /// A UAV refilled its tank at a base (reported through the tick driver to `events.jsonl`).
@@ -119,6 +121,13 @@ impl World {
     /// Builds the world at sim time 0: the fire has burnt freely for `preburn_s`, the UAVs
     /// sit at rest at seeded random positions.
     pub fn new(sc: &Scenario) -> Result<Self, WorldError> {
+        Self::new_until(sc, &|| false)
+    }
+
+    /// [`World::new`], asked `stop()` at every fire step of the pre-burn (a pre-burn of a big
+    /// world takes seconds: Ctrl-C must end it, not wait for it); [`WorldError::Stopped`]
+    /// when it said yes.
+    pub fn new_until(sc: &Scenario, stop: &dyn Fn() -> bool) -> Result<Self, WorldError> {
         let mut rates = SpreadRates::from_fire(&sc.fire);
         let preburn_s = sc.fire.preburn_s;
         let mut edge_reached_s = None;
@@ -144,6 +153,9 @@ impl World {
                 }
                 let mut t = 0.0;
                 while t < preburn_s {
+                    if stop() {
+                        return Err(WorldError::Stopped);
+                    }
                     t = (t + sc.fire.step_s).min(preburn_s);
                     advance_grid(&mut g, t, sc, &mut wind_next);
                 }
@@ -158,6 +170,9 @@ impl World {
                 );
                 let mut t = 0.0;
                 while t < preburn_s {
+                    if stop() {
+                        return Err(WorldError::Stopped);
+                    }
                     let dt = sc.fire.step_s.min(preburn_s - t);
                     while let Some(w) = due_wind(sc, wind_next, t) {
                         rates = wind_rates(sc, w);
