@@ -656,3 +656,103 @@ fn ctrl_c_ends_an_in_process_pre_burn() {
     assert!(all.contains("pre-burn"), "{all}");
     assert!(!dir.join("r").exists(), "{all}");
 }
+
+/// An agent's token is not in its environment (any process of the user could read it in
+/// `/proc/PID/environ` and fly that UAV): the config says `token_fd` and the token comes over
+/// that pipe. Run as a plain user (nobody, when the tests run as root), another process of
+/// that same user cannot even read the agent's environment: the agent made itself
+/// non-dumpable. The run still flies every agent (the token arrived).
+#[test]
+fn an_agents_token_is_not_in_its_environment() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = TempDir::new("token");
+    std::fs::set_permissions(dir.path(), std::fs::Permissions::from_mode(0o777)).unwrap();
+    let exe = env!("CARGO_BIN_EXE_firefleet");
+    let as_nobody = |c: &mut Command| {
+        c.args([
+            "--reuid=65534",
+            "--regid=65534",
+            "--clear-groups",
+            "env",
+            "-u",
+        ])
+        .args(["XDG_RUNTIME_DIR", &format!("HOME={}", dir.path().display())]);
+    };
+    // SAFETY: getuid has no preconditions.
+    let root = unsafe { libc::getuid() } == 0;
+    let setpriv = crate::util::on_path("setpriv").filter(|p| {
+        root && {
+            let mut c = Command::new(p);
+            as_nobody(&mut c);
+            c.args(["test", "-x", exe])
+                .status()
+                .is_ok_and(|s| s.success())
+        }
+    });
+    let args = [
+        "run",
+        "--agents",
+        "3",
+        "--duration",
+        "8",
+        "--realtime-factor",
+        "2",
+        "--no-plots",
+        "--out",
+    ];
+    let out_dir = dir.join("r");
+    let mut c = match &setpriv {
+        Some(p) => {
+            let mut c = Command::new(p);
+            as_nobody(&mut c);
+            c.arg(exe);
+            c
+        }
+        None => ff(),
+    };
+    c.current_dir(dir.path()).args(args).arg(&out_dir);
+    let g = Guarded::spawn(c);
+    let t0 = std::time::Instant::now();
+    let ticks = out_dir.join("ticks.csv");
+    while std::fs::read_to_string(&ticks).map_or(0, |t| t.lines().count()) < 3 {
+        assert!(t0.elapsed() < T, "the run never ticked");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let agents: Vec<i32> = crate::util::children_of(g.pid())
+        .into_iter()
+        .filter(|(_, cmd)| cmd.trim_end().ends_with(" agent"))
+        .map(|(p, _)| p)
+        .collect();
+    assert_eq!(agents.len(), 3, "{:?}", crate::util::children_of(g.pid()));
+    for pid in agents {
+        let env = std::fs::read(format!("/proc/{pid}/environ")).unwrap();
+        let config = env
+            .split(|b| *b == 0)
+            .find_map(|kv| kv.strip_prefix(b"FIREFLEET_AGENT_CONFIG="))
+            .expect("the agent's config");
+        let v: serde_json::Value = serde_json::from_slice(config).unwrap();
+        assert!(
+            v.get("token").is_none(),
+            "the token is in the environment: {v}"
+        );
+        assert_eq!(v["token_fd"], 3);
+        if let Some(p) = &setpriv {
+            let mut c = Command::new(p);
+            as_nobody(&mut c);
+            let peek = c
+                .args(["cat", &format!("/proc/{pid}/environ")])
+                .output()
+                .unwrap();
+            assert!(
+                !peek.status.success(),
+                "another process of the same user read agent {pid}'s environment"
+            );
+        }
+    }
+    let out = g.wait(T);
+    assert!(out.status.success(), "{}", text(&out));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(s["completed"], true, "{s}");
+}

@@ -10,7 +10,7 @@ one call.
     ff.run(control)
 
 `firefleet run --agent-cmd "python my_law.py"` starts the program once per UAV. `run` reads
-the config from FIREFLEET_AGENT_CONFIG, opens the world's iceoryx2 services, says hello, and
+the config from FIREFLEET_AGENT_CONFIG (and its token from descriptor 3), opens the world's iceoryx2 services, says hello, and
 then, once per tick, hands `control` an `Observation` of the world's broadcast and sends back
 what it returns (limited to the scenario's `vehicle.max_accel_mps2`, as firefleet's own flight
 computer does). It exits with status 0 when the run is over, on SIGTERM, or when the
@@ -319,8 +319,18 @@ class ProtocolError(Exception):
 
 
 def load_config(env: dict | None = None) -> dict:
-    """FIREFLEET_AGENT_CONFIG, parsed and checked."""
+    """FIREFLEET_AGENT_CONFIG, parsed and checked, with the token read from its descriptor.
+
+    The token is not in the environment (any process of the user can read a process's
+    environment in /proc): it comes once over the descriptor `token_fd` names, closed after
+    the read. The process first makes itself non-dumpable, so that no other process of the
+    user can read its memory or open its descriptors through /proc (docs/protocol.md §1).
+    """
     env = os.environ if env is None else env
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(4, 0, 0, 0, 0)  # PR_SET_DUMPABLE, 0
+    except (OSError, AttributeError):
+        pass
     text = env.get(CONFIG_ENV)
     if not text:
         raise ProtocolError(f"{CONFIG_ENV} is not set: this program is started by `firefleet run --agent-cmd`")
@@ -332,11 +342,18 @@ def load_config(env: dict | None = None) -> dict:
         raise ProtocolError(
             f"protocol version {cfg.get('protocol_version')} in the config, this agent speaks {PROTOCOL_VERSION}"
         )
-    for key in ("ipc", "services", "agent_id", "incarnation", "token", "supervisor_pid", "scenario"):
+    for key in ("ipc", "services", "agent_id", "incarnation", "token_fd", "supervisor_pid", "scenario"):
         if key not in cfg:
             raise ProtocolError(f"{CONFIG_ENV}: no `{key}`")
     if not 0 <= cfg["agent_id"] < min(cfg["scenario"]["agents"], MAX_AGENTS):
         raise ProtocolError(f"agent id {cfg['agent_id']} is out of range for {cfg['scenario']['agents']} agents")
+    fd = int(cfg.pop("token_fd"))
+    try:
+        with os.fdopen(fd, "rb", closefd=True) as f:
+            line = f.read(32)
+        cfg["token"] = int(line.strip())
+    except (OSError, ValueError):
+        raise ProtocolError(f"token_fd {fd} does not hold a token") from None
     return cfg
 
 

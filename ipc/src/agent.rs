@@ -24,6 +24,7 @@ use iceoryx2::waitset::WaitSetRunResult;
 use serde::{Deserialize, Serialize};
 
 use crate::namespace::{self as ffipc, RunIpc};
+use crate::spawn::TOKEN_FD;
 use crate::wake::{self, semaphore};
 use firefleet_common::agent_to_world::{AgentMessageKind, AgentToWorld};
 use firefleet_common::supervisor_to_world::{SupervisorCommand, SupervisorToWorld};
@@ -85,8 +86,14 @@ pub struct AgentConfig {
     pub agent_id: usize,
     /// How often this id was (re)started; goes into every message.
     pub incarnation: u32,
-    /// The per-spawn secret; goes into every message.
+    /// The per-spawn secret; goes into every message. Between hosts it travels in the
+    /// config (`crate::hosts`); to a process never in its environment: over [`TOKEN_FD`]
+    /// (`token_fd`), see [`AgentConfig::to_env_value`].
+    #[serde(default)]
     pub token: u64,
+    /// Where a process reads its token (`docs/protocol.md` §1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub token_fd: Option<i32>,
     /// The supervisor's pid: when the parent changes, the supervisor died.
     pub supervisor_pid: u32,
     /// The built-in law this agent flies (`firefleet controllers`).
@@ -110,13 +117,18 @@ fn is_datagram(w: &Wake) -> bool {
 }
 
 impl AgentConfig {
+    /// The config from the environment and the token from its descriptor (read once and
+    /// closed). The process first makes itself non-dumpable, so that another process of the
+    /// user can neither read its memory nor open its descriptors through `/proc`.
     pub fn from_env() -> Result<Self, AgentError> {
+        // SAFETY: prctl(PR_SET_DUMPABLE, 0) only changes this process's own flag.
+        unsafe { libc::prctl(libc::PR_SET_DUMPABLE, 0 as libc::c_ulong) };
         let text = std::env::var(AGENT_CONFIG_ENV).map_err(|_| {
             AgentError::Config(format!(
                 "{AGENT_CONFIG_ENV} is not set: the agent role is started by `firefleet run`"
             ))
         })?;
-        let c: AgentConfig = serde_json::from_str(&text)
+        let mut c: AgentConfig = serde_json::from_str(&text)
             .map_err(|e| AgentError::Config(format!("{AGENT_CONFIG_ENV}: {e}")))?;
         if c.protocol_version != PROTOCOL_VERSION {
             return Err(AgentError::Config(format!(
@@ -130,12 +142,47 @@ impl AgentConfig {
                 c.agent_id, c.scenario.agents
             )));
         }
+        let fd = c
+            .token_fd
+            .take()
+            .ok_or_else(|| AgentError::Config(format!("{AGENT_CONFIG_ENV}: no `token_fd`")))?;
+        c.token = read_token(fd)?;
         Ok(c)
     }
 
+    /// The config as the environment variable's value: everything but the token, which goes
+    /// over [`TOKEN_FD`] ([`crate::spawn::secret_pipe`]).
     pub fn to_env_value(&self) -> String {
-        serde_json::to_string(self).expect("an agent config always serialises")
+        let mut c = self.clone();
+        c.token = 0;
+        c.token_fd = Some(TOKEN_FD);
+        let mut v = serde_json::to_value(&c).expect("an agent config always serialises");
+        if let Some(o) = v.as_object_mut() {
+            o.remove("token");
+        }
+        v.to_string()
     }
+}
+
+/// Reads the token line from `fd` (at most 32 bytes) and closes it.
+fn read_token(fd: i32) -> Result<u64, AgentError> {
+    use std::io::Read;
+    use std::os::fd::FromRawFd;
+    if fd < 0 {
+        return Err(AgentError::Config(format!(
+            "token_fd {fd} is not a descriptor"
+        )));
+    }
+    // SAFETY: the descriptor was handed to this process for this one read (the config says
+    // which); taking ownership closes it when the read is done.
+    let f = unsafe { std::fs::File::from_raw_fd(fd) };
+    let mut text = String::new();
+    f.take(32)
+        .read_to_string(&mut text)
+        .map_err(|e| AgentError::Config(format!("reading the token from fd {fd}: {e}")))?;
+    text.trim()
+        .parse()
+        .map_err(|_| AgentError::Config(format!("fd {fd} does not hold a token")))
 }
 
 #[derive(Debug, thiserror::Error)]

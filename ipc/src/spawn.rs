@@ -13,7 +13,45 @@ use std::process::{Child, Command, Stdio};
 /// * starts with no blocked signals (the supervisor blocks SIGINT/SIGTERM to `sigwait` them),
 /// * runs in its own process group, so Ctrl-C reaches only the supervisor, which then stops
 ///   the run in order.
-pub fn spawn_child(mut cmd: Command, stdout_piped: bool) -> std::io::Result<Child> {
+pub fn spawn_child(cmd: Command, stdout_piped: bool) -> std::io::Result<Child> {
+    spawn_child_with(cmd, stdout_piped, None)
+}
+
+/// The descriptor an agent reads its token from ([`secret_pipe`], `docs/protocol.md` §1).
+pub const TOKEN_FD: i32 = 3;
+
+/// A pipe holding `secret` (one decimal line) for a child to read once on [`TOKEN_FD`]: the
+/// read end to hand to [`spawn_child_with`]. Unlike the environment (`/proc/PID/environ`,
+/// readable by every process of the user for the process's whole life), a pipe's bytes are
+/// gone once read. Small enough for the pipe's buffer, so writing it never blocks.
+pub fn secret_pipe(secret: u64) -> std::io::Result<std::os::fd::OwnedFd> {
+    use std::io::Write;
+    use std::os::fd::FromRawFd;
+    let mut fds = [0; 2];
+    // SAFETY: pipe2 writes two fresh descriptors into the array.
+    if unsafe { libc::pipe2(fds.as_mut_ptr(), libc::O_CLOEXEC) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // SAFETY: both are fresh descriptors owned by nobody else.
+    let (r, w) = unsafe {
+        (
+            std::os::fd::OwnedFd::from_raw_fd(fds[0]),
+            std::os::fd::OwnedFd::from_raw_fd(fds[1]),
+        )
+    };
+    std::fs::File::from(w).write_all(format!("{secret}\n").as_bytes())?;
+    Ok(r)
+}
+
+/// [`spawn_child`], handing `pass` (if any) to the child as [`TOKEN_FD`]: the only inherited
+/// descriptor above stderr.
+pub fn spawn_child_with(
+    mut cmd: Command,
+    stdout_piped: bool,
+    pass: Option<&std::os::fd::OwnedFd>,
+) -> std::io::Result<Child> {
+    use std::os::fd::AsRawFd;
+    let pass = pass.map(|f| f.as_raw_fd());
     // SAFETY: getpid has no preconditions.
     let parent = unsafe { libc::getpid() };
     cmd.stdin(Stdio::null());
@@ -22,7 +60,7 @@ pub fn spawn_child(mut cmd: Command, stdout_piped: bool) -> std::io::Result<Chil
     }
     cmd.process_group(0);
     // SAFETY: the closure only makes async-signal-safe system calls (prctl, getppid,
-    // sigprocmask, close_range/fcntl, _exit), as required between fork and exec.
+    // sigprocmask, close_range/fcntl, dup2, _exit), as required between fork and exec.
     unsafe {
         cmd.pre_exec(move || {
             libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL as libc::c_ulong);
@@ -42,6 +80,15 @@ pub fn spawn_child(mut cmd: Command, stdout_piped: bool) -> std::io::Result<Chil
             {
                 for fd in 3..4096 {
                     libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC);
+                }
+            }
+            if let Some(fd) = pass {
+                // dup2 onto a different number clears close-on-exec on the copy; onto itself
+                // it does nothing, so clear it by hand.
+                if fd == TOKEN_FD {
+                    libc::fcntl(fd, libc::F_SETFD, 0);
+                } else if libc::dup2(fd, TOKEN_FD) < 0 {
+                    libc::_exit(1);
                 }
             }
             Ok(())

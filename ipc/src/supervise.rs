@@ -36,7 +36,7 @@ use firefleet_common::wake::Wake;
 use firefleet_common::world_to_supervisor::WorldEvent;
 use firefleet_common::{MAX_AGENTS, PROTOCOL_VERSION};
 
-use crate::spawn::{Pidfd, proc_state, spawn_child};
+use crate::spawn::{Pidfd, proc_state, secret_pipe, spawn_child_with};
 use firefleet_common::clock::Nanos;
 use firefleet_common::rundir::events::{EventLog, RunEvent, RunTime};
 use firefleet_supervisor::flight::{ProcessLayer, RunResult};
@@ -319,6 +319,8 @@ impl Executor<'_> {
         let token = ffipc::new_token();
         let sc = &self.plan.scenario;
         let mut cmd;
+        // An agent's token, for it to read on its descriptor 3 (`docs/protocol.md` §1).
+        let mut token_pipe = None;
         match role {
             Role::World { epoch, restore } => {
                 cmd = Command::new(&self.plan.exe);
@@ -355,6 +357,7 @@ impl Executor<'_> {
                     agent_id: id,
                     incarnation,
                     token,
+                    token_fd: None,
                     supervisor_pid: std::process::id(),
                     controller: law,
                     views: !firefleet_world::radio::is_perfect(sc, &self.plan.faults),
@@ -384,6 +387,7 @@ impl Executor<'_> {
                     }
                 }
                 cmd.env(AGENT_CONFIG_ENV, config.to_env_value());
+                token_pipe = Some(secret_pipe(token).context("the token's pipe")?);
                 // An agent's stdout is not the run's: it goes where the supervisor's
                 // diagnostics go.
                 cmd.stdout(Stdio::from(
@@ -394,7 +398,9 @@ impl Executor<'_> {
                 ));
             }
         }
-        let mut child = spawn_child(cmd, role.is_world()).context("spawning")?;
+        let mut child =
+            spawn_child_with(cmd, role.is_world(), token_pipe.as_ref()).context("spawning")?;
+        drop(token_pipe);
         let pid = child.id() as i32;
         match Pidfd::open(pid) {
             Ok(fd) => {

@@ -46,7 +46,7 @@ use super::wire::{
 use super::zconf;
 use crate::agent::AGENT_CONFIG_ENV;
 use crate::namespace::{self as ffipc, RunIpc, RunLock};
-use crate::spawn::{Pidfd, proc_state, spawn_child};
+use crate::spawn::{Pidfd, proc_state, secret_pipe, spawn_child_with};
 use crate::world::{Broadcaster, CommandInbox};
 
 #[derive(clap::Args, Debug, Clone)]
@@ -727,7 +727,9 @@ fn spawn_agent(
     };
     cmd.env(AGENT_CONFIG_ENV, config.to_env_value());
     cmd.stdout(Stdio::inherit());
-    let mut child = spawn_child(cmd, false).context("spawning")?;
+    let token = secret_pipe(config.token).context("the token's pipe")?;
+    let mut child = spawn_child_with(cmd, false, Some(&token)).context("spawning")?;
+    drop(token);
     let pid = child.id() as i32;
     let pidfd = Pidfd::open(pid).ok();
     let tx = tx.clone();
