@@ -10,7 +10,7 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 
 use firefleet_common::presets;
-use firefleet_common::rundir::{self, Summary};
+use firefleet_common::rundir::{self, EndReason, Summary};
 use firefleet_common::scenario::Scenario;
 use firefleet_common::wake::Wake;
 use firefleet_ipc::supervise::Ipc;
@@ -641,17 +641,24 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         }
     };
     let s = flown.summary;
-    if let Some(why) = &flown.died {
-        eprintln!(
+    let failed_start = s.end_reason == EndReason::AgentFailed;
+    match &flown.died {
+        // Nothing flew: the agent's own words and its log say the rest.
+        Some(why) if failed_start => eprintln!("firefleet: error: {why}"),
+        Some(why) => eprintln!(
             "firefleet: error: {why} at sim time {:.1} s; summary.json holds what was measured up to tick {}",
             s.sim_time_s, s.ticks
-        );
+        ),
+        None => {}
     }
     if !flown.shm_left.is_empty() {
         eprintln!(
             "firefleet: warning: shared memory left behind: {:?}",
             flown.shm_left
         );
+    }
+    if failed_start {
+        return Ok(ExitCode::FAILURE);
     }
     report(&s, &dir);
     if !plan.no_plots {

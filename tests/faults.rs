@@ -610,3 +610,45 @@ fn a_corrupt_or_foreign_checkpoint_is_refused() {
         text(&o)
     );
 }
+
+/// An agent program that cannot run (here: one that says why and exits 3) stops the run at
+/// start with exit 1, its own last words and the path of its log; it used to fly the whole
+/// run on the failsafe and exit 0. Each process's output is kept in `logs/`.
+#[test]
+fn an_agent_program_that_fails_at_start_stops_the_run_loudly() {
+    let dir = TempDir::new("fail-loud");
+    let (out, s, _) = run(
+        &dir,
+        &[
+            "--agents",
+            "3",
+            "--duration",
+            "600",
+            "--agent-cmd",
+            "sh -c 'echo cannot-import-numpy-42 >&2; exit 3'",
+        ],
+    );
+    let all = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{all}");
+    assert_eq!(s["end_reason"], "agent-failed", "{s}");
+    assert_eq!(s["completed"], false);
+    assert!(all.contains("exited with status 3"), "{all}");
+    assert!(all.contains("cannot-import-numpy-42"), "{all}");
+    assert!(all.contains("logs/agent-"), "{all}");
+    let logs: Vec<String> = (0..3)
+        .filter_map(|id| std::fs::read_to_string(dir.join(&format!("r/logs/agent-{id}.log"))).ok())
+        .collect();
+    assert!(
+        logs.iter().any(|l| l.contains("cannot-import-numpy-42")),
+        "{logs:?}"
+    );
+
+    // A healthy run keeps the world's log and every agent's, each opened by its header.
+    let dir = TempDir::new("logs");
+    let (out, _, _) = run(&dir, &["--agents", "2", "--duration", "2"]);
+    assert!(out.status.success(), "{}", text(&out));
+    for f in ["world.log", "agent-0.log", "agent-1.log"] {
+        let l = std::fs::read_to_string(dir.join(&format!("r/logs/{f}"))).unwrap();
+        assert!(l.starts_with("--- "), "{f}: {l}");
+    }
+}

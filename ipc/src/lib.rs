@@ -21,6 +21,7 @@ pub mod bench;
 pub mod bench_hosts;
 pub mod floor;
 pub mod hosts;
+pub mod logs;
 pub mod namespace;
 pub mod rawfloor;
 pub mod spawn;

@@ -13,10 +13,9 @@
 
 use std::collections::{HashMap, VecDeque};
 use std::io::BufRead;
-use std::os::fd::AsFd;
 use std::os::unix::process::ExitStatusExt;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
 use std::time::{Duration, Instant};
 
@@ -263,12 +262,26 @@ struct Executor<'a> {
     tx: Sender<Event>,
     link: WorldLink,
     pidfds: HashMap<i32, Pidfd>,
+    /// Each local child's log pump (`crate::logs`), by pid.
+    pumps: HashMap<i32, std::thread::JoinHandle<()>>,
     events: EventLog,
     progress: &'a mut dyn FnMut(u64),
     /// The last few logged events, for `status.json`.
     recent: VecDeque<String>,
     run_id: String,
     t0: Instant,
+}
+
+/// Lines of a failed agent's log the run's error shows.
+const FAILED_TAIL_LINES: usize = 12;
+
+/// "exited with status 2", "was killed by SIGSEGV".
+fn exit_words(exit: ExitKind) -> String {
+    match exit {
+        ExitKind::Code(c) => format!("exited with status {c}"),
+        ExitKind::Signal(s) => format!("was ended by signal {s}"),
+        other => format!("ended ({other})"),
+    }
 }
 
 /// Events `status.json` keeps (newest last).
@@ -321,6 +334,8 @@ impl Executor<'_> {
         let mut cmd;
         // An agent's token, for it to read on its descriptor 3 (`docs/protocol.md` §1).
         let mut token_pipe = None;
+        // Where the child's output goes: (pipe, file, who, cap).
+        let log;
         match role {
             Role::World { epoch, restore } => {
                 cmd = Command::new(&self.plan.exe);
@@ -343,6 +358,14 @@ impl Executor<'_> {
                     hosts: sc.hosts.len(),
                 };
                 cmd.env(WORLD_CONFIG_ENV, config.to_env_value());
+                let (r, w) = std::io::pipe().context("the world's log pipe")?;
+                cmd.stderr(w);
+                log = Some((
+                    r,
+                    crate::logs::world_log(&self.out_dir),
+                    format!("world, epoch {epoch}"),
+                    crate::logs::MAX_WORLD_LOG_BYTES,
+                ));
             }
             Role::Agent { id, incarnation } => {
                 let program = &self.plan.programs[id];
@@ -388,20 +411,39 @@ impl Executor<'_> {
                 }
                 cmd.env(AGENT_CONFIG_ENV, config.to_env_value());
                 token_pipe = Some(secret_pipe(token).context("the token's pipe")?);
-                // An agent's stdout is not the run's: it goes where the supervisor's
-                // diagnostics go.
-                cmd.stdout(Stdio::from(
-                    std::io::stderr()
-                        .as_fd()
-                        .try_clone_to_owned()
-                        .context("duplicating stderr")?,
+                // An agent's stdout and stderr go to its log and on to the supervisor's
+                // stderr (`crate::logs`).
+                let (r, w) = std::io::pipe().context("the agent's log pipe")?;
+                cmd.stdout(w.try_clone().context("the agent's log pipe")?);
+                cmd.stderr(w);
+                log = Some((
+                    r,
+                    crate::logs::agent_log(&self.out_dir, id),
+                    format!("agent {id}, incarnation {incarnation}"),
+                    crate::logs::MAX_AGENT_LOG_BYTES,
                 ));
             }
         }
+        // `cmd` (and the pipes' write ends it holds) is gone once the child has started.
         let mut child =
             spawn_child_with(cmd, role.is_world(), token_pipe.as_ref()).context("spawning")?;
         drop(token_pipe);
         let pid = child.id() as i32;
+        if let Some((r, path, who, cap)) = log {
+            let now_s = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs());
+            let header = format!(
+                "--- {who}, pid {pid}, {} UTC ---\n",
+                rundir::utc_stamp(now_s)
+            );
+            match crate::logs::pump(r, path, header, cap) {
+                Ok(h) => {
+                    self.pumps.insert(pid, h);
+                }
+                Err(e) => tracing::warn!(pid, %e, "log file"),
+            }
+        }
         match Pidfd::open(pid) {
             Ok(fd) => {
                 self.pidfds.insert(pid, fd);
@@ -437,6 +479,34 @@ impl Executor<'_> {
         });
         tracing::info!(?role, pid, "spawned");
         Ok(Some((pid, token)))
+    }
+
+    /// What the run says of agent `id` (process `pid`) that ended while the run started:
+    /// how it ended, the last lines it wrote and where its whole log is.
+    fn failed_at_start(&self, id: usize, pid: i32, exit: ExitKind) -> String {
+        if let Some(h) = self.pumps.get(&pid) {
+            crate::logs::wait_for(h, Duration::from_secs(1));
+        }
+        let path = crate::logs::agent_log(&self.out_dir, id);
+        let program = match &self.plan.programs[id] {
+            AgentProgram::BuiltIn { law } => format!("firefleet's agent ({law})"),
+            AgentProgram::External { command, .. } => format!("`{command}`"),
+        };
+        let lines: Vec<String> = crate::logs::tail(&path, FAILED_TAIL_LINES)
+            .into_iter()
+            .filter(|l| !l.starts_with("--- agent "))
+            .collect();
+        let said = if lines.is_empty() {
+            "it wrote nothing".to_string()
+        } else {
+            format!("its last lines:\n    {}", lines.join("\n    "))
+        };
+        format!(
+            "agent {id} ({program}, pid {pid}) {} before the run started, outside any fault \
+             plan; {said}\n  whole log: {}",
+            exit_words(exit),
+            path.display()
+        )
     }
 
     /// Rewrites `status.json` (atomically): what `firefleet top` shows.
@@ -581,6 +651,7 @@ pub fn run(
         tx,
         link,
         pidfds: HashMap::new(),
+        pumps: HashMap::new(),
         events,
         progress,
         recent: VecDeque::new(),
@@ -599,6 +670,9 @@ pub fn run(
         STARTUP_TIMEOUT + Duration::from_secs_f64(plan.rejoin_timeout_s),
         plan.world_restarts(),
     );
+    for (id, _) in &plan.fixtures {
+        machine.may_fail_at_start(*id);
+    }
     let fate = supervise(&mut machine, &mut ex, &rx);
     ex.write_status(&machine, Some(fate.end_reason()));
     // Whatever happened: no child outlives the run; clean up only once all are reaped.
@@ -608,6 +682,11 @@ pub fn run(
         &rx,
         matches!(fate, Fate::Finished(_)),
     );
+    // Its log is complete once its pipe's last writer is gone (the run's children are).
+    let failed_why = match &fate {
+        Fate::AgentFailed { id, pid, exit } => Some(ex.failed_at_start(*id, *pid, *exit)),
+        _ => None,
+    };
     let hosts = match ex.remotes.take() {
         Some(r) => {
             let mut records = r.records();
@@ -636,6 +715,11 @@ pub fn run(
         Fate::Finished(o) => (*o.clone(), None),
         Fate::WorldDied { why, .. } => (partial_outcome(&dir), Some(why.clone())),
         Fate::Aborted => (partial_outcome(&dir), None),
+        Fate::AgentFailed { .. } => {
+            let mut o = partial_outcome(&dir);
+            o.end = EndReason::AgentFailed;
+            (o, failed_why)
+        }
     };
     for a in machine.end(fate.end_reason(), shm_left.len()) {
         if let Action::Log(at, e) = a {

@@ -186,6 +186,7 @@ fn title(run: &Run) -> String {
             EndReason::Duration => format!("flew the full {:.0} s", s.sim_time_s),
             EndReason::Interrupted => format!("interrupted at {:.1} s", s.sim_time_s),
             EndReason::WorldDied => format!("world died at {:.1} s", s.sim_time_s),
+            EndReason::AgentFailed => "an agent's program failed at start".into(),
         },
     };
     format!(

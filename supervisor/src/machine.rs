@@ -37,6 +37,11 @@ pub const EOF_GRACE: Duration = Duration::from_secs(5);
 /// How long the world may take to create its services (the agents' attach timeout comes on
 /// top: the world waits that long for their hellos).
 pub const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
+/// How long a clean agent exit during the run waits for the world's `Ending`. The world
+/// tells the supervisor (its stdout pipe) before it tells the agents (shared memory), but
+/// the two arrive on different threads: an agent that exits at once on the last broadcast
+/// can be reaped before the `Ending` line is read, and was then counted an unplanned exit.
+pub const CLEAN_EXIT_GRACE: Duration = Duration::from_millis(250);
 
 /// Who a process is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -140,6 +145,11 @@ pub enum Fate {
     WorldDied { exit: Option<ExitKind>, why: String },
     /// A second stop signal: end everything at once.
     Aborted,
+    /// An agent's process ended while the run was starting, outside any fault plan or
+    /// fixture (`docs/faults.md`): a program that cannot run (a typo in `--agent-cmd`, a
+    /// missing module) would otherwise leave its UAV on the failsafe for the whole run with
+    /// nothing said, and the run "complete".
+    AgentFailed { id: usize, pid: i32, exit: ExitKind },
 }
 
 impl Fate {
@@ -148,6 +158,7 @@ impl Fate {
             Fate::Finished(o) => o.end,
             Fate::WorldDied { .. } => EndReason::WorldDied,
             Fate::Aborted => EndReason::Interrupted,
+            Fate::AgentFailed { .. } => EndReason::AgentFailed,
         }
     }
 }
@@ -249,6 +260,11 @@ pub struct Machine {
     world_restarts_left: u32,
     /// Agents being replaced by a restore: their exits are not told to the world.
     replacing: Vec<bool>,
+    /// Agents expected to misbehave (a fixture): their exit at start is not a failure.
+    may_fail_at_start: Vec<bool>,
+    /// Clean agent exits seen while the run flies, held until the world's `Ending` or their
+    /// grace ([`CLEAN_EXIT_GRACE`]): (pid, exit, until).
+    held_exits: Vec<(i32, ExitKind, Nanos)>,
     /// Agents whose failed start was told to the user (until one starts again).
     spawn_warned: Vec<bool>,
     /// Hosts (`docs/hosts.md`) lost and not back yet.
@@ -301,6 +317,8 @@ impl Machine {
             world_epoch: 0,
             world_restarts_left: world_restarts,
             replacing: vec![false; agents],
+            may_fail_at_start: vec![false; agents],
+            held_exits: Vec::new(),
             spawn_warned: vec![false; agents],
             hosts_lost: Vec::new(),
             view: StatusView {
@@ -369,6 +387,12 @@ impl Machine {
     /// The run is over and cleaned up: its last line (`shm_left`: files of the run still in
     /// `/dev/shm`).
     pub fn end(&mut self, reason: EndReason, shm_left: usize) -> Vec<Action> {
+        // Exits still held for the world's `Ending` are the run ending.
+        for (pid, exit, until) in std::mem::take(&mut self.held_exits) {
+            if let Some(who) = self.who_has(pid) {
+                self.book.exited(who, Some(pid), exit, false, until);
+            }
+        }
         self.book.log(RunEvent::RunEnd { reason, shm_left });
         let mut out = Vec::new();
         self.take_notes(&mut out);
@@ -396,6 +420,14 @@ impl Machine {
         v
     }
 
+    /// Agent `id` is meant to misbehave (a fixture such as `crash-at-start`): its process
+    /// ending while the run starts is part of the experiment, not a failed start.
+    pub fn may_fail_at_start(&mut self, id: usize) {
+        if let Some(f) = self.may_fail_at_start.get_mut(id) {
+            *f = true;
+        }
+    }
+
     /// When the machine wants a [`Event::Timer`].
     pub fn next_timer(&self) -> Option<Nanos> {
         let mut t: Vec<Nanos> = Vec::new();
@@ -410,6 +442,7 @@ impl Machine {
             }));
         }
         t.extend(self.world_eof_by);
+        t.extend(self.held_exits.iter().map(|h| h.2));
         t.into_iter().min()
     }
 
@@ -418,7 +451,12 @@ impl Machine {
         if self.phase == Phase::Finished {
             // Only the record now: children reaped while the run is wound up still exit in
             // the log and the counts.
-            if let Event::Reaped { pid, exit } = ev {
+            let held = std::mem::take(&mut self.held_exits).into_iter();
+            let reaped = match ev {
+                Event::Reaped { pid, exit } => Some((pid, exit)),
+                _ => None,
+            };
+            for (pid, exit) in held.map(|(p, e, _)| (p, e)).chain(reaped) {
                 let who = self.who_has(pid);
                 if let Some(Who::Agent { id, .. }) = who {
                     self.agents[id].state = AgentState::Exited;
@@ -494,6 +532,7 @@ impl Machine {
             Event::Timer => self.on_timer(now, &mut out),
             Event::Host(h) => self.on_host(h, &mut out),
         }
+        self.release_held_exits(now, &mut out);
         self.take_notes(&mut out);
         self.decide(now, &mut out);
         self.take_notes(&mut out);
@@ -757,7 +796,31 @@ impl Machine {
         }
     }
 
+    /// Held clean exits ([`CLEAN_EXIT_GRACE`]) go on once the run is no longer flying (then
+    /// they are the run ending) or their grace is over (then they are what they look like).
+    fn release_held_exits(&mut self, now: Nanos, out: &mut Vec<Action>) {
+        let flying = self.phase == Phase::Running;
+        let (due, keep): (Vec<_>, Vec<_>) = std::mem::take(&mut self.held_exits)
+            .into_iter()
+            .partition(|h| !flying || now >= h.2);
+        self.held_exits = keep;
+        for (pid, exit, _) in due {
+            self.agent_reaped(pid, exit, now, out);
+        }
+    }
+
     fn on_reaped(&mut self, pid: i32, exit: ExitKind, now: Nanos, out: &mut Vec<Action>) {
+        if self.phase == Phase::Running
+            && exit.is_clean()
+            && matches!(self.who_has(pid), Some(Who::Agent { .. }))
+        {
+            self.held_exits.push((pid, exit, now + CLEAN_EXIT_GRACE));
+            return;
+        }
+        self.agent_reaped(pid, exit, now, out);
+    }
+
+    fn agent_reaped(&mut self, pid: i32, exit: ExitKind, now: Nanos, out: &mut Vec<Action>) {
         let Some(who) = self.who_has(pid) else {
             return;
         };
@@ -803,6 +866,16 @@ impl Machine {
         }
         if ending {
             return; // the run is ending: agents exit because the world said so
+        }
+        if self.phase == Phase::Starting
+            && self.world_epoch == 0
+            && incarnation == 0
+            && exit != ExitKind::Lost
+            && !self.may_fail_at_start[id]
+        {
+            out.push(Action::Finish(Fate::AgentFailed { id, pid, exit }));
+            self.phase = Phase::Finished;
+            return;
         }
         // A clean exit removed its own node; only a dead one leaves resources to clean.
         if !exit.is_clean() {
@@ -1348,6 +1421,105 @@ mod tests {
         );
         assert!(tells(&a).is_empty());
         assert_eq!(m.book.processes.exited_clean, 1);
+    }
+
+    /// The completion race of the agents: one that exits cleanly on the last broadcast can
+    /// be reaped before the world's `Ending` is read. Held for its grace, it is the run
+    /// ending; a clean exit with no `Ending` within the grace is an exit the world is told.
+    #[test]
+    fn a_clean_exit_reaped_before_the_worlds_ending_is_the_run_ending() {
+        let (mut m, now) = running(2, vec![]);
+        let clean = |pid| Event::Reaped {
+            pid,
+            exit: ExitKind::Code(0),
+        };
+        assert!(tells(&m.on_event(clean(200), now)).is_empty());
+        assert_eq!(m.next_timer(), Some(now + CLEAN_EXIT_GRACE));
+        let a = m.on_event(
+            Event::World(WorldEvent::Ending {
+                tick: 50,
+                sim_time_s: 5.0,
+            }),
+            now,
+        );
+        assert!(tells(&a).is_empty(), "{a:?}");
+        assert_eq!(m.book.processes.exited_clean, 1);
+        assert!(m.book.unplanned_exits().is_empty());
+
+        let (mut m, now) = running(2, vec![]);
+        assert!(tells(&m.on_event(clean(201), now)).is_empty());
+        let a = m.on_event(Event::Timer, now + CLEAN_EXIT_GRACE);
+        assert_eq!(
+            tells(&a),
+            vec![SupervisorCommand::AgentExited {
+                id: 1,
+                incarnation: 0,
+                exit: ExitKind::Code(0)
+            }]
+        );
+        assert_eq!(m.book.unplanned_exits().len(), 1);
+    }
+
+    /// An agent's program that ends while the run starts stops the run (a typo in
+    /// `--agent-cmd` used to fly the whole run on the failsafe, exit 0); one meant to (a
+    /// fixture) does not.
+    #[test]
+    fn an_agent_that_ends_at_start_fails_the_run_unless_it_is_meant_to() {
+        for meant in [false, true] {
+            let now = t0();
+            let mut m = Machine::new(2, vec![], now, STARTUP_TIMEOUT, 0);
+            if meant {
+                m.may_fail_at_start(1);
+            }
+            m.start();
+            let world = Role::World {
+                epoch: 0,
+                restore: false,
+            };
+            m.on_event(
+                Event::Spawned {
+                    role: world,
+                    pid: 100,
+                    token: 0,
+                },
+                now,
+            );
+            m.on_event(Event::World(WorldEvent::Ready), now);
+            for id in 0..2 {
+                m.on_event(
+                    Event::Spawned {
+                        role: Role::Agent { id, incarnation: 0 },
+                        pid: 200 + id as i32,
+                        token: 7,
+                    },
+                    now,
+                );
+            }
+            let a = m.on_event(
+                Event::Reaped {
+                    pid: 201,
+                    exit: ExitKind::Code(2),
+                },
+                now,
+            );
+            match finished(&a) {
+                Some(Fate::AgentFailed { id, pid, exit }) => {
+                    assert!(!meant);
+                    assert_eq!((*id, *pid, *exit), (1, 201, ExitKind::Code(2)));
+                    assert_eq!(
+                        Fate::AgentFailed {
+                            id: 1,
+                            pid: 201,
+                            exit: ExitKind::Code(2)
+                        }
+                        .end_reason(),
+                        EndReason::AgentFailed
+                    );
+                }
+                None => assert!(meant, "{a:?}"),
+                other => panic!("{other:?}"),
+            }
+        }
     }
 
     #[test]

@@ -22,6 +22,9 @@ pub enum EndReason {
     Interrupted,
     /// The world process died and could not be brought back.
     WorldDied,
+    /// An agent's program ended while the run was starting (outside a fault plan): the run
+    /// was stopped rather than flown with that UAV on the failsafe.
+    AgentFailed,
 }
 
 impl EndReason {
