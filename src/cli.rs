@@ -48,7 +48,7 @@ pub enum Cmd {
     /// Run every scenario × controller × seed (in parallel, in-process) into one table with
     /// statistics, a report and a picture.
     Eval(firefleet_supervisor::eval::EvalArgs),
-    /// Validate a scenario file without running it.
+    /// Validate a scenario file (or a fault plan, which it says is one) without running it.
     Check { file: PathBuf },
     /// Re-render a run directory's pictures (PNG) from its files alone (an eval directory:
     /// eval.png, and eval-faults.png with several fault plans).
@@ -279,9 +279,19 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     .collect();
                 out!("{}", serde_json::to_string_pretty(&v)?);
             } else {
-                for l in laws {
+                // The two laws a user chooses between, then the variants of `sweep` that
+                // docs/eval.md measures it against (each takes one of its choices out).
+                let ablation = |name: &str| name.contains('-');
+                for l in laws.iter().filter(|l| !ablation(l.name)) {
                     let rec = if l.recommended { " (recommended)" } else { "" };
                     out!("{:16} {}{rec}", l.name, l.description);
+                }
+                let ablations: Vec<_> = laws.iter().filter(|l| ablation(l.name)).collect();
+                if !ablations.is_empty() {
+                    out!("\nablations of sweep (docs/eval.md compares them with it):");
+                    for l in ablations {
+                        out!("  {:14} {}", l.name, l.description);
+                    }
                 }
             }
             Ok(ExitCode::SUCCESS)
@@ -368,6 +378,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Check { file } => {
+            if let Some(n) = fault_plan_faults(&file)? {
+                out!(
+                    "{}: ok, a fault plan ({n} fault entries): give it to `firefleet run --faults {}`",
+                    file.display(),
+                    file.display()
+                );
+                return Ok(ExitCode::SUCCESS);
+            }
             let sc = Scenario::from_file(&file)?;
             crate::run::check_laws(&sc)
                 .map_err(|e| anyhow::anyhow!("{}: {e:#}", file.display()))?;
@@ -382,4 +400,30 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+/// `Some(entries)` when `file` is a fault plan rather than a scenario (its top level is only
+/// `[[fault]]` tables and restart keys), checked as `--faults` checks it; `None` for anything
+/// else (then it is checked as a scenario, which names what is wrong).
+fn fault_plan_faults(file: &std::path::Path) -> anyhow::Result<Option<usize>> {
+    const PLAN_KEYS: [&str; 5] = [
+        "fault",
+        "restart",
+        "restart_delay_s",
+        "max_restarts",
+        "restart_window_s",
+    ];
+    let Ok(text) = firefleet_common::bounded::read_to_string(file, 1 << 20) else {
+        return Ok(None);
+    };
+    let Ok(serde_json::Value::Object(top)) =
+        firefleet_common::scenario::parse_toml::<serde_json::Value>(&text)
+    else {
+        return Ok(None);
+    };
+    if top.is_empty() || !top.keys().all(|k| PLAN_KEYS.contains(&k.as_str())) {
+        return Ok(None);
+    }
+    let plan = firefleet_world::faults::FaultPlan::from_file(file)?;
+    Ok(Some(plan.faults.len()))
 }

@@ -600,16 +600,19 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         .context("writing run.json")?;
     }
     let transport = plan.transport.as_str();
-    out!(
-        "firefleet: {}{} ({}), {} agents, seed {}, transport {} -> {}",
-        if plan.swarm.resume { "resuming " } else { "" },
-        sc.preset.as_deref().unwrap_or("scenario"),
-        sc.task.as_str(),
-        sc.agents,
-        sc.seed,
-        transport,
-        dir.display()
-    );
+    // `--quiet` leaves only errors and the result line (which says the seed too).
+    if !plan.quiet {
+        out!(
+            "firefleet: {}{} ({}), {} agents, seed {}, transport {} -> {}",
+            if plan.swarm.resume { "resuming " } else { "" },
+            sc.preset.as_deref().unwrap_or("scenario"),
+            sc.task.as_str(),
+            sc.agents,
+            sc.seed,
+            transport,
+            dir.display()
+        );
+    }
     let replay = replay_command(&plan, &dir);
     let bar = progress_bar(plan.quiet, sc.ticks());
     // In-process the flag is the stop; an ipc run's supervisor takes the signals itself.
@@ -676,6 +679,26 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             }
         }
     }
+    if s.end_reason == EndReason::Interrupted
+        && dir
+            .join(firefleet_world::checkpoint::CHECKPOINT_FILE)
+            .is_file()
+    {
+        eprintln!(
+            "firefleet: continue it with: firefleet run --resume {}",
+            dir.display()
+        );
+    }
+    if s.task == "suppress"
+        && s.fire_out_time_s.is_none()
+        && s.end_reason == EndReason::Duration
+        && s.controllers.contains_key("paper")
+    {
+        out!(
+            "firefleet: the paper's law did not put this fire out; `--controller sweep` is the \
+             recommended law for harder fires (`firefleet controllers`, docs/eval.md)"
+        );
+    }
     let surprising = !s.completed || s.faults.iter().any(|f| f.rejoin_failed);
     if surprising && !s.faults.is_empty() {
         eprintln!("firefleet: replay it with: {}", s.replay);
@@ -711,22 +734,27 @@ fn progress_bar(quiet: bool, ticks: u64) -> Option<indicatif::ProgressBar> {
 }
 
 fn report(s: &Summary, dir: &Path) {
+    // "fire out after 155.5 sim-s …" says it once; otherwise how the run ended, then where
+    // the fire or the front stands.
+    let reason = match s.end_reason {
+        EndReason::FireOut => "fire out after",
+        EndReason::Duration => "flew its duration,",
+        EndReason::Interrupted => "interrupted after",
+        EndReason::WorldDied => "world died after",
+        EndReason::AgentFailed => "an agent failed at start, after",
+    };
     let done = match s.fire_out_time_s {
-        Some(t) => format!("fire out at {t:.1} s"),
+        Some(_) => String::new(),
         None if s.task == "suppress" => {
-            format!("fire not out ({} cells burning)", s.burning_cells_final)
+            format!("; fire not out ({} cells burning)", s.burning_cells_final)
         }
         None => match (s.front_distance_mean_m, s.front_gap_ratio_max) {
-            (Some(d), Some(g)) => format!("front distance {d:.2} m, gap ratio {g:.2}"),
-            _ => "no front".into(),
+            (Some(d), Some(g)) => format!("; front distance {d:.2} m, gap ratio {g:.2}"),
+            _ => "; no front".into(),
         },
     };
-    let reason = serde_json::to_value(s.end_reason)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_string))
-        .unwrap_or_default();
     out!(
-        "firefleet: {} after {:.1} sim-s ({} ticks) in {:.2} s wall; {}; min separation {}; hash {}; summary {}",
+        "firefleet: {} {:.1} sim-s ({} ticks) in {:.2} s wall{}; min separation {}; seed {}, hash {}; summary {}",
         reason,
         s.sim_time_s,
         s.ticks,
@@ -735,6 +763,7 @@ fn report(s: &Summary, dir: &Path) {
         s.separation_min_m
             .map(|d| format!("{d:.2} m"))
             .unwrap_or_else(|| "-".into()),
+        s.seed,
         &s.trajectory_sha256.get(..12).unwrap_or("-"),
         dir.join(rundir::SUMMARY_JSON).display()
     );

@@ -1196,14 +1196,7 @@ fn run_on<S: WorldWake>(c: &WorldConfig) -> Result<(), WorldProcessError> {
         }
         report_line(&WorldEvent::Started { agents: sc.agents });
         let (end, ck) = b.drive(&mut link)?;
-        if ck.written > 0 {
-            eprintln!(
-                "firefleet world: {} checkpoints, last {} bytes, {:.0} us each on average",
-                ck.written,
-                ck.last_bytes,
-                ck.total_ns as f64 / ck.written as f64 / 1e3
-            );
-        }
+        // The checkpoints' cost goes into summary.json (`checkpoints`), not onto the terminal.
         // Tell the supervisor first (agents exiting from now on are the run ending, not
         // failures), then the agents; they exit cleanly.
         let world = &b.world;
