@@ -760,9 +760,14 @@ fn report(s: &Summary, dir: &Path) {
         s.ticks,
         s.wall_time_s,
         done,
-        s.separation_min_m
-            .map(|d| format!("{d:.2} m"))
-            .unwrap_or_else(|| "-".into()),
+        match (s.separation_min_m, s.safety.near_miss_ticks) {
+            (None, _) => "-".into(),
+            (Some(d), 0) => format!("{d:.2} m"),
+            (Some(d), n) => format!(
+                "{d:.2} m ({n} near-miss ticks under {} m)",
+                s.safety.min_separation_m
+            ),
+        },
         s.seed,
         &s.trajectory_sha256.get(..12).unwrap_or("-"),
         dir.join(rundir::SUMMARY_JSON).display()

@@ -256,3 +256,69 @@ fn bad_harder_world_inputs_are_refused_naming_the_key() {
         assert!(shown.contains(key), "presets --show lacks {key}:\n{shown}");
     }
 }
+
+/// Near misses are counted, not enforced (`[safety] min_separation_m`): the closest approach
+/// is the run's minimum separation, with its pair and time; a larger limit counts more ticks
+/// and pairs, a tiny one none; the ipc run counts what the in-process one does; an
+/// impossible limit is refused by its key.
+#[test]
+fn near_misses_are_counted_with_the_closest_approach_and_its_pair() {
+    let dir = TempDir::new("safety");
+    let mut seen = Vec::new();
+    for (name, limit, transport) in [
+        ("wide", "5.0", "inproc"),
+        ("tiny", "0.01", "inproc"),
+        ("wide-ipc", "5.0", "ipc"),
+    ] {
+        let sc = dir.join(&format!("{name}.toml"));
+        std::fs::write(
+            &sc,
+            format!(
+                "preset = \"hard-tanks-small\"\nduration_s = 120.0\n[control]\ncontroller = \"sweep\"\n\
+                 [safety]\nmin_separation_m = {limit}\n"
+            ),
+        )
+        .unwrap();
+        let out_dir = dir.join(name);
+        let out = run_with_watchdog(
+            &[
+                "run",
+                "--scenario",
+                sc.to_str().unwrap(),
+                "--transport",
+                transport,
+                "--no-plots",
+                "--out",
+                out_dir.to_str().unwrap(),
+            ],
+            T,
+        );
+        assert!(out.status.success(), "{}", text(&out));
+        let s = summary(&out_dir);
+        let safety = s["safety"].clone();
+        assert_eq!(safety["closest_m"], s["separation_min_m"], "{safety}");
+        let pair = safety["closest_pair"].as_array().unwrap();
+        assert!(pair[0].as_u64() < pair[1].as_u64() && pair[1].as_u64() < Some(8));
+        seen.push(safety);
+    }
+    let ticks = |i: usize| seen[i]["near_miss_ticks"].as_u64().unwrap();
+    assert!(
+        ticks(0) > 0 && seen[0]["near_miss_pairs"].as_u64() > Some(0),
+        "{seen:?}"
+    );
+    assert_eq!(ticks(1), 0, "{seen:?}");
+    assert_eq!(seen[0], seen[2], "ipc counts what inproc does");
+
+    std::fs::write(
+        dir.join("bad.toml"),
+        "preset = \"hard-tanks-small\"\n[safety]\nmin_separation_m = -1.0\n",
+    )
+    .unwrap();
+    let out = run_with_watchdog(&["check", dir.join("bad.toml").to_str().unwrap()], T);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        text(&out).contains("safety.min_separation_m"),
+        "{}",
+        text(&out)
+    );
+}

@@ -25,8 +25,8 @@
 //!   within 1.4 % of the analytic ellipse (radius 3: −10 %).
 
 use crate::scenario::{
-    Base, Comm, EllipseSpec, Fire, FireModel, Gains, IpcSettings, Scenario, Sensing, Start, Task,
-    Terrain, Vehicle, VehicleModel, WindChange,
+    Base, Comm, EllipseSpec, Fire, FireModel, Gains, IpcSettings, Safety, Scenario, Sensing, Start,
+    Task, Terrain, Vehicle, VehicleModel, WindChange,
 };
 
 /// Name and one-line description of each built-in preset.
@@ -208,6 +208,7 @@ fn suppress_single() -> Scenario {
         sensing: Sensing { range_m: 0.0 },
         bases: Vec::new(),
         comm: Comm { range_m: 0.0 },
+        safety: Safety::default(),
         ipc: IpcSettings::default(),
         hosts: Vec::new(),
     }
@@ -315,6 +316,7 @@ fn hard_small() -> Scenario {
             },
         ],
         comm: Comm { range_m: 0.0 },
+        safety: Safety::default(),
         ipc: IpcSettings::default(),
         hosts: Vec::new(),
     }
@@ -384,6 +386,7 @@ fn hard_km2() -> Scenario {
             },
         ],
         comm: Comm { range_m: 0.0 },
+        safety: Safety::default(),
         ipc: IpcSettings::default(),
         hosts: Vec::new(),
     }

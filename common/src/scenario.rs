@@ -87,6 +87,8 @@ pub struct Scenario {
     pub bases: Vec<Base>,
     /// The radio between the UAVs (the paper: all-to-all, perfect).
     pub comm: Comm,
+    /// What counts as a near miss (`[safety]`): measured and reported, never enforced.
+    pub safety: Safety,
     /// How an ipc run's processes wake each other (`[ipc]`). Not part of the world: every
     /// path flies the same trajectory, and the in-process transport ignores it.
     pub ipc: IpcSettings,
@@ -189,6 +191,28 @@ pub struct Base {
 impl Base {
     pub fn pos(&self) -> [f64; 2] {
         [self.x_m, self.y_m]
+    }
+}
+
+/// `[safety]`: the world counts every tick on which two UAVs' controlled points come closer
+/// than `min_separation_m` (a near miss), the pairs that did, and the closest approach, in
+/// `summary.json` `safety` (`docs/design.md`, "What the world measures").
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Safety {
+    /// Two UAVs closer than this are a near miss. The default, 1 m between centres, is two
+    /// airframes of a small quadrotor's size (about 0.5 m across) touching.
+    pub min_separation_m: f64,
+}
+
+/// Default of `safety.min_separation_m`, m.
+pub const DEFAULT_MIN_SEPARATION_M: f64 = 1.0;
+
+impl Default for Safety {
+    fn default() -> Self {
+        Safety {
+            min_separation_m: DEFAULT_MIN_SEPARATION_M,
+        }
     }
 }
 
@@ -631,6 +655,15 @@ impl Scenario {
         self.check_vehicle()?;
         self.check_bases()?;
         self.check_sensing()?;
+        if !(self.safety.min_separation_m > 0.0 && self.safety.min_separation_m <= 1000.0) {
+            return Err((
+                "safety.min_separation_m".into(),
+                format!(
+                    "must be in (0, 1000] m, found {}",
+                    self.safety.min_separation_m
+                ),
+            ));
+        }
         self.check_control()?;
         self.check_comm()?;
         self.check_start()?;
@@ -1251,6 +1284,10 @@ impl Scenario {
             ("control.far_field_near_m".into(), g.far_field_near_m),
             ("sensing.range_m".into(), self.sensing.range_m),
             ("comm.range_m".into(), self.comm.range_m),
+            (
+                "safety.min_separation_m".into(),
+                self.safety.min_separation_m,
+            ),
         ];
         for (i, b) in self.bases.iter().enumerate() {
             out.push((format!("bases[{i}].x_m"), b.x_m));

@@ -189,8 +189,17 @@ fn title(run: &Run) -> String {
             EndReason::AgentFailed => "an agent's program failed at start".into(),
         },
     };
+    let safety = match &run.summary {
+        Some(s) if s.safety.near_miss_ticks > 0 => format!(
+            " · {} near-miss ticks under {} m (closest {:.2} m)",
+            s.safety.near_miss_ticks,
+            s.safety.min_separation_m,
+            s.safety.closest_m.unwrap_or(f64::NAN)
+        ),
+        _ => String::new(),
+    };
     format!(
-        "{} · seed {} · {} UAVs · {}",
+        "{} · seed {} · {} UAVs · {}{safety}",
         run.preset, run.seed, run.agents, outcome
     )
 }

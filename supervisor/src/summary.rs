@@ -60,6 +60,7 @@ pub fn summary(r: RunRecord) -> Summary {
         hosts: r.hosts,
         comm: o.comm.clone(),
         refusals: o.refusals.clone(),
+        safety: o.safety.clone(),
         replay: r.replay,
     }
 }

@@ -75,6 +75,7 @@ pub fn outcome(w: &World, lockstep: &crate::lockstep::Lockstep, end: EndReason) 
         burnt_area_m2: w.affected_cells() as f64 * w.cell_m() * w.cell_m(),
         comm: Default::default(),
         refusals: lockstep.refusals(),
+        safety: w.safety_stats(),
     }
 }
 

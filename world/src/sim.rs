@@ -111,6 +111,12 @@ pub struct World {
     suppressant_used: u64,
     /// Refills of the last step, for the driver to report.
     refill_events: Vec<Refill>,
+    /// Ticks with a pair closer than `safety.min_separation_m`.
+    near_miss_ticks: u64,
+    /// Every pair (lower id first) that ever was.
+    near_miss_pairs: std::collections::BTreeSet<(u32, u32)>,
+    /// The closest approach so far: (distance, sim time, pair), the first one if repeated.
+    closest: Option<(f64, f64, [usize; 2])>,
     /// The far-field index of the burning cells as they are now (built on first use after
     /// each change of the fire; derived, never checkpointed).
     #[serde(skip)]
@@ -212,6 +218,9 @@ impl World {
             refills: 0,
             suppressant_used: 0,
             refill_events: Vec::new(),
+            near_miss_ticks: 0,
+            near_miss_pairs: Default::default(),
+            closest: None,
             far: OnceCell::new(),
         };
         w.refit_front();
@@ -312,6 +321,47 @@ impl World {
     }
     pub fn separation_min_m(&self) -> f64 {
         self.separation_min_m
+    }
+
+    /// Near misses and the closest approach so far (`[safety]`).
+    pub fn safety_stats(&self) -> firefleet_common::rundir::SafetyStats {
+        firefleet_common::rundir::SafetyStats {
+            min_separation_m: self.sc.safety.min_separation_m,
+            near_miss_ticks: self.near_miss_ticks,
+            near_miss_pairs: self.near_miss_pairs.len() as u64,
+            closest_m: self.closest.map(|c| c.0),
+            closest_at_s: self.closest.map(|c| (c.1 * 1e6).round() / 1e6),
+            closest_pair: self.closest.map(|c| c.2),
+        }
+    }
+
+    /// This tick's part of [`World::safety_stats`], given its smallest separation: the pairs
+    /// are looked for only on a tick that has a near miss or a new closest approach, so a
+    /// safe swarm pays one comparison a tick.
+    fn measure_safety(&mut self, separation: f64) {
+        if !separation.is_finite() {
+            return;
+        }
+        let limit = self.sc.safety.min_separation_m;
+        let closer = self.closest.is_none_or(|c| separation < c.0);
+        if separation >= limit && !closer {
+            return;
+        }
+        if separation < limit {
+            self.near_miss_ticks += 1;
+        }
+        let v = &self.vehicles;
+        for i in 0..v.len() {
+            for j in i + 1..v.len() {
+                let d = (v[i].x_m - v[j].x_m).hypot(v[i].y_m - v[j].y_m);
+                if d < limit && self.near_miss_pairs.len() < MAX_NEAR_MISS_PAIRS {
+                    self.near_miss_pairs.insert((i as u32, j as u32));
+                }
+                if closer && d == separation && self.closest.is_none_or(|c| d < c.0) {
+                    self.closest = Some((d, self.sim_time_s(), [i, j]));
+                }
+            }
+        }
     }
     pub fn affected_cells(&self) -> usize {
         match &self.fire {
@@ -713,6 +763,7 @@ impl World {
         }
         let separation = separation_min_m(&self.vehicles);
         self.separation_min_m = self.separation_min_m.min(separation);
+        self.measure_safety(separation);
         let dt = self.sc.dt_s;
         self.last = TickRow {
             tick: self.tick,
@@ -807,6 +858,9 @@ fn advance_grid(g: &mut FireGrid, t_s: f64, sc: &Scenario, next: &mut usize) {
     }
     g.advance_to(t_s);
 }
+
+/// Most distinct near-miss pairs kept (a swarm of 1000 has half a million pairs).
+const MAX_NEAR_MISS_PAIRS: usize = 1 << 16;
 
 /// Smallest distance between any two vehicles (∞ for one vehicle), bit for bit the minimum
 /// of `hypot` over every pair ([`separation_min_m_exhaustive`]) at a fraction of its cost:

@@ -35,8 +35,8 @@ pub use rows::{
 pub use status::{AgentRow, RunStatus};
 pub use summary::{
     CheckpointCost, CommStats, EndReason, FaultRecord, HostOutage, HostRecord, LinkLatencies,
-    Percentiles, Processes, RefusalCount, Refusals, Summary, TickLatency, UnplannedExit,
-    WorldOutcome,
+    Percentiles, Processes, RefusalCount, Refusals, SafetyStats, Summary, TickLatency,
+    UnplannedExit, WorldOutcome,
 };
 
 pub const SUMMARY_JSON: &str = "summary.json";

@@ -235,6 +235,25 @@ pub struct WorldOutcome {
     /// Every refused message, per agent and reason.
     #[serde(default)]
     pub refusals: Refusals,
+    /// Near misses (`[safety]`).
+    #[serde(default)]
+    pub safety: SafetyStats,
+}
+
+/// How close the UAVs came (`[safety] min_separation_m`): measured by the world every tick on
+/// every pair of controlled points, alive or not.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SafetyStats {
+    /// The near-miss distance this run counted with.
+    pub min_separation_m: f64,
+    /// Ticks (t = 0 included) on which some pair was closer.
+    pub near_miss_ticks: u64,
+    /// Distinct pairs that ever were.
+    pub near_miss_pairs: u64,
+    /// The closest approach over the run (None: one UAV), when (first) and who.
+    pub closest_m: Option<f64>,
+    pub closest_at_s: Option<f64>,
+    pub closest_pair: Option<[usize; 2]>,
 }
 
 /// Refused messages of one agent for one reason.
@@ -364,6 +383,9 @@ pub struct Summary {
     /// Every refused message, per agent and reason (`docs/protocol.md` §5).
     #[serde(default)]
     pub refusals: Refusals,
+    /// Near misses and the closest approach (`[safety]`).
+    #[serde(default)]
+    pub safety: SafetyStats,
     /// The one command that replays this run (same scenario, seed, plan and transport).
     pub replay: String,
 }

@@ -800,6 +800,7 @@ pub fn row_of(
         front_gap_ratio_max: s.front_gap_ratio_max,
         comm_dropped: s.comm.dropped,
         comm_age_mean_ticks: s.comm.age_mean_ticks,
+        near_miss_ticks: s.safety.near_miss_ticks,
         wall_time_s: s.wall_time_s,
         trajectory_sha256: s.trajectory_sha256.clone(),
         run_dir: rel.display().to_string(),
@@ -866,6 +867,8 @@ pub struct Group {
     pub affected_cells: Option<Stats>,
     pub burnt_area_m2: Option<Stats>,
     pub separation_min_m: Option<Stats>,
+    /// Ticks per run with two UAVs closer than `[safety] min_separation_m`.
+    pub near_miss_ticks: Option<Stats>,
     pub front_distance_mean_m: Option<Stats>,
     pub front_gap_ratio_max: Option<Stats>,
     pub wall_time_s: Option<Stats>,
@@ -954,6 +957,7 @@ pub fn summarize(plan: &EvalPlan, rows: &[EvalRow]) -> EvalSummary {
                     .then(|| metric(&g, |r| Some(r.burnt_area_m2)))
                     .flatten(),
                 separation_min_m: metric(&g, |r| r.separation_min_m),
+                near_miss_ticks: metric(&g, |r| Some(r.near_miss_ticks as f64)),
                 front_distance_mean_m: metric(&g, |r| r.front_distance_mean_m),
                 front_gap_ratio_max: metric(&g, |r| r.front_gap_ratio_max),
                 wall_time_s: metric(&g, |r| Some(r.wall_time_s)),
