@@ -359,14 +359,29 @@ fn geojson_rings(text: &str, region: &str) -> Vec<Vec<(f64, f64)>> {
     rings
 }
 
-/// Tick labels with as many decimals as ticks about `span / 5` apart need.
+/// Labels on an axis: every chart asks plotters for at most this many (`x_labels`).
+const AXIS_LABELS: usize = 6;
+
+/// The step plotters puts between at most [`AXIS_LABELS`] labels over `span`: the smallest
+/// 1, 2 or 5 × 10ᵏ that leaves no more than that many.
+fn label_step(span: f64) -> f64 {
+    let raw = (span / AXIS_LABELS as f64).abs();
+    if !(raw > 0.0 && raw.is_finite()) {
+        return 1.0;
+    }
+    let p = 10f64.powf(raw.log10().floor());
+    [1.0, 2.0, 5.0, 10.0]
+        .into_iter()
+        .map(|m| m * p)
+        .find(|s| *s >= raw * (1.0 - 1e-9))
+        .unwrap_or(10.0 * p)
+}
+
+/// Tick labels with as many decimals as the labels' own step needs, so no two read alike
+/// ("0 0 1 2 2 2" came from whole numbers on a 0.5 step).
 fn tick_fmt(span: f64) -> impl Fn(&f64) -> String {
-    let step = (span / 5.0).abs();
-    let decimals = if step > 0.0 && step.is_finite() {
-        (-step.log10().floor()).clamp(0.0, 4.0) as usize
-    } else {
-        0
-    };
+    let step = label_step(span);
+    let decimals = (-(step.log10() + 1e-9).floor()).clamp(0.0, 6.0) as usize;
     move |v: &f64| {
         let t = format!("{v:.decimals$}");
         if t.starts_with('-') && t[1..].chars().all(|c| c == '0' || c == '.') {
@@ -553,8 +568,8 @@ fn panel(
         .y_desc("y (m)")
         .label_style(font(22.0))
         .axis_desc_style(font(24.0))
-        .x_labels(6)
-        .y_labels(6)
+        .x_labels(AXIS_LABELS)
+        .y_labels(AXIS_LABELS)
         .x_label_formatter(&fx)
         .y_label_formatter(&fy)
         .draw()?;
@@ -759,6 +774,8 @@ fn time_mesh(
         .y_desc(y_desc)
         .label_style(font(22.0))
         .axis_desc_style(font(26.0))
+        .x_labels(AXIS_LABELS)
+        .y_labels(AXIS_LABELS)
         .x_label_formatter(&tick_fmt(t_range(run).end))
         .y_label_formatter(&tick_fmt(yr.end - yr.start))
         .draw()?;
@@ -957,6 +974,29 @@ fn separation_figure(run: &Run, root: &DrawingArea<BitMapBackend<'_>, Shift>) ->
         .y_label_area_size(100)
         .build_cartesian_2d(t_range(run), y_range(&[&sep], true))?;
     time_mesh(&mut chart, run, "min separation (m)")?;
+    // The near-miss distance the run counted with (`[safety]`), as a red line.
+    if let Some(limit) = run
+        .summary
+        .as_ref()
+        .map(|s| s.safety.min_separation_m)
+        .filter(|l| *l > 0.0 && l.is_finite() && *l < chart.y_range().end)
+    {
+        let t = t_range(run);
+        chart.draw_series(LineSeries::new(
+            [(t.start, limit), (t.end, limit)],
+            RGBColor(200, 30, 30).stroke_width(2),
+        ))?;
+        chart.draw_series(std::iter::once(Text::new(
+            format!("near miss below {limit} m"),
+            (t.end * 0.01, limit),
+            font(20.0)
+                .color(&RGBColor(200, 30, 30))
+                .pos(plotters::style::text_anchor::Pos::new(
+                    plotters::style::text_anchor::HPos::Left,
+                    plotters::style::text_anchor::VPos::Bottom,
+                )),
+        )))?;
+    }
     chart.draw_series(LineSeries::new(
         sep.iter().copied(),
         RGBColor(30, 90, 200).stroke_width(4),
@@ -1008,6 +1048,7 @@ fn separation_figure(run: &Run, root: &DrawingArea<BitMapBackend<'_>, Shift>) ->
         .y_desc("Ψ")
         .label_style(font(22.0))
         .axis_desc_style(font(26.0))
+        .x_labels(AXIS_LABELS)
         .x_label_formatter(&tick_fmt(t_range(run).end))
         .y_label_formatter(&log_tick)
         .draw()?;
@@ -1036,6 +1077,26 @@ fn separation_figure(run: &Run, root: &DrawingArea<BitMapBackend<'_>, Shift>) ->
 
 #[cfg(test)]
 mod tests {
+
+    /// Labels on the steps plotters picks never read alike: a 5-minute run's time axis used
+    /// to say "0 0 1 2 2 2 3 4 4 4 5".
+    #[test]
+    fn tick_labels_on_their_step_are_all_different() {
+        for span in [0.05, 0.9, 2.6, 5.1, 7.3, 12.0, 61.0, 333.0, 1e4] {
+            let step = label_step(span);
+            let f = tick_fmt(span);
+            let labels: Vec<String> = (0..=AXIS_LABELS + 1)
+                .map(|k| f(&(k as f64 * step)))
+                .collect();
+            let mut unique = labels.clone();
+            unique.dedup();
+            assert_eq!(unique, labels, "span {span}, step {step}");
+            assert!(
+                span / step <= AXIS_LABELS as f64 + 1e-9,
+                "span {span}, step {step}"
+            );
+        }
+    }
     use super::*;
 
     #[test]
