@@ -1049,10 +1049,30 @@ fn fmt_ratio(r: Option<&Ratio>) -> String {
 /// `report.md`: one table for the suppress scenarios, one for the track scenarios.
 pub fn report_md(plan: &EvalPlan, s: &EvalSummary) -> String {
     let first = &plan.controllers[0];
+    // Below six runs no order-statistic interval reaches 95 %: say what [min, max] covers.
+    let lowest = s
+        .groups
+        .iter()
+        .filter_map(|g| {
+            g.affected_cells
+                .as_ref()
+                .or(g.front_distance_mean_m.as_ref())
+        })
+        .map(|st| (st.ci95_coverage, st.n))
+        .min_by(|a, b| a.0.total_cmp(&b.0));
+    let coverage = match lowest {
+        Some((c, n)) if c < 0.95 => format!(
+            "; with {n} runs a group's interval is [min, max], which holds the median with \
+             probability {:.1} % only",
+            100.0 * c
+        ),
+        _ => String::new(),
+    };
     let named = plan.named_plans();
     let mut out = format!(
         "# firefleet eval\n\n    {}\n\n{} scenarios × {}{} controllers × {} seeds ({}), transport {}.\n\n\
-Medians over the completed runs with their exact 95 % order-statistic interval; `× {first}` is the \
+Medians over the completed runs with a distribution-free order-statistic interval for the median \
+(the shortest whose coverage is at least 95 %{coverage}); `× {first}` is the \
 ratio of medians against `{first}` over the same seeds, with a paired-bootstrap 95 % interval. \
 A fire that is not out counts as out at the scenario's duration.\n\n![eval](eval.png)\n",
         plan.command,
