@@ -22,8 +22,6 @@ use firefleet_ipc::supervise::RUN_DIR_POINTER;
 
 /// How often the view is refreshed.
 const REFRESH: Duration = Duration::from_millis(250);
-/// How long the last view stays up after the run ended.
-const LINGER: Duration = Duration::from_secs(2);
 
 /// The run directory of the newest live run in this user's run root.
 pub fn newest_live_run() -> anyhow::Result<PathBuf> {
@@ -138,9 +136,11 @@ fn draw(f: &mut ratatui::Frame, s: &RunStatus, r: &Rates, dir: &Path) {
             a.restarts.to_string(),
             a.latency_us.to_string(),
             a.deadline_misses.to_string(),
-            a.tank_cells
-                .map(|t| format!("{t:.0}"))
-                .unwrap_or_else(|| "-".into()),
+            match (a.tank_cells, a.refilling) {
+                (Some(t), true) => format!("{t:.0} refilling"),
+                (Some(t), false) => format!("{t:.0}"),
+                (None, _) => "-".into(),
+            },
         ])
         .style(state_style(&a.state))
     });
@@ -182,7 +182,11 @@ fn draw(f: &mut ratatui::Frame, s: &RunStatus, r: &Rates, dir: &Path) {
         recent,
     );
     f.render_widget(
-        Paragraph::new("q, Esc or Ctrl-C: leave (the run goes on)"),
+        Paragraph::new(if s.state == "finished" {
+            "the run has ended, this is its last state; q, Esc or Ctrl-C: leave"
+        } else {
+            "q, Esc or Ctrl-C: leave (the run goes on)"
+        }),
         help,
     );
 }
@@ -201,9 +205,9 @@ pub fn run(dir: Option<PathBuf>) -> anyhow::Result<()> {
     })?;
     if status.state == "finished" {
         bail!(
-            "{}: the run has ended ({:?}); see its summary.json",
+            "{}: the run has ended ({}); see its summary.json",
             dir.display(),
-            status.end_reason
+            end_words(status.end_reason)
         );
     }
     use std::io::IsTerminal;
@@ -215,20 +219,15 @@ pub fn run(dir: Option<PathBuf>) -> anyhow::Result<()> {
     }
     let mut terminal = ratatui::try_init().context("starting the terminal view")?;
     let mut rates = Rates::default();
-    let mut ended_at: Option<Instant> = None;
     let result = (|| -> anyhow::Result<()> {
         loop {
             if let Ok(s) = RunStatus::read(&dir) {
                 status = s;
                 rates.update(&status);
             }
+            // Once the run has ended its last state stays on the screen until the user
+            // leaves: the numbers a user watched for are the last ones.
             terminal.draw(|f| draw(f, &status, &rates, &dir))?;
-            if status.state == "finished" {
-                let t = *ended_at.get_or_insert_with(Instant::now);
-                if t.elapsed() >= LINGER {
-                    return Ok(());
-                }
-            }
             if event::poll(REFRESH)?
                 && let Event::Key(k) = event::read()?
                 && k.kind == KeyEventKind::Press
@@ -242,15 +241,19 @@ pub fn run(dir: Option<PathBuf>) -> anyhow::Result<()> {
         }
     })();
     ratatui::restore();
-    if let Some(e) = status.end_reason {
+    if status.end_reason.is_some() {
         crate::out!(
             "firefleet top: run {} ended: {}",
             status.run_id,
-            serde_json::to_value(e)
-                .ok()
-                .and_then(|v| v.as_str().map(str::to_string))
-                .unwrap_or_default()
+            end_words(status.end_reason)
         );
     }
     result
+}
+
+/// `fire-out`, `duration`, … (summary.json's words), or `unknown`.
+fn end_words(e: Option<firefleet_common::rundir::EndReason>) -> String {
+    e.and_then(|e| serde_json::to_value(e).ok())
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_else(|| "unknown".into())
 }

@@ -1,6 +1,6 @@
 //! `firefleet top` in a real terminal (tmux): attached to a running ipc run it shows one row
 //! per agent with its pid; q leaves it without touching the run; when the run ends top says
-//! how and exits by itself. tmux (the Debian package) is installed when missing.
+//! how and keeps its last state on the screen until q. tmux (the Debian package) is installed when missing.
 
 use std::path::Path;
 use std::process::Command;
@@ -185,11 +185,14 @@ fn top_follows_a_run_to_its_end_and_says_how_it_ended() {
         &name,
         &format!("{exe} top {}; echo TOP-EXITED $?; sleep 30", out.display()),
     );
-    let screen = s.wait_for(Duration::from_secs(40), |sc| sc.contains("TOP-EXITED"));
-    assert!(
-        screen.contains("TOP-EXITED 0"),
-        "top did not exit by itself:\n{screen}"
-    );
+    // The run's end stays on the screen (its last numbers) until the user leaves.
+    let screen = s.wait_for(Duration::from_secs(40), |sc| sc.contains("last state"));
+    assert!(screen.contains("ended: duration"), "{screen}");
+    std::thread::sleep(Duration::from_millis(600));
+    assert!(!s.screen().contains("TOP-EXITED"), "top left by itself");
+    s.keys("q");
+    let screen = s.wait_for(Duration::from_secs(20), |sc| sc.contains("TOP-EXITED"));
+    assert!(screen.contains("TOP-EXITED 0"), "{screen}");
     assert!(screen.contains("ended: duration"), "{screen}");
     let o = run.wait(T);
     assert!(o.status.success(), "{}", text(&o));
@@ -200,4 +203,50 @@ fn top_follows_a_run_to_its_end_and_says_how_it_ended() {
         "{}",
         text(&o)
     );
+}
+
+/// `status.json` (what top shows) carries each UAV's tank on a world with finite tanks.
+#[test]
+fn the_status_carries_each_uavs_tank() {
+    let dir = TempDir::new("toptank");
+    let out = dir.join("r");
+    let mut cmd = ff();
+    cmd.args([
+        "run",
+        "--quiet",
+        "--no-plots",
+        "--preset",
+        "hard-tanks-small",
+        "--duration",
+        "20",
+        "--realtime-factor",
+        "4",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let run = Guarded::spawn(cmd);
+    let t0 = Instant::now();
+    let mut tanks = None;
+    while tanks.is_none() && t0.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(100));
+        let Ok(text) = std::fs::read_to_string(out.join("status.json")) else {
+            continue;
+        };
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+            continue;
+        };
+        let t: Vec<f64> = v["agents"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|a| a["tank_cells"].as_f64())
+            .collect();
+        if t.len() == 8 {
+            tanks = Some(t);
+        }
+    }
+    let tanks = tanks.expect("no tank in status.json");
+    assert!(tanks.iter().all(|t| *t >= 0.0), "{tanks:?}");
+    let o = run.wait(T);
+    assert!(o.status.success(), "{}", text(&o));
 }

@@ -75,6 +75,12 @@ pub struct AgentStatus {
     /// Its last command's round trip: broadcast published → command received, µs.
     pub latency_us: u32,
     pub deadline_misses: u64,
+    /// Suppressant left, cells (finite tanks only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tank_cells: Option<u32>,
+    /// At a base, filling its tank.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub refilling: bool,
 }
 
 /// Everything the world reports. An unknown or misspelt event does not parse: the

@@ -778,6 +778,10 @@ impl<S: Service> IpcControllers<'_, S> {
                 alive: lockstep.is_member(id),
                 latency_us: self.agent_latency_us.get(id).copied().unwrap_or(0),
                 deadline_misses: self.agent_misses.get(id).copied().unwrap_or(0),
+                tank_cells: world
+                    .tank_capacity()
+                    .and_then(|_| world.tank_left().get(id).copied()),
+                refilling: world.refilling(id),
             })
             .collect();
         report_line(&WorldEvent::Status {

@@ -594,6 +594,8 @@ impl Machine {
                     if let Some(row) = v.agents.get_mut(a.id) {
                         row.latency_us = a.latency_us;
                         row.deadline_misses = a.deadline_misses;
+                        row.tank_cells = a.tank_cells.map(f64::from);
+                        row.refilling = a.refilling;
                         // Refined by the process state in status_view.
                         row.state = if a.alive { "running" } else { "failsafe" }.into();
                     }

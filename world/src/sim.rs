@@ -376,6 +376,11 @@ impl World {
     }
 
     /// Cells left in each UAV's tank (meaningful only with a finite tank).
+    /// UAV `id` sits at a base filling its tank (`vehicle.refill_s` not over yet).
+    pub fn refilling(&self, id: usize) -> bool {
+        self.at_base_ticks.get(id).is_some_and(|t| *t > 0)
+    }
+
     pub fn tank_left(&self) -> &[u32] {
         &self.tank_left
     }

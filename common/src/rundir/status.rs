@@ -21,6 +21,9 @@ pub struct AgentRow {
     /// Suppressant left, cells (finite tanks only).
     #[serde(default)]
     pub tank_cells: Option<f64>,
+    /// At a base, filling its tank.
+    #[serde(default)]
+    pub refilling: bool,
 }
 
 /// The whole status file.
