@@ -883,6 +883,23 @@ fn front_figure(run: &Run, root: &DrawingArea<BitMapBackend<'_>, Shift>) -> Resu
     let max = decimate(&tm, run.ticks.col("front_distance_max_m"), 4000);
     let gap = decimate(&tm, run.ticks.col("front_gap_ratio"), 4000);
     let last = |s: &[(f64, f64)]| s.last().map_or(f64::NAN, |p| p.1);
+    // The distance falls from tens of metres to centimetres: a log axis shows both ends.
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for p in mean.iter().chain(&max).filter(|p| p.1 > 0.0) {
+        lo = lo.min(p.1);
+        hi = hi.max(p.1);
+    }
+    if !lo.is_finite() {
+        (lo, hi) = (1e-2, 1.0);
+    }
+    let (lo, hi) = log_window(lo, hi);
+    let on_axis = |s: &[(f64, f64)]| -> Vec<(f64, f64)> {
+        s.iter()
+            .filter(|p| p.1 > 0.0)
+            .map(|&(t, v)| (t, v.clamp(lo, hi)))
+            .collect()
+    };
+    let (mean_l, max_l) = (on_axis(&mean), on_axis(&max));
     let mut chart = ChartBuilder::on(&top)
         .caption(
             format!(
@@ -896,15 +913,32 @@ fn front_figure(run: &Run, root: &DrawingArea<BitMapBackend<'_>, Shift>) -> Resu
         .margin_right(40)
         .x_label_area_size(50)
         .y_label_area_size(100)
-        .build_cartesian_2d(t_range(run), y_range(&[&mean, &max], true))?;
-    time_mesh(&mut chart, run, "distance (m)")?;
+        .build_cartesian_2d(t_range(run), (lo / 2.0..hi * 2.0).log_scale())?;
+    chart
+        .configure_mesh()
+        .light_line_style(GRID_LINE.mix(0.5))
+        .bold_line_style(GRID_LINE)
+        .x_desc("time (min)")
+        .y_desc("distance (m, log scale)")
+        .label_style(font(22.0))
+        .axis_desc_style(font(26.0))
+        .x_labels(AXIS_LABELS)
+        .x_label_formatter(&tick_fmt(t_range(run).end))
+        .y_label_formatter(&log_tick)
+        .draw()?;
     let blue = RGBColor(30, 90, 200);
     chart
-        .draw_series(LineSeries::new(max.iter().copied(), FRONT.stroke_width(3)))?
+        .draw_series(LineSeries::new(
+            max_l.iter().copied(),
+            FRONT.stroke_width(3),
+        ))?
         .label("farthest UAV")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 30, y)], FRONT.stroke_width(3)));
     chart
-        .draw_series(LineSeries::new(mean.iter().copied(), blue.stroke_width(4)))?
+        .draw_series(LineSeries::new(
+            mean_l.iter().copied(),
+            blue.stroke_width(4),
+        ))?
         .label("mean over UAVs")
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 30, y)], blue.stroke_width(4)));
     chart
