@@ -428,6 +428,47 @@ fn check_hosts(ipc: bool, wake: Wake, key_file: Option<&Path>) -> anyhow::Result
     Ok(())
 }
 
+/// An agent program's command names a program that exists, and a `.py` script it is given
+/// too, before anything starts (a typo used to surface only as every agent exiting at once).
+/// Commands run through `/bin/sh` in the current directory: a relative path is taken from
+/// there, a bare name is looked for in `PATH`. A command using shell syntax in its first word
+/// is left to the shell.
+fn check_program(cmd: &str, key: &str) -> anyhow::Result<()> {
+    use std::os::unix::fs::PermissionsExt;
+    let shellish =
+        |w: &str| w.contains(['$', '`', '(', ')', ';', '|', '&', '<', '>', '\'', '"', '=']);
+    let mut words = cmd.split_whitespace();
+    let Some(first) = words.next().filter(|w| !shellish(w)) else {
+        return Ok(());
+    };
+    let cwd = std::env::current_dir().unwrap_or_default();
+    let runnable = |p: &Path| {
+        std::fs::metadata(p).is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+    };
+    if first.contains('/') {
+        if !runnable(Path::new(first)) {
+            bail!(
+                "{key}: `{first}` is not an executable file (a relative path is taken from the current directory, {})",
+                cwd.display()
+            );
+        }
+    } else {
+        let path = std::env::var_os("PATH").unwrap_or_default();
+        if !std::env::split_paths(&path).any(|d| runnable(&d.join(first))) {
+            bail!("{key}: no program `{first}` in PATH");
+        }
+    }
+    for w in words.take_while(|w| !shellish(w)) {
+        if w.ends_with(".py") && !w.starts_with('-') && !Path::new(w).is_file() {
+            bail!(
+                "{key}: the script `{w}` does not exist (a relative path is taken from the current directory, {})",
+                cwd.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// The built-in laws a scenario names exist (`firefleet check`, `firefleet eval`).
 pub use firefleet_supervisor::plan::check_laws;
 
@@ -441,9 +482,14 @@ fn programs(args: &RunArgs, sc: &Scenario) -> anyhow::Result<Vec<AgentProgram>> 
             None => "external".to_string(),
         },
     };
+    // Programs placed on other hosts are looked for there, by their daemons.
+    let local = sc.hosts.is_empty();
     if let Some(cmd) = &args.agent_cmd {
         if cmd.trim().is_empty() {
             bail!("--agent-cmd: empty command");
+        }
+        if local {
+            check_program(cmd, "--agent-cmd")?;
         }
         return Ok(vec![external(cmd, args.agent_label.as_deref()); sc.agents]);
     }
@@ -463,7 +509,12 @@ fn programs(args: &RunArgs, sc: &Scenario) -> anyhow::Result<Vec<AgentProgram>> 
     for (i, o) in sc.control.agents.iter().enumerate() {
         let p = match (&o.controller, &o.command) {
             (Some(law), _) => check(law, &format!("`control.agents[{i}].controller`"))?,
-            (None, Some(cmd)) => external(cmd, o.label.as_deref()),
+            (None, Some(cmd)) => {
+                if local {
+                    check_program(cmd, &format!("`control.agents[{i}].command`"))?;
+                }
+                external(cmd, o.label.as_deref())
+            }
             (None, None) => unreachable!("validated by the scenario"),
         };
         for &id in &o.ids {

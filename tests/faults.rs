@@ -652,3 +652,37 @@ fn an_agent_program_that_fails_at_start_stops_the_run_loudly() {
         assert!(l.starts_with("--- "), "{f}: {l}");
     }
 }
+
+/// A program or script that does not exist is refused before anything starts, saying where a
+/// relative path is taken from (the current directory) and that a bare name is looked for in
+/// PATH; no run directory is left.
+#[test]
+fn a_missing_agent_program_is_refused_before_the_run_starts() {
+    let dir = TempDir::new("missing-program");
+    for (cmd, says) in [
+        ("python3 nonexistent-law.py", "current directory"),
+        ("no-such-program-firefleet --x", "in PATH"),
+        ("./nope.sh", "current directory"),
+    ] {
+        let out_dir = dir.join("r");
+        let out = run_with_watchdog(
+            &[
+                "run",
+                "--agents",
+                "2",
+                "--agent-cmd",
+                cmd,
+                "--out",
+                out_dir.to_str().unwrap(),
+            ],
+            T,
+        );
+        let all = text(&out);
+        assert_eq!(out.status.code(), Some(1), "{cmd}: {all}");
+        assert!(
+            all.contains("--agent-cmd") && all.contains(says),
+            "{cmd}: {all}"
+        );
+        assert!(!out_dir.exists(), "{cmd}: a run directory was left");
+    }
+}
