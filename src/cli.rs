@@ -261,7 +261,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             let sc = Scenario::preset(&name)?;
             out!("# firefleet scenario: preset {name}");
             out!("# Run it with: firefleet run --scenario FILE");
-            out!("{}", sc.to_toml().trim_end());
+            out!("{}", commented(sc.to_toml().trim_end()));
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Controllers { json } => {
@@ -426,4 +426,103 @@ fn fault_plan_faults(file: &std::path::Path) -> anyhow::Result<Option<usize>> {
     }
     let plan = firefleet_world::faults::FaultPlan::from_file(file)?;
     Ok(Some(plan.faults.len()))
+}
+
+/// What a scenario key means where its name does not say it all (`presets --show`).
+const KEY_NOTES: &[(&str, &str)] = &[
+    (
+        "task",
+        "track (follow the front) or suppress (put the fire out)",
+    ),
+    ("agents", "UAVs, one process each over ipc"),
+    ("seed", "drives every random draw of the run"),
+    ("duration_s", "sim time the UAVs fly"),
+    ("dt_s", "vehicle and control step"),
+    ("model", "a choice: see docs/presets.md"),
+    (
+        "ignitions",
+        "[x_m, y_m] of each fire at the start of the pre-burn",
+    ),
+    ("head_rate_mps", "spread rate of the head of the fire"),
+    ("residence_s", "how long a cell burns"),
+    (
+        "preburn_s",
+        "the fire burns freely this long before the UAVs start",
+    ),
+    ("step_s", "fire step"),
+    (
+        "neighbourhood_cells",
+        "a burning cell's neighbours lie within this many cells (1-8)",
+    ),
+    ("max_accel_mps2", "never commanded more; 0 = no limit"),
+    (
+        "fuel_map",
+        "ESRI ASCII grid of spread multipliers (empty: uniform)",
+    ),
+    (
+        "wind_dir_deg",
+        "toward which the wind pushes, clockwise from north",
+    ),
+    ("tank_cells", "cells a full tank puts out (0: unlimited)"),
+    ("refill_s", "time at a base to refill"),
+    (
+        "suppress_radius_m",
+        "cells within this of a UAV are treated",
+    ),
+    ("c_damping", "c of the paper's u = -grad U - grad V - c p"),
+    ("controller", "the built-in law (firefleet controllers)"),
+    ("dead_repulsion_m", "how far UAVs keep from a dead one"),
+    (
+        "far_field_theta",
+        "Barnes-Hut opening angle of the far field (0: exact)",
+    ),
+    ("range_m", "0 = unlimited"),
+    ("region_m", "[x0, y0, x1, y1] where the UAVs start"),
+    (
+        "min_separation_m",
+        "start: no two UAVs closer at t = 0; safety: closer is a near miss",
+    ),
+    (
+        "wake",
+        "datagram or semaphore: how processes wake each other",
+    ),
+];
+
+/// Units from a key's suffix (every numeric key carries one).
+const UNIT_SUFFIXES: &[(&str, &str)] = &[
+    ("_cells_per_s", "cells per second"),
+    ("_radps", "rad/s"),
+    ("_mps2", "m/s²"),
+    ("_mps", "m/s"),
+    ("_kgm2", "kg·m²"),
+    ("_kg", "kg"),
+    ("_deg", "degrees"),
+    ("_m2", "m²"),
+    ("_m", "metres"),
+    ("_s", "seconds"),
+    ("_cells", "cells"),
+];
+
+/// `to_toml` text with a comment after each key: its unit and, for some, what it means.
+fn commented(toml: &str) -> String {
+    let mut out = String::new();
+    for line in toml.lines() {
+        let key = line.split_once(" = ").map(|(k, _)| k.trim());
+        let note = key.and_then(|k| KEY_NOTES.iter().find(|(n, _)| *n == k).map(|(_, d)| *d));
+        let unit = key.and_then(|k| {
+            UNIT_SUFFIXES
+                .iter()
+                .find(|(suf, _)| k.ends_with(suf))
+                .map(|(_, u)| *u)
+        });
+        out += line;
+        match (unit, note) {
+            (Some(u), Some(n)) => out += &format!("  # {u}; {n}"),
+            (Some(u), None) => out += &format!("  # {u}"),
+            (None, Some(n)) => out += &format!("  # {n}"),
+            (None, None) => {}
+        }
+        out.push('\n');
+    }
+    out.trim_end().to_string()
 }

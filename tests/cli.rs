@@ -19,6 +19,14 @@ fn presets_lists_all_four_and_show_prints_a_file_check_accepts() {
         assert!(listing.contains(p), "{listing}");
         let shown = ff().args(["presets", "--show", p]).output().unwrap();
         assert!(shown.status.success());
+        // Every key with a unit says it in a comment (and the file still reads back).
+        for l in String::from_utf8_lossy(&shown.stdout).lines() {
+            if let Some((k, _)) = l.split_once(" = ")
+                && (k.ends_with("_m") || k.ends_with("_s") || k.ends_with("_mps"))
+            {
+                assert!(l.contains("  # "), "{p}: no unit for `{k}`: {l}");
+            }
+        }
         let dir = TempDir::new("show");
         let f = dir.join("s.toml");
         std::fs::write(&f, &shown.stdout).unwrap();
