@@ -98,13 +98,7 @@ fn draw(f: &mut ratatui::Frame, s: &RunStatus, r: &Rates, dir: &Path) {
         s.task
     );
     let state = match s.end_reason {
-        Some(e) => format!(
-            "ended: {}",
-            serde_json::to_value(e)
-                .ok()
-                .and_then(|v| v.as_str().map(str::to_string))
-                .unwrap_or_default()
-        ),
+        Some(e) => format!("ended: {}", e.name()),
         None => s.state.clone(),
     };
     let lines = vec![
@@ -253,7 +247,5 @@ pub fn run(dir: Option<PathBuf>) -> anyhow::Result<()> {
 
 /// `fire-out`, `duration`, … (summary.json's words), or `unknown`.
 fn end_words(e: Option<firefleet_common::rundir::EndReason>) -> String {
-    e.and_then(|e| serde_json::to_value(e).ok())
-        .and_then(|v| v.as_str().map(str::to_string))
-        .unwrap_or_else(|| "unknown".into())
+    e.map_or_else(|| "unknown".into(), |e| e.name())
 }

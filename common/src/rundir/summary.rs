@@ -28,6 +28,14 @@ pub enum EndReason {
 }
 
 impl EndReason {
+    /// Its name in `summary.json` (`fire-out`, `duration`, …), from the one serde spelling.
+    pub fn name(self) -> String {
+        serde_json::to_value(self)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default()
+    }
+
     /// The run reached its end (fire out or duration), rather than being cut short.
     pub fn completed(self) -> bool {
         matches!(self, EndReason::FireOut | EndReason::Duration)

@@ -776,10 +776,7 @@ pub fn row_of(
     s: &Summary,
     rel: &Path,
 ) -> EvalRow {
-    let end_reason = serde_json::to_value(s.end_reason)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_string))
-        .unwrap_or_default();
+    let end_reason = s.end_reason.name();
     EvalRow {
         scenario: scenario.to_string(),
         faults: faults.to_string(),
