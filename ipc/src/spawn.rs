@@ -97,6 +97,19 @@ pub fn spawn_child_with(
     cmd.spawn()
 }
 
+/// Waits for `child` and says how it ended (a failed wait counts as exit code -1).
+pub fn wait_exit(child: &mut Child) -> firefleet_common::supervisor_to_world::ExitKind {
+    use firefleet_common::supervisor_to_world::ExitKind;
+    use std::os::unix::process::ExitStatusExt;
+    match child.wait() {
+        Ok(st) => match st.signal() {
+            Some(s) => ExitKind::Signal(s),
+            None => ExitKind::Code(st.code().unwrap_or(-1)),
+        },
+        Err(_) => ExitKind::Code(-1),
+    }
+}
+
 /// A child's pidfd: signals go to exactly that process, never to a pid the kernel has
 /// reused after the child was reaped (`pidfd_send_signal` answers ESRCH instead).
 pub struct Pidfd(std::os::fd::OwnedFd);

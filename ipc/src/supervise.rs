@@ -13,7 +13,6 @@
 
 use std::collections::{HashMap, VecDeque};
 use std::io::BufRead;
-use std::os::unix::process::ExitStatusExt;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
@@ -35,7 +34,7 @@ use firefleet_common::wake::Wake;
 use firefleet_common::world_to_supervisor::WorldEvent;
 use firefleet_common::{MAX_AGENTS, PROTOCOL_VERSION};
 
-use crate::spawn::{Pidfd, proc_state, secret_pipe, spawn_child_with};
+use crate::spawn::{Pidfd, proc_state, secret_pipe, spawn_child_with, wait_exit};
 use firefleet_common::clock::Nanos;
 use firefleet_common::rundir::events::{EventLog, RunEvent, RunTime};
 use firefleet_supervisor::flight::{ProcessLayer, RunResult};
@@ -468,13 +467,7 @@ impl Executor<'_> {
         }
         let tx = self.tx.clone();
         std::thread::spawn(move || {
-            let exit = match child.wait() {
-                Ok(st) => match st.signal() {
-                    Some(s) => ExitKind::Signal(s),
-                    None => ExitKind::Code(st.code().unwrap_or(-1)),
-                },
-                Err(_) => ExitKind::Code(-1),
-            };
+            let exit = wait_exit(&mut child);
             let _ = tx.send(Event::Reaped { pid, exit });
         });
         tracing::info!(?role, pid, "spawned");

@@ -46,7 +46,7 @@ use super::wire::{
 use super::zconf;
 use crate::agent::AGENT_CONFIG_ENV;
 use crate::namespace::{self as ffipc, RunIpc, RunLock};
-use crate::spawn::{Pidfd, proc_state, secret_pipe, spawn_child_with};
+use crate::spawn::{Pidfd, proc_state, secret_pipe, spawn_child_with, wait_exit};
 use crate::world::{Broadcaster, CommandInbox};
 
 #[derive(clap::Args, Debug, Clone)]
@@ -734,14 +734,7 @@ fn spawn_agent(
     let pidfd = Pidfd::open(pid).ok();
     let tx = tx.clone();
     std::thread::spawn(move || {
-        use std::os::unix::process::ExitStatusExt;
-        let exit = match child.wait() {
-            Ok(st) => match st.signal() {
-                Some(s) => ExitKind::Signal(s),
-                None => ExitKind::Code(st.code().unwrap_or(-1)),
-            },
-            Err(_) => ExitKind::Code(-1),
-        };
+        let exit = wait_exit(&mut child);
         let _ = tx.send(Input::Exited {
             id,
             incarnation,
