@@ -712,6 +712,32 @@ fn log_window(lo: f64, hi: f64) -> (f64, f64) {
     }
 }
 
+/// One chart line: (minutes, value) points.
+type Series = Vec<(f64, f64)>;
+
+/// Series for a log axis: their positive points, the axis's span ([`log_window`] of theirs,
+/// `empty` when there is none) and the points clamped into it.
+fn on_log_axis(series: Vec<Series>, empty: (f64, f64)) -> ((f64, f64), Vec<Series>) {
+    let series: Vec<Series> = series
+        .into_iter()
+        .map(|s| s.into_iter().filter(|p| p.1 > 0.0).collect())
+        .collect();
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for p in series.iter().flatten() {
+        lo = lo.min(p.1);
+        hi = hi.max(p.1);
+    }
+    if !lo.is_finite() {
+        (lo, hi) = empty;
+    }
+    let (lo, hi) = log_window(lo, hi);
+    let series = series
+        .into_iter()
+        .map(|s| s.into_iter().map(|(t, v)| (t, v.clamp(lo, hi))).collect())
+        .collect();
+    ((lo, hi), series)
+}
+
 /// Largest magnitude a log axis shows (Ψ of a real run stays far below).
 const LOG_LIMIT: f64 = 1e100;
 /// Most decades a log axis spans.
@@ -778,6 +804,34 @@ fn time_mesh(
         .y_labels(AXIS_LABELS)
         .x_label_formatter(&tick_fmt(t_range(run).end))
         .y_label_formatter(&tick_fmt(yr.end - yr.start))
+        .draw()?;
+    Ok(())
+}
+
+/// [`time_mesh`] for a chart whose values are on a log axis.
+fn log_time_mesh(
+    chart: &mut ChartContext<
+        '_,
+        BitMapBackend<'_>,
+        Cartesian2d<
+            plotters::coord::types::RangedCoordf64,
+            plotters::coord::combinators::LogCoord<f64>,
+        >,
+    >,
+    run: &Run,
+    y_desc: &str,
+) -> Result<()> {
+    chart
+        .configure_mesh()
+        .light_line_style(GRID_LINE.mix(0.5))
+        .bold_line_style(GRID_LINE)
+        .x_desc("time (min)")
+        .y_desc(y_desc)
+        .label_style(font(22.0))
+        .axis_desc_style(font(26.0))
+        .x_labels(AXIS_LABELS)
+        .x_label_formatter(&tick_fmt(t_range(run).end))
+        .y_label_formatter(&log_tick)
         .draw()?;
     Ok(())
 }
@@ -884,22 +938,8 @@ fn front_figure(run: &Run, root: &DrawingArea<BitMapBackend<'_>, Shift>) -> Resu
     let gap = decimate(&tm, run.ticks.col("front_gap_ratio"), 4000);
     let last = |s: &[(f64, f64)]| s.last().map_or(f64::NAN, |p| p.1);
     // The distance falls from tens of metres to centimetres: a log axis shows both ends.
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for p in mean.iter().chain(&max).filter(|p| p.1 > 0.0) {
-        lo = lo.min(p.1);
-        hi = hi.max(p.1);
-    }
-    if !lo.is_finite() {
-        (lo, hi) = (1e-2, 1.0);
-    }
-    let (lo, hi) = log_window(lo, hi);
-    let on_axis = |s: &[(f64, f64)]| -> Vec<(f64, f64)> {
-        s.iter()
-            .filter(|p| p.1 > 0.0)
-            .map(|&(t, v)| (t, v.clamp(lo, hi)))
-            .collect()
-    };
-    let (mean_l, max_l) = (on_axis(&mean), on_axis(&max));
+    let ((lo, hi), on_axis) = on_log_axis(vec![mean.clone(), max.clone()], (1e-2, 1.0));
+    let (mean_l, max_l) = (&on_axis[0], &on_axis[1]);
     let mut chart = ChartBuilder::on(&top)
         .caption(
             format!(
@@ -914,18 +954,7 @@ fn front_figure(run: &Run, root: &DrawingArea<BitMapBackend<'_>, Shift>) -> Resu
         .x_label_area_size(50)
         .y_label_area_size(100)
         .build_cartesian_2d(t_range(run), (lo / 2.0..hi * 2.0).log_scale())?;
-    chart
-        .configure_mesh()
-        .light_line_style(GRID_LINE.mix(0.5))
-        .bold_line_style(GRID_LINE)
-        .x_desc("time (min)")
-        .y_desc("distance (m, log scale)")
-        .label_style(font(22.0))
-        .axis_desc_style(font(26.0))
-        .x_labels(AXIS_LABELS)
-        .x_label_formatter(&tick_fmt(t_range(run).end))
-        .y_label_formatter(&log_tick)
-        .draw()?;
+    log_time_mesh(&mut chart, run, "distance (m, log scale)")?;
     let blue = RGBColor(30, 90, 200);
     chart
         .draw_series(LineSeries::new(
@@ -1047,23 +1076,7 @@ fn separation_figure(run: &Run, root: &DrawingArea<BitMapBackend<'_>, Shift>) ->
         .map(|(col, ..)| decimate(&tm, run.ticks.col(col), 4000))
         .collect();
     // Ψ falls by orders of magnitude and its parts differ as much: a log axis shows all four.
-    let series: Vec<Vec<(f64, f64)>> = series
-        .into_iter()
-        .map(|s| s.into_iter().filter(|p| p.1 > 0.0).collect())
-        .collect();
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for p in series.iter().flatten() {
-        lo = lo.min(p.1);
-        hi = hi.max(p.1);
-    }
-    if !lo.is_finite() {
-        (lo, hi) = (1e-3, 1.0);
-    }
-    let (lo, hi) = log_window(lo, hi);
-    let series: Vec<Vec<(f64, f64)>> = series
-        .into_iter()
-        .map(|s| s.into_iter().map(|(t, v)| (t, v.clamp(lo, hi))).collect())
-        .collect();
+    let ((lo, hi), series) = on_log_axis(series, (1e-3, 1.0));
     let mut chart = ChartBuilder::on(&bottom)
         .caption(
             "Ψ, what the control law drives down, and its parts (log scale)",
@@ -1074,18 +1087,7 @@ fn separation_figure(run: &Run, root: &DrawingArea<BitMapBackend<'_>, Shift>) ->
         .x_label_area_size(60)
         .y_label_area_size(100)
         .build_cartesian_2d(t_range(run), (lo / 2.0..hi * 2.0).log_scale())?;
-    chart
-        .configure_mesh()
-        .light_line_style(GRID_LINE.mix(0.5))
-        .bold_line_style(GRID_LINE)
-        .x_desc("time (min)")
-        .y_desc("Ψ")
-        .label_style(font(22.0))
-        .axis_desc_style(font(26.0))
-        .x_labels(AXIS_LABELS)
-        .x_label_formatter(&tick_fmt(t_range(run).end))
-        .y_label_formatter(&log_tick)
-        .draw()?;
+    log_time_mesh(&mut chart, run, "Ψ")?;
     // Ψ first (wide, grey), its parts over it; the legend sits right of the plot.
     let (bw, _) = bottom.dim_in_pixel();
     let mut y = 120;
