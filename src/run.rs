@@ -289,7 +289,7 @@ pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if let Some(dir) = &args.resume {
         return resolve_resume(args, dir);
     }
-    let sc = resolve_scenario(args)?;
+    let mut sc = resolve_scenario(args)?;
     let ipc = args.transport == Transport::Ipc;
     let realtime_factor = args
         .realtime_factor
@@ -332,6 +332,14 @@ pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
         bail!("--agent-fixture needs the ipc transport (fixtures are misbehaving processes)");
     }
     let programs = programs(args, &sc)?;
+    // The recorded scenario names the law flown (the world reads from it who treats nothing:
+    // `Scenario::treats`); external programs always treat.
+    if let Some(law) = &args.controller {
+        sc.control.controller = law.clone();
+    }
+    if args.agent_cmd.is_some() {
+        sc.control.controller = firefleet_agent::laws::DEFAULT_LAW.to_string();
+    }
     if !ipc
         && let Some(AgentProgram::External { .. }) = programs
             .iter()

@@ -10,6 +10,7 @@ mod eval;
 mod faults;
 mod hostile;
 mod hosts;
+mod lattice;
 mod outputs;
 mod python;
 mod record;

@@ -25,12 +25,13 @@
 //!   within 1.4 % of the analytic ellipse (radius 3: −10 %).
 
 use crate::scenario::{
-    Base, Comm, EllipseSpec, Fire, FireModel, Gains, IpcSettings, Safety, Scenario, Sensing, Start,
-    Task, Terrain, Vehicle, VehicleModel, WindChange,
+    Base, Comm, EllipseSpec, Fire, FireModel, Gains, IpcSettings, LATTICE_ALPHA,
+    LATTICE_DELTA_BETA, LatticeSpec, Safety, Scenario, Sensing, Start, Task, Terrain, Vehicle,
+    VehicleModel, WindChange, lattice_beta,
 };
 
 /// Name and one-line description of each built-in preset.
-pub const PRESETS: [(&str, &str); 6] = [
+pub const PRESETS: [(&str, &str); 12] = [
     (
         "paper-track-static",
         "Fig. 5: 10 UAVs from random starts settle evenly on a fixed ellipse (5 min)",
@@ -54,6 +55,24 @@ pub const PRESETS: [(&str, &str); 6] = [
     (
         "hard-tanks-km2",
         "harder world: 1 km2, five fires, river, fast and slow fuel, wind shift, 30 UAVs with tanks, 2 bases",
+    ),
+    (
+        "lattice-10",
+        "Haksar & Schwager's benchmark: 50x50 stochastic lattice forest, 4x4 fire, 10 UAVs",
+    ),
+    ("lattice-50", "the lattice benchmark with 50 UAVs"),
+    ("lattice-100", "the lattice benchmark with 100 UAVs"),
+    (
+        "lattice-10-capped",
+        "the lattice benchmark, 10 UAVs with their water cap (10 treatments, base at cell (4,4))",
+    ),
+    (
+        "lattice-50-capped",
+        "the lattice benchmark, 50 UAVs with the water cap",
+    ),
+    (
+        "lattice-100-capped",
+        "the lattice benchmark, 100 UAVs with the water cap",
     ),
 ];
 
@@ -97,6 +116,12 @@ pub fn by_name(name: &str) -> Option<Scenario> {
         "paper-suppress-double" => suppress_double(),
         "hard-tanks-small" => hard_small(),
         "hard-tanks-km2" => hard_km2(),
+        "lattice-10" => lattice(10, false),
+        "lattice-50" => lattice(50, false),
+        "lattice-100" => lattice(100, false),
+        "lattice-10-capped" => lattice(10, true),
+        "lattice-50-capped" => lattice(50, true),
+        "lattice-100-capped" => lattice(100, true),
         _ => return None,
     })
 }
@@ -156,6 +181,12 @@ fn paper_fire(model: FireModel, ignitions: Vec<[f64; 2]>) -> Fire {
             f_m: 18.0,
             alpha_deg: 30.0,
         },
+        lattice: LatticeSpec {
+            alpha: LATTICE_ALPHA,
+            beta: lattice_beta(),
+            delta_beta: LATTICE_DELTA_BETA,
+        },
+        ignition_block_cells: 1,
         fuel_map: String::new(),
         wind_schedule: Vec::new(),
         fuel_data: Default::default(),
@@ -204,6 +235,7 @@ fn suppress_single() -> Scenario {
         start: Start {
             region_m: [0.0, 0.0, 100.0, 100.0],
             min_separation_m: 3.0,
+            on_cell_centres: false,
         },
         sensing: Sensing { range_m: 0.0 },
         bases: Vec::new(),
@@ -247,6 +279,7 @@ fn track_growing() -> Scenario {
         start: Start {
             region_m: [20.0, 20.0, 120.0, 120.0],
             min_separation_m: 3.0,
+            on_cell_centres: false,
         },
         vehicle: paper_vehicle(),
         ..suppress_single()
@@ -303,6 +336,7 @@ fn hard_small() -> Scenario {
         start: Start {
             region_m: [0.0, 0.0, 140.0, 300.0],
             min_separation_m: 5.0,
+            on_cell_centres: false,
         },
         sensing: Sensing { range_m: 120.0 },
         bases: vec![
@@ -373,6 +407,7 @@ fn hard_km2() -> Scenario {
         start: Start {
             region_m: [0.0, 0.0, 1000.0, 1000.0],
             min_separation_m: 5.0,
+            on_cell_centres: false,
         },
         sensing: Sensing { range_m: 0.0 },
         bases: vec![
@@ -385,6 +420,89 @@ fn hard_km2() -> Scenario {
                 y_m: 900.0,
             },
         ],
+        comm: Comm { range_m: 0.0 },
+        safety: Safety::default(),
+        ipc: IpcSettings::default(),
+        hosts: Vec::new(),
+    }
+}
+
+/// Side of a lattice cell, m: their 50×50 forest becomes 500×500 m.
+pub const LATTICE_CELL_M: f64 = 10.0;
+
+/// Their UAV moves one cell (a king's move) per agent step; one agent step is our tick of
+/// 1 s, so a diagonal move covers 10·√2 = 14.14 m in a tick: the speed limit lets exactly
+/// that through, in any direction (`docs/benchmarks.md`, "Mapping their moves").
+pub const LATTICE_MAX_SPEED_MPS: f64 = 14.15;
+
+/// Their fire advances once every 6 agent steps.
+pub const LATTICE_FIRE_STEP_S: f64 = 6.0;
+
+/// Their water cap: 10 treatments a tank.
+pub const LATTICE_TANK_CELLS: u64 = 10;
+
+/// `lattice-N[-capped]`: Haksar & Schwager's experiment (IROS 2018; their 2018 code, read
+/// for `docs/benchmarks.md`) — 50×50 cells, a 4×4 fire at the centre, N UAVs starting on
+/// random cells, a fire step per 6 UAV moves, the run over when nothing burns. Capped: 10
+/// treatments a tank, one base at their cell (5, 5), i.e. our cell (4, 4).
+fn lattice(agents: usize, capped: bool) -> Scenario {
+    let side_m = 50.0 * LATTICE_CELL_M;
+    let centre_m = side_m / 2.0;
+    let fire = Fire {
+        model: FireModel::Lattice,
+        wind_speed_mps: 0.0,
+        preburn_s: 0.0,
+        step_s: LATTICE_FIRE_STEP_S,
+        ignition_block_cells: 4,
+        ..paper_fire(FireModel::Lattice, vec![[centre_m, centre_m]])
+    };
+    let name = if capped {
+        format!("lattice-{agents}-capped")
+    } else {
+        format!("lattice-{agents}")
+    };
+    Scenario {
+        preset: Some(name),
+        task: Task::Suppress,
+        agents,
+        seed: 1,
+        // 600 fire steps: their runs end when nothing burns, which the uncontrolled fire
+        // reaches after about 140.
+        duration_s: 3600.0,
+        dt_s: 1.0,
+        terrain: Terrain {
+            width_m: side_m,
+            height_m: side_m,
+            cell_m: LATTICE_CELL_M,
+        },
+        fire,
+        vehicle: Vehicle {
+            model: VehicleModel::DoubleIntegrator,
+            max_speed_mps: LATTICE_MAX_SPEED_MPS,
+            // The lattice treats the cell beneath a UAV; the radius is only the base's reach.
+            suppress_radius_m: LATTICE_CELL_M / 2.0,
+            suppress_rate_cells_per_s: 0.0,
+            tank_cells: if capped { LATTICE_TANK_CELLS } else { 0 },
+            // Theirs refill at once: one tick at the base.
+            refill_s: 1.0,
+            ..paper_vehicle()
+        },
+        control: paper_gains(),
+        start: Start {
+            // Their start cells: x, y in 0..=48 (1-based, so column −1..=47); ours 0..=47.
+            region_m: [0.0, 0.0, 48.0 * LATTICE_CELL_M, 48.0 * LATTICE_CELL_M],
+            min_separation_m: 0.0,
+            on_cell_centres: true,
+        },
+        sensing: Sensing { range_m: 0.0 },
+        bases: if capped {
+            vec![Base {
+                x_m: 4.5 * LATTICE_CELL_M,
+                y_m: 4.5 * LATTICE_CELL_M,
+            }]
+        } else {
+            Vec::new()
+        },
         comm: Comm { range_m: 0.0 },
         safety: Safety::default(),
         ipc: IpcSettings::default(),

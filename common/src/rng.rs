@@ -15,6 +15,17 @@ impl SplitMix64 {
         Self { state: seed }
     }
 
+    /// The stream's position, to be saved (a checkpoint) and continued by
+    /// [`SplitMix64::from_state`].
+    pub fn state(&self) -> u64 {
+        self.state
+    }
+
+    /// The stream continued from [`SplitMix64::state`].
+    pub fn from_state(state: u64) -> Self {
+        Self { state }
+    }
+
     /// An independent stream for one purpose (e.g. "start positions"), so adding a random
     /// draw for one purpose never shifts the numbers of another.
     pub fn fork(&self, purpose: u64) -> Self {

@@ -46,6 +46,18 @@ pub enum FireModel {
     Envelope,
     /// A fixed ellipse that never moves (the paper's Fig. 5).
     StaticEllipse,
+    /// The stochastic lattice forest of Haksar & Schwager (IROS 2018) (suppress task): a
+    /// healthy cell catches fire from each burning 4-neighbour with `fire.lattice.alpha` per
+    /// fire step, a burning cell keeps burning with `beta`, `beta − delta_beta` where a UAV
+    /// treated it (`docs/benchmarks.md`).
+    Lattice,
+}
+
+impl FireModel {
+    /// The fire lives on the cells of a grid (the suppress task's models).
+    pub fn on_cells(self) -> bool {
+        matches!(self, FireModel::Grid | FireModel::Lattice)
+    }
 }
 
 /// Vehicle dynamics.
@@ -57,6 +69,12 @@ pub enum VehicleModel {
     /// q̈ = u (paper eq. 18).
     DoubleIntegrator,
 }
+
+/// The uncontrolled baseline's law: its UAVs hold their positions and treat nothing.
+pub const NO_CONTROL_LAW: &str = "none";
+
+/// Largest side of an ignition block (`fire.ignition_block_cells`).
+pub const MAX_IGNITION_BLOCK_CELLS: u32 = 64;
 
 /// Largest scenario file read (a real one is a few kilobytes).
 pub const MAX_SCENARIO_BYTES: u64 = 256 * 1024;
@@ -292,6 +310,11 @@ pub struct Fire {
     pub vertex_spacing_m: f64,
     /// Static-ellipse model: the fixed front.
     pub ellipse: EllipseSpec,
+    /// Lattice model: its transition probabilities (Haksar & Schwager's by default).
+    pub lattice: LatticeSpec,
+    /// Grid and lattice models: each ignition point lights the square of this many cells a
+    /// side centred on it (cells whose centres lie within it); 1 = the cell under the point.
+    pub ignition_block_cells: u32,
     /// Grid model: an ESRI ASCII grid (`.asc`) whose values multiply the spread rates, 0 and
     /// NODATA unburnable; its path is relative to the scenario file (`builtin:NAME` for a map
     /// a preset ships). Empty: uniform fuel (the paper).
@@ -315,6 +338,34 @@ pub struct EllipseSpec {
     pub f_m: f64,
     /// Angle of the `e` axis, degrees counter-clockwise from +x (paper eq. 26).
     pub alpha_deg: f64,
+}
+
+/// `[fire.lattice]`: the lattice model's probabilities per fire step (`fire.step_s`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LatticeSpec {
+    /// Chance that each burning 4-neighbour ignites a healthy cell (their 0.2763).
+    pub alpha: f64,
+    /// Chance that a burning cell keeps burning (their e^(−1/10) = 0.904837).
+    pub beta: f64,
+    /// How much a treatment lowers `beta` for the next fire step (their 0.15/0.2763); the
+    /// treatments of one fire step do not add up.
+    pub delta_beta: f64,
+}
+
+/// Haksar & Schwager's lattice parameters (`rhaksar/ddrl-firefighting`, 2018 code).
+pub const LATTICE_ALPHA: f64 = 0.2763;
+/// e^(−1/10), written as they did (`np.exp(-1/10)`).
+pub fn lattice_beta() -> f64 {
+    (-0.1f64).exp()
+}
+/// 0.15 / 0.2763, written as they did.
+pub const LATTICE_DELTA_BETA: f64 = 0.15 / 0.2763;
+
+impl Default for LatticeSpec {
+    fn default() -> Self {
+        base().fire.lattice
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -407,6 +458,9 @@ pub struct Start {
     pub region_m: [f64; 4],
     /// No two UAVs start closer than this.
     pub min_separation_m: f64,
+    /// Each UAV starts at the centre of the cell its random point falls in (the lattice
+    /// benchmark's UAVs start on cells); two may then share a cell if `min_separation_m` is 0.
+    pub on_cell_centres: bool,
 }
 
 thread_local! {
@@ -638,6 +692,28 @@ impl Scenario {
 
     pub fn grid_rows(&self) -> usize {
         (self.terrain.height_m / self.terrain.cell_m).round() as usize
+    }
+
+    /// The built-in law agent `id` flies by this scenario (`control.agents` overrides, the
+    /// last one naming it winning as in the run's resolution, over `control.controller`);
+    /// `None`: an external program.
+    pub fn law_of(&self, id: usize) -> Option<&str> {
+        match self
+            .control
+            .agents
+            .iter()
+            .rev()
+            .find(|o| o.ids.contains(&id))
+        {
+            Some(o) => o.controller.as_deref(),
+            None => Some(&self.control.controller),
+        }
+    }
+
+    /// Agent `id`'s UAV puts out (or treats) what burns beneath it: every UAV but those of
+    /// the uncontrolled baseline, [`NO_CONTROL_LAW`].
+    pub fn treats(&self, id: usize) -> bool {
+        self.law_of(id) != Some(NO_CONTROL_LAW)
     }
 
     /// Checks every value against the range firefleet can simulate; on failure returns the
@@ -975,17 +1051,78 @@ impl Scenario {
             return bad("fire.ellipse", "semi-axes e_m and f_m must be > 0 m".into());
         }
         match (self.task, f.model) {
-            (Task::Suppress, FireModel::Grid)
+            (Task::Suppress, FireModel::Grid | FireModel::Lattice)
             | (Task::Track, FireModel::Envelope | FireModel::StaticEllipse) => {}
             (task, model) => {
                 return bad(
                     "fire.model",
                     format!(
-                        "{model:?} does not fit task {}: suppress needs \"grid\", track needs \"envelope\" or \"static-ellipse\"",
+                        "{model:?} does not fit task {}: suppress needs \"grid\" or \"lattice\", track needs \"envelope\" or \"static-ellipse\"",
                         task.as_str()
                     ),
                 );
             }
+        }
+        if !(1..=MAX_IGNITION_BLOCK_CELLS).contains(&f.ignition_block_cells) {
+            return bad(
+                "fire.ignition_block_cells",
+                format!(
+                    "must be 1..={MAX_IGNITION_BLOCK_CELLS} cells, found {}",
+                    f.ignition_block_cells
+                ),
+            );
+        }
+        if f.model == FireModel::Lattice {
+            self.check_lattice()?;
+        }
+        Ok(())
+    }
+
+    /// `[fire.lattice]` and what the lattice model cannot honour: probabilities in [0, 1], a
+    /// treatment no larger than `beta`, no wind, a fire step of whole ticks.
+    fn check_lattice(&self) -> Result<(), (String, String)> {
+        let bad = |key: &str, msg: String| Err((key.to_string(), msg));
+        let f = &self.fire;
+        let l = &f.lattice;
+        for (key, p) in [
+            ("fire.lattice.alpha", l.alpha),
+            ("fire.lattice.beta", l.beta),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return bad(
+                    key,
+                    format!("is a probability: must be in [0, 1], found {p}"),
+                );
+            }
+        }
+        if !(0.0..=l.beta).contains(&l.delta_beta) {
+            return bad(
+                "fire.lattice.delta_beta",
+                format!(
+                    "must be in [0, fire.lattice.beta] = [0, {}], found {}",
+                    l.beta, l.delta_beta
+                ),
+            );
+        }
+        if f.wind_speed_mps != 0.0 || !f.wind_schedule.is_empty() {
+            return bad(
+                if f.wind_schedule.is_empty() {
+                    "fire.wind_speed_mps"
+                } else {
+                    "fire.wind_schedule"
+                },
+                "the lattice model has no wind: set fire.wind_speed_mps = 0 and leave out fire.wind_schedule".into(),
+            );
+        }
+        let ticks = f.step_s / self.dt_s;
+        if (ticks - ticks.round()).abs() > 1e-9 {
+            return bad(
+                "fire.step_s",
+                format!(
+                    "the lattice steps once per fire step, which must be a whole number of ticks: {} s is {ticks} ticks of dt_s = {} s",
+                    f.step_s, self.dt_s
+                ),
+            );
         }
         Ok(())
     }
@@ -1258,6 +1395,9 @@ impl Scenario {
             ("fire.ellipse.e_m".into(), f.ellipse.e_m),
             ("fire.ellipse.f_m".into(), f.ellipse.f_m),
             ("fire.ellipse.alpha_deg".into(), f.ellipse.alpha_deg),
+            ("fire.lattice.alpha".into(), f.lattice.alpha),
+            ("fire.lattice.beta".into(), f.lattice.beta),
+            ("fire.lattice.delta_beta".into(), f.lattice.delta_beta),
             ("vehicle.max_speed_mps".into(), v.max_speed_mps),
             ("vehicle.max_accel_mps2".into(), v.max_accel_mps2),
             ("vehicle.max_turn_rate_radps".into(), v.max_turn_rate_radps),
@@ -1649,6 +1789,35 @@ mod tests {
             assert!(e.contains(name), "{name}: {e}");
         }
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_lattice_refuses_wind_bad_probabilities_and_fractional_fire_steps() {
+        let on = |extra: &str| parse(&format!("preset = \"lattice-10\"\n{extra}"));
+        on("").unwrap();
+        for (toml, key) in [
+            ("[fire]\nwind_speed_mps = 2.0", "fire.wind_speed_mps"),
+            ("[fire.lattice]\nalpha = 1.5", "fire.lattice.alpha"),
+            ("[fire.lattice]\nbeta = -0.1", "fire.lattice.beta"),
+            (
+                "[fire.lattice]\ndelta_beta = 0.95",
+                "fire.lattice.delta_beta",
+            ),
+            ("[fire]\nstep_s = 6.5", "fire.step_s"),
+            (
+                "[fire]\nignition_block_cells = 0",
+                "fire.ignition_block_cells",
+            ),
+            ("[fire.lattice]\nalpah = 0.3", "alpah"),
+        ] {
+            let err = on(toml).unwrap_err().to_string();
+            assert!(err.contains(key), "{toml}: {err}");
+        }
+        // The lattice fits the suppress task only.
+        let err = parse("preset = \"paper-track-static\"\n[fire]\nmodel = \"lattice\"\nignitions = [[50.0, 50.0]]")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("fire.model"), "{err}");
     }
 
     #[test]

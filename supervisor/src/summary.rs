@@ -61,6 +61,7 @@ pub fn summary(r: RunRecord) -> Summary {
         comm: o.comm.clone(),
         refusals: o.refusals.clone(),
         safety: o.safety.clone(),
+        lattice: o.lattice,
         replay: r.replay,
     }
 }

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use firefleet_common::rundir::{
     self, EndReason, Row, SnapshotRow, TickRow, TrajectoryRow, WorldOutcome, create_new_file,
 };
-use firefleet_common::scenario::{FireModel, Scenario, Task};
+use firefleet_common::scenario::{Scenario, Task};
 
 use crate::sim::{Fire, World};
 use crate::snapshot;
@@ -25,7 +25,7 @@ pub const SNAPSHOT_CELL_BUDGET: f64 = 30.0e6;
 /// giving about [`SNAPSHOTS_PER_RUN`] snapshots over the run's duration.
 pub fn default_snapshot_every_s(sc: &Scenario) -> f64 {
     let cells = (sc.grid_cols() * sc.grid_rows()) as f64;
-    let n = if sc.fire.model == FireModel::Grid {
+    let n = if sc.fire.model.on_cells() {
         (SNAPSHOT_CELL_BUDGET / cells.max(1.0)).clamp(6.0, SNAPSHOTS_PER_RUN)
     } else {
         SNAPSHOTS_PER_RUN
@@ -76,6 +76,7 @@ pub fn outcome(w: &World, lockstep: &crate::lockstep::Lockstep, end: EndReason) 
         comm: Default::default(),
         refusals: lockstep.refusals(),
         safety: w.safety_stats(),
+        lattice: w.lattice_stats(),
     }
 }
 

@@ -27,7 +27,7 @@ use firefleet_common::{CellIndex, Control, FrontEllipse, VehicleState};
 use sha2::{Digest, Sha256};
 
 use crate::fire::envelope::EnvelopeFront;
-use crate::fire::grid::FireGrid;
+use crate::fire::grid::{FireGrid, Lattice};
 use crate::fire::spread::SpreadRates;
 use crate::geometry;
 use crate::{fit, vehicle};
@@ -38,6 +38,8 @@ pub const ABS_MAX_ACCEL_MPS2: f64 = 1.0e6;
 
 /// Purpose tags for the run's random streams (see [`SplitMix64::fork`]).
 pub const RNG_START_POSITIONS: u64 = 1;
+/// The lattice fire's draws.
+pub const RNG_LATTICE: u64 = 2;
 
 /// The fire, in whichever model the scenario asks for.
 #[derive(Debug, serde::Serialize, serde::Deserialize)]
@@ -117,6 +119,9 @@ pub struct World {
     near_miss_pairs: std::collections::BTreeSet<(u32, u32)>,
     /// The closest approach so far: (distance, sim time, pair), the first one if repeated.
     closest: Option<(f64, f64, [usize; 2])>,
+    /// Per UAV: whether it treats what burns beneath it (all but the `none` law's,
+    /// [`Scenario::treats`]).
+    treats: Vec<bool>,
     /// The far-field index of the burning cells as they are now (built on first use after
     /// each change of the fire; derived, never checkpointed).
     #[serde(skip)]
@@ -139,7 +144,7 @@ impl World {
         let mut edge_reached_s = None;
         let mut wind_next = 0;
         let fire = match sc.fire.model {
-            FireModel::Grid => {
+            FireModel::Grid | FireModel::Lattice => {
                 let mut g = FireGrid::new(
                     sc.grid_cols(),
                     sc.grid_rows(),
@@ -154,8 +159,20 @@ impl World {
                         .ok_or_else(|| WorldError::FuelNotLoaded(sc.fire.fuel_map.clone()))?;
                     g = g.with_fuel(&m);
                 }
+                if sc.fire.model == FireModel::Lattice {
+                    let l = &sc.fire.lattice;
+                    g = g.with_lattice(Lattice::new(
+                        l.alpha,
+                        l.beta,
+                        l.delta_beta,
+                        sc.fire.step_s,
+                        SplitMix64::new(sc.seed).fork(RNG_LATTICE),
+                    ));
+                }
                 for p in &sc.fire.ignitions {
-                    g.ignite_at(p[0], p[1], 0.0);
+                    for q in ignition_block(sc, *p) {
+                        g.ignite_at(q[0], q[1], 0.0);
+                    }
                 }
                 let mut t = 0.0;
                 while t < preburn_s {
@@ -221,6 +238,7 @@ impl World {
             near_miss_ticks: 0,
             near_miss_pairs: Default::default(),
             closest: None,
+            treats: (0..sc.agents).map(|id| sc.treats(id)).collect(),
             far: OnceCell::new(),
         };
         w.refit_front();
@@ -244,6 +262,7 @@ impl World {
             ("alive mask", self.alive.len()),
             ("last alive mask", self.last_alive.len()),
             ("suppression credits", self.suppress_credit.len()),
+            ("treating flags", self.treats.len()),
         ] {
             if len != n {
                 return Err(format!("its world has {len} {what} for {n} agents"));
@@ -256,7 +275,10 @@ impl World {
             ));
         }
         match (&self.fire, sc.fire.model) {
-            (Fire::Grid(g), FireModel::Grid) => {
+            (Fire::Grid(g), FireModel::Grid | FireModel::Lattice) => {
+                if g.lattice().is_some() != (sc.fire.model == FireModel::Lattice) {
+                    return Err("its fire is of another model than the scenario's".into());
+                }
                 if (g.cols(), g.rows()) != (sc.grid_cols(), sc.grid_rows()) {
                     return Err(format!(
                         "its fire grid is {}x{} cells, the scenario's {}x{}",
@@ -321,6 +343,21 @@ impl World {
     }
     pub fn separation_min_m(&self) -> f64 {
         self.separation_min_m
+    }
+
+    /// The lattice benchmark's measures so far (`None`: not a lattice).
+    pub fn lattice_stats(&self) -> Option<firefleet_common::rundir::LatticeStats> {
+        let Fire::Grid(g) = &self.fire else {
+            return None;
+        };
+        let l = g.lattice()?;
+        let cells = (g.cols() * g.rows()) as u64;
+        let healthy_cells = cells - g.affected_count() as u64;
+        Some(firefleet_common::rundir::LatticeStats {
+            steps: 1 + l.steps(),
+            healthy_fraction: healthy_cells as f64 / cells as f64,
+            healthy_cells,
+        })
     }
 
     /// Near misses and the closest approach so far (`[safety]`).
@@ -468,7 +505,7 @@ impl World {
         };
         let failsafe = self.integrate(commands);
         self.tick += 1;
-        self.suppress();
+        self.suppress(&held);
         self.refill();
         self.advance_fire();
         if self.tick.is_multiple_of(self.fire_step_ticks) {
@@ -534,7 +571,7 @@ impl World {
 
     /// Stage 2: each live UAV puts out the burning cells within its suppression radius (at
     /// most its suppressant flow allows).
-    fn suppress(&mut self) {
+    fn suppress(&mut self, held: &[VehicleState]) {
         let Fire::Grid(g) = &mut self.fire else {
             return;
         };
@@ -542,19 +579,33 @@ impl World {
         let rate = self.sc.vehicle.suppress_rate_cells_per_s;
         let per_tick = rate * self.sc.dt_s;
         let tank = self.sc.vehicle.tank_cells > 0;
-        for (((v, alive), credit), left) in self
+        let lattice = g.lattice().is_some();
+        for (((((v, from), alive), credit), left), treats) in self
             .vehicles
             .iter()
+            .zip(held)
             .zip(&self.alive)
             .zip(&mut self.suppress_credit)
             .zip(&mut self.tank_left)
+            .zip(&self.treats)
         {
-            if !*alive || radius_m <= 0.0 {
+            if !*alive || !*treats || (radius_m <= 0.0 && !lattice) {
                 continue;
             }
             // An empty tank puts out nothing (its flow credit waits, capped as always).
             let cap = if tank { *left as usize } else { usize::MAX };
-            let n = if rate > 0.0 {
+            let n = if lattice {
+                // The lattice treats the burning cells the UAV left and reached this tick,
+                // under the same flow credit and tank as the grid's disc.
+                if rate > 0.0 {
+                    *credit = (*credit + per_tick).min(per_tick + 1.0);
+                    let n = g.treat_path(from.pos(), v.pos(), (credit.floor() as usize).min(cap));
+                    *credit -= n as f64;
+                    n
+                } else {
+                    g.treat_path(from.pos(), v.pos(), cap)
+                }
+            } else if rate > 0.0 {
                 *credit = (*credit + per_tick).min(per_tick + 1.0);
                 let n =
                     g.suppress_disc_limited(v.pos(), radius_m, (credit.floor() as usize).min(cap));
@@ -918,12 +969,40 @@ pub fn separation_min_m_exhaustive(vehicles: &[VehicleState]) -> f64 {
 
 /// Seeded start positions: uniform in the start region, no two closer than
 /// `start.min_separation_m`, random headings, at rest.
+/// The points whose cells an ignition point `p` lights: the centres of the
+/// `fire.ignition_block_cells`² cells around it (cells whose centres lie within the square of
+/// that side centred on `p`), or `p` itself for a block of one. Off-grid cells are skipped by
+/// the grid.
+fn ignition_block(sc: &Scenario, p: [f64; 2]) -> Vec<[f64; 2]> {
+    let n = sc.fire.ignition_block_cells.max(1);
+    if n == 1 {
+        return vec![p];
+    }
+    let cell = sc.terrain.cell_m;
+    let half = n as f64 * cell / 2.0;
+    // Cells whose centre (i + 0.5)·cell lies in [p − half, p + half).
+    let first = |c: f64| ((c - half) / cell - 0.5).ceil() as i64;
+    let (x0, y0) = (first(p[0]), first(p[1]));
+    let mut out = Vec::with_capacity((n * n) as usize);
+    for j in 0..n as i64 {
+        for i in 0..n as i64 {
+            out.push([
+                (x0 + i) as f64 * cell + 0.5 * cell,
+                (y0 + j) as f64 * cell + 0.5 * cell,
+            ]);
+        }
+    }
+    out
+}
+
 fn start_positions(sc: &Scenario) -> Result<Vec<VehicleState>, WorldError> {
     const TRIES_PER_UAV: usize = 10_000;
     let mut rng = SplitMix64::new(sc.seed).fork(RNG_START_POSITIONS);
     let [x0, y0, x1, y1] = sc.start.region_m;
     let sep = sc.start.min_separation_m;
     let mut out: Vec<VehicleState> = Vec::with_capacity(sc.agents);
+    let cell = sc.terrain.cell_m;
+    let snap = |v: f64| ((v / cell).floor() + 0.5) * cell;
     let mut tries = 0;
     while out.len() < sc.agents {
         tries += 1;
@@ -934,7 +1013,10 @@ fn start_positions(sc: &Scenario) -> Result<Vec<VehicleState>, WorldError> {
                 tries,
             });
         }
-        let (x, y) = (rng.uniform(x0, x1), rng.uniform(y0, y1));
+        let (mut x, mut y) = (rng.uniform(x0, x1), rng.uniform(y0, y1));
+        if sc.start.on_cell_centres {
+            (x, y) = (snap(x), snap(y));
+        }
         let heading = rng.uniform(-std::f64::consts::PI, std::f64::consts::PI);
         if out.iter().all(|v| (v.x_m - x).hypot(v.y_m - y) >= sep) {
             out.push(vehicle::spawn(&sc.vehicle, x, y, heading));

@@ -1,6 +1,10 @@
 //! The built-in control laws. Adding one: a file here implementing
 //! [`crate::controller::Controller`] with a `pub const INFO: LawInfo`, and one line in [`LAWS`].
 
+pub mod frontier;
+pub mod haksar;
+pub mod lattice_view;
+pub mod none;
 pub mod paper;
 pub mod sweep;
 
@@ -15,6 +19,9 @@ pub const LAWS: &[LawInfo] = &[
     sweep::VARIANTS[2],
     sweep::VARIANTS[3],
     sweep::VARIANTS[4],
+    none::INFO,
+    haksar::INFO,
+    frontier::INFO,
 ];
 
 /// The law a run uses when neither `--controller` nor the scenario names one.

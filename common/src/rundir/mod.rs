@@ -34,9 +34,9 @@ pub use rows::{
 };
 pub use status::{AgentRow, RunStatus};
 pub use summary::{
-    CheckpointCost, CommStats, EndReason, FaultRecord, HostOutage, HostRecord, LinkLatencies,
-    Percentiles, Processes, RefusalCount, Refusals, SafetyStats, Summary, TickLatency,
-    UnplannedExit, WorldOutcome,
+    CheckpointCost, CommStats, EndReason, FaultRecord, HostOutage, HostRecord, LatticeStats,
+    LinkLatencies, Percentiles, Processes, RefusalCount, Refusals, SafetyStats, Summary,
+    TickLatency, UnplannedExit, WorldOutcome,
 };
 
 pub const SUMMARY_JSON: &str = "summary.json";

@@ -352,6 +352,10 @@ pub struct EvalRow {
     pub comm_age_mean_ticks: f64,
     /// Ticks with two UAVs closer than `[safety] min_separation_m` (`safety.near_miss_ticks`).
     pub near_miss_ticks: u64,
+    /// Lattice runs: the fraction of cells never reached (`summary.json` `lattice`).
+    pub healthy_fraction: Option<f64>,
+    /// Lattice runs: fire steps, the ignition counted as 1.
+    pub lattice_steps: Option<u64>,
     pub wall_time_s: f64,
     pub trajectory_sha256: String,
     /// The run's own directory, relative to the eval directory.
@@ -385,7 +389,7 @@ pub fn plain_field(s: &str) -> bool {
 impl Row for EvalRow {
     const HEADER: &'static str = "scenario,faults,controller,seed,task,completed,end_reason,fire_out_time_s,\
 sim_time_s,duration_s,affected_cells,burnt_area_m2,burning_cells_final,edge_reached_s,separation_min_m,\
-front_distance_mean_m,front_gap_ratio_max,comm_dropped,comm_age_mean_ticks,near_miss_ticks,wall_time_s,\
+front_distance_mean_m,front_gap_ratio_max,comm_dropped,comm_age_mean_ticks,near_miss_ticks,healthy_fraction,lattice_steps,wall_time_s,\
 trajectory_sha256,run_dir";
 
     fn write(&self, out: &mut String) {
@@ -432,13 +436,18 @@ trajectory_sha256,run_dir";
         }
         let _ = write!(
             out,
-            "{},{},{},{},{},{}",
-            self.comm_dropped,
-            self.comm_age_mean_ticks,
-            self.near_miss_ticks,
-            self.wall_time_s,
-            self.trajectory_sha256,
-            self.run_dir
+            "{},{},{},",
+            self.comm_dropped, self.comm_age_mean_ticks, self.near_miss_ticks,
+        );
+        opt_exact(out, self.healthy_fraction);
+        out.push(',');
+        if let Some(n) = self.lattice_steps {
+            let _ = write!(out, "{n}");
+        }
+        let _ = write!(
+            out,
+            ",{},{},{}",
+            self.wall_time_s, self.trajectory_sha256, self.run_dir
         );
     }
 
@@ -471,6 +480,8 @@ trajectory_sha256,run_dir";
             comm_dropped: c.opt(f, "comm_dropped")?.map_or(0, |v| v as u64),
             comm_age_mean_ticks: c.opt(f, "comm_age_mean_ticks")?.unwrap_or(0.0),
             near_miss_ticks: c.opt(f, "near_miss_ticks")?.map_or(0, |v| v as u64),
+            healthy_fraction: c.opt(f, "healthy_fraction")?,
+            lattice_steps: c.opt(f, "lattice_steps")?.map(|v: f64| v as u64),
             wall_time_s: c.num(f, "wall_time_s")?,
             trajectory_sha256: text("trajectory_sha256")?,
             run_dir: text("run_dir")?,

@@ -246,6 +246,21 @@ pub struct WorldOutcome {
     /// Near misses (`[safety]`).
     #[serde(default)]
     pub safety: SafetyStats,
+    /// The lattice benchmark's own measures (`fire.model = "lattice"` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lattice: Option<LatticeStats>,
+}
+
+/// Haksar & Schwager's measures of a lattice run (`docs/benchmarks.md` §3). Their adjusted
+/// score is a measure of many runs: `eval` reports it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LatticeStats {
+    /// Fire steps until nothing burned (or until the run ended), the ignition counted as
+    /// step 1 as theirs did.
+    pub steps: u64,
+    /// Cells the fire never reached, of all cells, at the end.
+    pub healthy_fraction: f64,
+    pub healthy_cells: u64,
 }
 
 /// How close the UAVs came (`[safety] min_separation_m`): measured by the world every tick on
@@ -394,6 +409,9 @@ pub struct Summary {
     /// Near misses and the closest approach (`[safety]`).
     #[serde(default)]
     pub safety: SafetyStats,
+    /// The lattice benchmark's measures (`fire.model = "lattice"` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lattice: Option<LatticeStats>,
     /// The one command that replays this run (same scenario, seed, plan and transport).
     pub replay: String,
 }

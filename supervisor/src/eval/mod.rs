@@ -798,6 +798,8 @@ pub fn row_of(
         comm_dropped: s.comm.dropped,
         comm_age_mean_ticks: s.comm.age_mean_ticks,
         near_miss_ticks: s.safety.near_miss_ticks,
+        healthy_fraction: s.lattice.map(|l| l.healthy_fraction),
+        lattice_steps: s.lattice.map(|l| l.steps),
         wall_time_s: s.wall_time_s,
         trajectory_sha256: s.trajectory_sha256.clone(),
         run_dir: rel.display().to_string(),
@@ -871,6 +873,8 @@ pub struct Group {
     pub wall_time_s: Option<Stats>,
     /// Messages lost per run (radio faults).
     pub comm_dropped: Option<Stats>,
+    /// Lattice scenarios: Haksar & Schwager's measures over the group's runs.
+    pub lattice: Option<LatticeScores>,
     /// Against the first controller on the same scenario, plan and seeds (`None` for the
     /// first).
     pub vs_first: Option<Comparison>,
@@ -958,6 +962,7 @@ pub fn summarize(plan: &EvalPlan, rows: &[EvalRow]) -> EvalSummary {
                 front_distance_mean_m: metric(&g, |r| r.front_distance_mean_m),
                 front_gap_ratio_max: metric(&g, |r| r.front_gap_ratio_max),
                 wall_time_s: metric(&g, |r| Some(r.wall_time_s)),
+                lattice: lattice_scores(&g),
                 comm_dropped: plan
                     .named_plans()
                     .then(|| metric(&g, |r| Some(r.comm_dropped as f64)))
@@ -981,6 +986,72 @@ pub fn summarize(plan: &EvalPlan, rows: &[EvalRow]) -> EvalSummary {
         method: METHOD,
         groups,
     }
+}
+
+/// Haksar & Schwager's measures of a group of lattice runs (`docs/benchmarks.md` §3).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct LatticeScores {
+    pub runs: usize,
+    /// Mean healthy fraction, with a normal 95 % interval (mean ± 1.96 standard errors).
+    pub healthy_fraction_mean: f64,
+    pub healthy_fraction_ci95: [f64; 2],
+    /// Their adjusted score: (share of runs at or above the mean healthy fraction) × (those
+    /// runs' mean healthy fraction) × 100, with a 95 % percentile interval from a bootstrap
+    /// over the runs (10000 resamples, SplitMix64 seed 12).
+    pub adjusted_score: f64,
+    pub adjusted_score_ci95: [f64; 2],
+    /// Mean fire steps (the ignition counted as 1).
+    pub steps_mean: f64,
+    /// Their three classes: the share of runs with healthy fraction ≤ 0.2, in (0.2, 0.8], > 0.8.
+    pub splits: [f64; 3],
+}
+
+/// Their adjusted score of healthy fractions `xs` (`results_adj.ipynb`, after its fix).
+pub fn adjusted_score(xs: &[f64]) -> Option<f64> {
+    if xs.is_empty() {
+        return None;
+    }
+    let mean = xs.iter().sum::<f64>() / xs.len() as f64;
+    let above: Vec<f64> = xs.iter().copied().filter(|&x| x >= mean).collect();
+    let above_mean = above.iter().sum::<f64>() / above.len() as f64;
+    Some(above.len() as f64 / xs.len() as f64 * above_mean * 100.0)
+}
+
+fn lattice_scores(rows: &[&EvalRow]) -> Option<LatticeScores> {
+    let xs: Vec<f64> = rows.iter().filter_map(|r| r.healthy_fraction).collect();
+    let n = xs.len();
+    let adjusted = adjusted_score(&xs)?;
+    let mean = xs.iter().sum::<f64>() / n as f64;
+    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n.max(2) - 1) as f64;
+    let half = 1.96 * (var / n as f64).sqrt();
+    let mut rng = firefleet_common::rng::SplitMix64::new(BOOTSTRAP_SEED);
+    let mut boot: Vec<f64> = (0..BOOTSTRAP_RESAMPLES)
+        .map(|_| {
+            let sample: Vec<f64> = (0..n).map(|_| xs[rng.below(n as u64) as usize]).collect();
+            adjusted_score(&sample).expect("non-empty")
+        })
+        .collect();
+    boot.sort_by(f64::total_cmp);
+    let at = |q: f64| boot[((q * (boot.len() - 1) as f64).round() as usize).min(boot.len() - 1)];
+    let steps: Vec<f64> = rows
+        .iter()
+        .filter_map(|r| r.lattice_steps)
+        .map(|s| s as f64)
+        .collect();
+    let share = |f: &dyn Fn(f64) -> bool| xs.iter().filter(|&&x| f(x)).count() as f64 / n as f64;
+    Some(LatticeScores {
+        runs: n,
+        healthy_fraction_mean: mean,
+        healthy_fraction_ci95: [mean - half, mean + half],
+        adjusted_score: adjusted,
+        adjusted_score_ci95: [at(0.025), at(0.975)],
+        steps_mean: steps.iter().sum::<f64>() / steps.len().max(1) as f64,
+        splits: [
+            share(&|x| x <= 0.2),
+            share(&|x| x > 0.2 && x <= 0.8),
+            share(&|x| x > 0.8),
+        ],
+    })
 }
 
 /// `group` against `first`, paired by seed.
@@ -1128,6 +1199,36 @@ A fire that is not out counts as out at the scenario's duration.\n\n![eval](eval
                 fmt_ratio(v.and_then(|c| c.affected_cells.as_ref())),
                 fmt_stats(&g.fire_out_time_s, 1),
                 fmt_ratio(v.and_then(|c| c.fire_out_time_s.as_ref())),
+            );
+        }
+    }
+    let lattice: Vec<&Group> = s.groups.iter().filter(|g| g.lattice.is_some()).collect();
+    if !lattice.is_empty() {
+        out += &format!(
+            "\nThe lattice benchmark's measures (docs/benchmarks.md): the mean healthy fraction with a \
+normal 95 % interval, their adjusted score with a bootstrap 95 % interval, mean fire steps, and the \
+share of runs with healthy fraction ≤ 0.2 / (0.2, 0.8] / > 0.8.\n\n\
+| scenario |{fh} controller | runs | healthy fraction | adjusted score | fire steps | low / mid / high |\n\
+| --- |{fl} --- | --- | --- | --- | --- | --- |\n"
+        );
+        for g in lattice {
+            let l = g.lattice.as_ref().expect("filtered");
+            out += &format!(
+                "| {} |{} {} | {} | {:.3} [{:.3}, {:.3}] | {:.1} [{:.1}, {:.1}] | {:.1} | {:.0} / {:.0} / {:.0} % |\n",
+                g.scenario,
+                fcol(g),
+                g.controller,
+                l.runs,
+                l.healthy_fraction_mean,
+                l.healthy_fraction_ci95[0],
+                l.healthy_fraction_ci95[1],
+                l.adjusted_score,
+                l.adjusted_score_ci95[0],
+                l.adjusted_score_ci95[1],
+                l.steps_mean,
+                100.0 * l.splits[0],
+                100.0 * l.splits[1],
+                100.0 * l.splits[2],
             );
         }
     }

@@ -13,6 +13,9 @@ use firefleet_common::CellIndex;
 
 use super::spread::SpreadRates;
 
+mod lattice;
+pub use lattice::Lattice;
+
 /// What a cell is doing.
 #[repr(u8)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -187,6 +190,8 @@ pub struct FireGrid {
     /// Cells that started or stopped burning since [`FireGrid::take_changes`] (drained every
     /// tick by the world; not part of a checkpoint, taken at a tick's top when it is empty).
     changes: Vec<(CellIndex, i8)>,
+    /// The lattice model's rules and state ([`FireGrid::with_lattice`]); `None`: Huygens.
+    lattice: Option<Box<Lattice>>,
 }
 
 impl FireGrid {
@@ -233,6 +238,7 @@ impl FireGrid {
             edge_burning: 0,
             edge_first_ignition_s: None,
             changes: Vec::new(),
+            lattice: None,
         }
     }
 
@@ -410,6 +416,10 @@ impl FireGrid {
     /// since a source that burns out at `t` no longer ignites anything at `t`.
     pub fn advance_to(&mut self, t_s: f64) {
         if t_s.is_nan() || t_s <= self.time_s {
+            return;
+        }
+        if self.lattice.is_some() {
+            self.advance_lattice(t_s);
             return;
         }
         loop {
@@ -617,8 +627,6 @@ impl FireGrid {
             self.edge_burning += 1;
             self.edge_first_ignition_s.get_or_insert(t_s);
         }
-        let burnout_s = t_s + self.residence_s;
-        self.burnouts.push_back((burnout_s, idx));
         self.changes.push((
             CellIndex {
                 ix: ix as u32,
@@ -626,6 +634,12 @@ impl FireGrid {
             },
             1,
         ));
+        if self.lattice.is_some() {
+            // The lattice's steps decide spread and burn-out; nothing is scheduled.
+            return;
+        }
+        let burnout_s = t_s + self.residence_s;
+        self.burnouts.push_back((burnout_s, idx));
         for (k, nb) in self.neighbours.iter().enumerate() {
             let (nx, ny) = (ix + nb.dx, iy + nb.dy);
             if nx < 0 || ny < 0 || nx as usize >= self.cols || ny as usize >= self.rows {
@@ -691,6 +705,7 @@ pub struct GridState {
     /// The fuel map's slowness per cell, run-length encoded (runs of equal values, in cell
     /// order): maps are patches, so this costs what their boundaries do.
     fuel_runs: Option<Vec<(u32, f32)>>,
+    lattice: Option<Box<Lattice>>,
 }
 
 impl From<FireGrid> for GridState {
@@ -730,6 +745,7 @@ impl From<FireGrid> for GridState {
             edge_burning: g.edge_burning,
             edge_first_ignition_s: g.edge_first_ignition_s,
             fuel_runs,
+            lattice: g.lattice,
         }
     }
 }
@@ -819,6 +835,17 @@ impl TryFrom<GridState> for FireGrid {
         g.suppressed = s.suppressed;
         g.edge_burning = s.edge_burning;
         g.edge_first_ignition_s = s.edge_first_ignition_s;
+        if let Some(l) = s.lattice {
+            if !((0.0..=1.0).contains(&l.alpha)
+                && (0.0..=l.beta).contains(&l.delta_beta)
+                && l.beta <= 1.0
+                && l.step_s > 0.0
+                && l.step_s.is_finite())
+            {
+                return Err(format!("lattice rules {l:?}"));
+            }
+            g.lattice = Some(l);
+        }
         Ok(g)
     }
 }

@@ -1,0 +1,170 @@
+//! `frontier`: firefleet's law for the lattice forest (`docs/benchmarks.md` §4).
+//!
+//! On the lattice a treatment lowers a burning cell's chance to keep burning for one fire
+//! step only, and only a burning cell with healthy 4-neighbours can spread. So what counts
+//! is to treat, in every fire step, as many such *frontier* cells as possible, each once:
+//! - **Value.** A frontier cell is worth its number of healthy 4-neighbours.
+//! - **Who treats what.** Each UAV owns the frontier cells nearer to it (in king's moves)
+//!   than to any other live UAV, ties to the lower id — a Voronoi split every UAV computes
+//!   alike from the states it hears.
+//! - **Not twice.** A UAV remembers which burning cells a live UAV stood on since the last
+//!   fire step (it hears every UAV's position each tick and knows the fire step's period):
+//!   those are treated already until the next step.
+//! - **Where next.** Of its nine moves (stay included) it takes the one that lands on the
+//!   most valuable untreated cell of its own, looking one move further (the best cell next to
+//!   it, weighted 0.9), ties by move order. With nothing of its own within two moves it flies
+//!   straight at full speed to its nearest untreated frontier cell, or else its nearest
+//!   frontier cell, or else the nearest burning cell.
+//! - **Tanks.** Empty, it flies to the nearest base and waits there to be refilled.
+//!
+//! Its memory (what burnt, who treated what) is keyed by tick, so a world restored from a
+//! checkpoint is seen as it was.
+
+use firefleet_common::{Control, Scenario};
+
+use crate::controller::{Controller, LawInfo, Observation};
+use crate::laws::lattice_view::{BURNING, LatticeView, MOVES, fly_to, hold, nearest_base};
+
+pub const INFO: LawInfo = LawInfo {
+    name: "frontier",
+    description: "lattice benchmark: treat each fire step's frontier cells (burning, with healthy neighbours) once, split among the UAVs by a Voronoi split",
+    recommended: false,
+    make: |sc| Box::new(Frontier::new(sc)),
+};
+
+/// Weight of the best cell one move beyond the next.
+const LOOKAHEAD_WEIGHT: f64 = 0.9;
+
+pub struct Frontier {
+    view: LatticeView,
+    dt_s: f64,
+    fire_step_ticks: u64,
+    /// (cell, tick) of each burning cell a live UAV stood on in the current fire step.
+    treated: Vec<((i32, i32), u64)>,
+    /// Scratch: this tick's frontier cells and their value.
+    frontier: Vec<((i32, i32), u32)>,
+    /// Scratch: the other live UAVs' cells.
+    others: Vec<((i32, i32), usize)>,
+}
+
+fn cheb(a: (i32, i32), b: (i32, i32)) -> i32 {
+    (a.0 - b.0).abs().max((a.1 - b.1).abs())
+}
+
+impl Frontier {
+    pub fn new(sc: &Scenario) -> Self {
+        Frontier {
+            view: LatticeView::new(sc),
+            dt_s: sc.dt_s,
+            fire_step_ticks: sc.fire_step_ticks(),
+            treated: Vec::new(),
+            frontier: Vec::new(),
+            others: Vec::new(),
+        }
+    }
+
+    /// Cell `c` is nearer to `me` (id `id`) than to every other live UAV.
+    fn mine(&self, c: (i32, i32), me: (i32, i32), id: usize) -> bool {
+        let d = cheb(c, me);
+        self.others
+            .iter()
+            .all(|&(o, j)| cheb(c, o) > d || (cheb(c, o) == d && id < j))
+    }
+
+    fn is_treated(&self, c: (i32, i32)) -> bool {
+        self.treated.iter().any(|(t, _)| *t == c)
+    }
+
+    /// The value of landing on `c`: its healthy neighbours if it is an untreated frontier
+    /// cell of this UAV's, else 0.
+    fn gain(&self, c: (i32, i32), me: (i32, i32), id: usize) -> f64 {
+        if self.view.state(c.0, c.1) != BURNING || self.is_treated(c) {
+            return 0.0;
+        }
+        let w = self.view.healthy_neighbours(c.0, c.1);
+        if w == 0 || !self.mine(c, me, id) {
+            return 0.0;
+        }
+        w as f64
+    }
+}
+
+impl Controller for Frontier {
+    fn control(&mut self, obs: &Observation) -> Control {
+        self.view.update(obs);
+        let t = obs.tick;
+        // The current fire step's treatments: ticks in (K·⌊t/K⌋, t].
+        let window_start = t - t % self.fire_step_ticks;
+        self.treated.retain(|(_, k)| *k > window_start && *k <= t);
+        if !t.is_multiple_of(self.fire_step_ticks) {
+            for (j, v) in obs.vehicles.iter().enumerate() {
+                let c = self.view.cell_of(v.pos());
+                if obs.alive[j] && self.view.state(c.0, c.1) == BURNING && !self.is_treated(c) {
+                    self.treated.push((c, t));
+                }
+            }
+        }
+        let me = obs.me();
+        if let Some(tank) = obs.tank
+            && tank.left_cells == 0
+        {
+            return match nearest_base(obs, me.pos()) {
+                Some(b) => fly_to(obs, b, self.dt_s),
+                None => hold(obs, self.dt_s),
+            };
+        }
+        let at = self.view.cell_of(me.pos());
+        self.others.clear();
+        for (j, v) in obs.vehicles.iter().enumerate() {
+            if j != obs.id && obs.alive[j] {
+                self.others.push((self.view.cell_of(v.pos()), j));
+            }
+        }
+        self.frontier.clear();
+        for c in obs.burning {
+            let p = (c.ix as i32, c.iy as i32);
+            let w = self.view.healthy_neighbours(p.0, p.1);
+            if w > 0 {
+                self.frontier.push((p, w));
+            }
+        }
+        // The best of the nine moves, looking one move further.
+        let mut best: Option<(f64, (i32, i32))> = None;
+        for step in std::iter::once((0, 0)).chain(MOVES) {
+            let n = (at.0 + step.0, at.1 + step.1);
+            let now = self.gain(n, at, obs.id);
+            let then = MOVES
+                .iter()
+                .map(|(dx, dy)| (n.0 + dx, n.1 + dy))
+                .filter(|&m| m != n)
+                .map(|m| self.gain(m, at, obs.id))
+                .fold(0.0, f64::max);
+            let score = now + LOOKAHEAD_WEIGHT * then;
+            if score > 0.0 && best.is_none_or(|(s, _)| score > s) {
+                best = Some((score, n));
+            }
+        }
+        if let Some((_, n)) = best {
+            return fly_to(obs, self.view.centre_of(n.0, n.1), self.dt_s);
+        }
+        // Nothing within two moves: the nearest untreated frontier cell of its own, else any
+        // frontier cell of its own, else any frontier cell, else any burning cell.
+        let near = |cells: &mut dyn Iterator<Item = (i32, i32)>| {
+            cells.min_by_key(|&c| ((c.0 - at.0).pow(2) + (c.1 - at.1).pow(2), c))
+        };
+        let f = &self.frontier;
+        let target = near(
+            &mut f
+                .iter()
+                .map(|x| x.0)
+                .filter(|&c| !self.is_treated(c) && self.mine(c, at, obs.id)),
+        )
+        .or_else(|| near(&mut f.iter().map(|x| x.0).filter(|&c| self.mine(c, at, obs.id))))
+        .or_else(|| near(&mut f.iter().map(|x| x.0)))
+        .or_else(|| near(&mut obs.burning.iter().map(|c| (c.ix as i32, c.iy as i32))));
+        match target {
+            Some(c) => fly_to(obs, self.view.centre_of(c.0, c.1), self.dt_s),
+            None => hold(obs, self.dt_s),
+        }
+    }
+}
