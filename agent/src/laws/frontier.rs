@@ -12,9 +12,14 @@
 //!   those are treated already until the next step.
 //! - **Where next.** Of its nine moves (stay included) it takes the one that lands on the
 //!   most valuable untreated cell of its own, looking one move further (the best cell next to
-//!   it, weighted 0.9), ties by move order. With nothing of its own within two moves it flies
-//!   straight at full speed to its nearest untreated frontier cell, or else its nearest
-//!   frontier cell, or else the nearest burning cell.
+//!   it, weighted 0.9), ties by move order. With nothing of its own within two moves it heads
+//!   for its nearest untreated frontier cell, or else its nearest frontier cell, or else the
+//!   frontier cell where it is least outdone (its distance minus the owner's): straight at
+//!   full speed while more than two cells away, then by its own cells. Where every owner is
+//!   more than two moves nearer, it holds its position instead.
+//! - **Apart.** Near the fire it moves only onto cells of its own Voronoi split, so two UAVs
+//!   do not land on one cell; UAVs that end up over one cell anyway (from a flight) leave it
+//!   but the lowest id, each for another free neighbour.
 //! - **Tanks.** Empty, it flies to the nearest base and waits there to be refilled.
 //!
 //! Its memory (what burnt, who treated what) is keyed by tick, so a world restored from a
@@ -31,6 +36,10 @@ pub const INFO: LawInfo = LawInfo {
     recommended: false,
     make: |sc| Box::new(Frontier::new(sc)),
 };
+
+/// A UAV with no frontier cell of its own holds its position unless, somewhere, it is at most
+/// this many king's moves farther than the cell's owner.
+const IDLE_OUTDONE_CELLS: i32 = 2;
 
 /// Weight of the best cell one move beyond the next.
 const LOOKAHEAD_WEIGHT: f64 = 0.9;
@@ -128,10 +137,69 @@ impl Controller for Frontier {
                 self.frontier.push((p, w));
             }
         }
+        // UAVs over one cell: all but the lowest id leave it (every cell around is as near to
+        // each of them, so the split gives the others nothing), the k-th lowest to the k-th
+        // free neighbour, the most valuable first: each picks another.
+        let rank = self
+            .others
+            .iter()
+            .filter(|&&(o, j)| o == at && j < obs.id)
+            .count();
+        if rank > 0 {
+            let value = |n: (i32, i32)| {
+                if self.view.state(n.0, n.1) == BURNING && !self.is_treated(n) {
+                    self.view.healthy_neighbours(n.0, n.1)
+                } else {
+                    0
+                }
+            };
+            // The ring of 8, else (a crowd) the ring of 16 around it.
+            let ring = |r: i32| {
+                let mut cells = Vec::new();
+                for dy in -r..=r {
+                    for dx in -r..=r {
+                        if dx.abs().max(dy.abs()) == r {
+                            cells.push((at.0 + dx, at.1 + dy));
+                        }
+                    }
+                }
+                cells
+            };
+            let free_in = |cells: Vec<(i32, i32)>| -> Vec<(u32, usize, (i32, i32))> {
+                cells
+                    .into_iter()
+                    .enumerate()
+                    .filter(|(_, n)| {
+                        (0..self.view.cols).contains(&n.0)
+                            && (0..self.view.rows).contains(&n.1)
+                            && self.others.iter().all(|(o, _)| o != n)
+                    })
+                    .map(|(k, n)| (u32::MAX - value(n), k, n))
+                    .collect()
+            };
+            let mut free = free_in(
+                MOVES
+                    .iter()
+                    .map(|(dx, dy)| (at.0 + dx, at.1 + dy))
+                    .collect(),
+            );
+            if free.is_empty() {
+                free = free_in(ring(2));
+            }
+            free.sort_unstable();
+            if let Some(&(_, _, n)) = free.get((rank - 1) % free.len().max(1)) {
+                return fly_to(obs, self.view.centre_of(n.0, n.1), self.dt_s);
+            }
+        }
         // The best of the nine moves, looking one move further.
         let mut best: Option<(f64, (i32, i32))> = None;
         for step in std::iter::once((0, 0)).chain(MOVES) {
             let n = (at.0 + step.0, at.1 + step.1);
+            if step != (0, 0) && !self.mine(n, at, obs.id) {
+                // Only onto cells nearer to it than to any other UAV (ties by id): two UAVs
+                // never land on one cell, nor on a cell another is over.
+                continue;
+            }
             let now = self.gain(n, at, obs.id);
             let then = MOVES
                 .iter()
@@ -147,12 +215,23 @@ impl Controller for Frontier {
         if let Some((_, n)) = best {
             return fly_to(obs, self.view.centre_of(n.0, n.1), self.dt_s);
         }
-        // Nothing within two moves: the nearest untreated frontier cell of its own, else any
-        // frontier cell of its own, else any frontier cell, else any burning cell.
+        // Nothing within two moves: toward its nearest untreated frontier cell, else its
+        // nearest frontier cell, else the frontier cell where it is least outdone (its
+        // distance minus its owner's); straight at full speed while far, by its own cells
+        // when near.
         let near = |cells: &mut dyn Iterator<Item = (i32, i32)>| {
             cells.min_by_key(|&c| ((c.0 - at.0).pow(2) + (c.1 - at.1).pow(2), c))
         };
         let f = &self.frontier;
+        let outdone = |c: (i32, i32)| {
+            let owner = self
+                .others
+                .iter()
+                .map(|(o, _)| cheb(c, *o))
+                .min()
+                .unwrap_or(0);
+            cheb(c, at) - owner
+        };
         let target = near(
             &mut f
                 .iter()
@@ -160,11 +239,28 @@ impl Controller for Frontier {
                 .filter(|&c| !self.is_treated(c) && self.mine(c, at, obs.id)),
         )
         .or_else(|| near(&mut f.iter().map(|x| x.0).filter(|&c| self.mine(c, at, obs.id))))
-        .or_else(|| near(&mut f.iter().map(|x| x.0)))
-        .or_else(|| near(&mut obs.burning.iter().map(|c| (c.ix as i32, c.iy as i32))));
-        match target {
-            Some(c) => fly_to(obs, self.view.centre_of(c.0, c.1), self.dt_s),
-            None => hold(obs, self.dt_s),
+        .or_else(|| {
+            f.iter()
+                .map(|x| x.0)
+                .min_by_key(|&c| (outdone(c), (c.0 - at.0).pow(2) + (c.1 - at.1).pow(2), c))
+        });
+        let Some(t) = target else {
+            return hold(obs, self.dt_s);
+        };
+        if !self.mine(t, at, obs.id) && outdone(t) > IDLE_OUTDONE_CELLS {
+            // Others are much nearer everywhere: keep out of their way (a crowd around a
+            // small fire is where near misses happen).
+            return hold(obs, self.dt_s);
         }
+        if cheb(t, at) > 2 {
+            return fly_to(obs, self.view.centre_of(t.0, t.1), self.dt_s);
+        }
+        let d2 = |c: (i32, i32)| (c.0 - t.0).pow(2) + (c.1 - t.1).pow(2);
+        let step = std::iter::once(at)
+            .chain(MOVES.iter().map(|(dx, dy)| (at.0 + dx, at.1 + dy)))
+            .filter(|&n| n == at || self.mine(n, at, obs.id))
+            .min_by_key(|&n| d2(n))
+            .unwrap_or(at);
+        fly_to(obs, self.view.centre_of(step.0, step.1), self.dt_s)
     }
 }
