@@ -486,6 +486,26 @@ const KEY_NOTES: &[(&str, &str)] = &[
         "wake",
         "datagram or semaphore: how processes wake each other",
     ),
+    (
+        "ignition_block_cells",
+        "each ignition lights a square this many cells a side",
+    ),
+    (
+        "alpha",
+        "lattice: ignition chance per burning 4-neighbour and fire step",
+    ),
+    (
+        "beta",
+        "lattice: chance a burning cell keeps burning one fire step",
+    ),
+    (
+        "delta_beta",
+        "lattice: a treatment lowers beta by this for one fire step",
+    ),
+    (
+        "on_cell_centres",
+        "each UAV starts at the centre of its random point's cell",
+    ),
 ];
 
 /// Units from a key's suffix (every numeric key carries one).

@@ -487,11 +487,17 @@ fn lattice(agents: usize, capped: bool) -> Scenario {
             refill_s: 1.0,
             ..paper_vehicle()
         },
-        control: paper_gains(),
+        control: Gains {
+            // The law written for the lattice; `--controller haksar` flies theirs.
+            controller: "frontier".into(),
+            ..paper_gains()
+        },
         start: Start {
             // Their start cells: x, y in 0..=48 (1-based, so column −1..=47); ours 0..=47.
             region_m: [0.0, 0.0, 48.0 * LATTICE_CELL_M, 48.0 * LATTICE_CELL_M],
-            min_separation_m: 0.0,
+            // Theirs may start two on one cell; ours start on distinct cells (a swarm never
+            // starts stacked, and the paper's pair potential is infinite at distance 0).
+            min_separation_m: LATTICE_CELL_M,
             on_cell_centres: true,
         },
         sensing: Sensing { range_m: 0.0 },
