@@ -235,9 +235,8 @@ pub fn render_eval_faults(dir: &Path) -> Result<Option<PathBuf>> {
             let lo = all.iter().copied().fold(f64::INFINITY, f64::min);
             let hi = all.iter().copied().fold(f64::NEG_INFINITY, f64::max);
             let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) };
-            let pad = y_pad(lo, hi);
             let names: Vec<String> = plans.iter().map(|p| p.to_string()).collect();
-            let mut chart = category_chart(area, title, &names, (lo - pad).max(0.0)..(hi + pad))?;
+            let mut chart = category_chart(area, title, &names, y_range(lo, hi))?;
             let series = scenarios.len() * controllers.len();
             for (si, s) in scenarios.iter().enumerate() {
                 for (ci, c) in controllers.iter().enumerate() {
@@ -332,6 +331,40 @@ where
     Ok(())
 }
 
+/// The y range of a chart of values in `[lo, hi]`: from 0 when none is negative (a count or
+/// an area read against its zero, not against its smallest value), with room above.
+fn y_range(lo: f64, hi: f64) -> std::ops::Range<f64> {
+    let pad = y_pad(lo, hi);
+    if lo >= 0.0 {
+        0.0..(hi + pad).max(1e-9)
+    } else {
+        (lo - pad)..(hi + pad)
+    }
+}
+
+/// A tick label: whole numbers without a fraction ("1620", not "1620.0"), others to three
+/// significant digits.
+fn tidy_number(v: f64) -> String {
+    if !v.is_finite() {
+        return String::new();
+    }
+    if (v - v.round()).abs() <= 1e-9 * v.abs().max(1.0) {
+        return format!("{:.0}", v.round() + 0.0);
+    }
+    let digits = (2 - v.abs().log10().floor() as i32).clamp(0, 9) as usize;
+    let s = format!("{v:.digits$}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    s.to_string()
+}
+
+/// The caption's font size: 22 px, smaller for a title too long for its panel of
+/// `width_px` (a long scenario file name), never below 14 px.
+fn caption_px(title: &str, width_px: u32) -> f64 {
+    // The monospace font's advance is about 0.6 of its size.
+    let fit = 0.92 * width_px as f64 / (0.6 * title.chars().count().max(1) as f64);
+    fit.clamp(14.0, 22.0)
+}
+
 /// The room both eval charts leave above and below their values.
 fn y_pad(lo: f64, hi: f64) -> f64 {
     ((hi - lo) * 0.08).max(hi.abs() * 0.02).max(1e-9)
@@ -352,7 +385,7 @@ fn category_chart<'a, 'b>(
     y: std::ops::Range<f64>,
 ) -> Result<CategoryChart<'a, 'b>> {
     let mut chart = ChartBuilder::on(area)
-        .caption(title, font(22.0))
+        .caption(title, font(caption_px(title, area.dim_in_pixel().0)))
         .margin(14)
         .margin_right(30)
         .x_label_area_size(46)
@@ -377,6 +410,7 @@ fn category_mesh(chart: &mut CategoryChart<'_, '_>, names: &[String]) -> Result<
                 String::new()
             }
         })
+        .y_label_formatter(&|v| tidy_number(*v))
         .label_style(font(18.0))
         .light_line_style(RGBColor(235, 235, 235))
         .draw()?;
@@ -415,14 +449,8 @@ fn strip_panel(
     } else {
         (0.0, 1.0)
     };
-    let pad = y_pad(lo, hi);
-    let y0 = if lo >= 0.0 {
-        0.0f64.max(lo - pad)
-    } else {
-        lo - pad
-    };
     let names: Vec<String> = controllers.iter().map(|c| c.to_string()).collect();
-    let mut chart = category_chart(area, title, &names, y0..(hi + pad))?;
+    let mut chart = category_chart(area, title, &names, y_range(lo, hi))?;
     if let Some(t) = limit {
         chart.draw_series(DashedLineSeries::new(
             vec![(-0.5, t), (n as f64 - 0.5, t)],
@@ -430,6 +458,15 @@ fn strip_panel(
             6,
             BLACK.mix(0.5).stroke_width(1),
         ))?;
+        let above = font(16.0).pos(plotters::style::text_anchor::Pos::new(
+            plotters::style::text_anchor::HPos::Left,
+            plotters::style::text_anchor::VPos::Bottom,
+        ));
+        chart.draw_series(std::iter::once(Text::new(
+            format!("the run's duration, {} s", tidy_number(t)),
+            (-0.45, t),
+            above,
+        )))?;
     }
     for c in 0..n {
         let color = PALETTE[c % PALETTE.len()];
@@ -475,6 +512,39 @@ fn strip_panel(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tick_labels_drop_a_whole_number_s_fraction_and_keep_three_digits() {
+        assert_eq!(tidy_number(1620.0), "1620");
+        assert_eq!(tidy_number(0.0), "0");
+        assert_eq!(tidy_number(-0.0), "0");
+        assert_eq!(tidy_number(50000.0), "50000");
+        assert_eq!(tidy_number(2.5), "2.5");
+        assert_eq!(tidy_number(0.125), "0.125");
+        assert_eq!(tidy_number(0.0333333), "0.0333");
+        assert_eq!(tidy_number(-12.25), "-12.2");
+    }
+
+    #[test]
+    fn non_negative_values_are_drawn_from_zero() {
+        // Areas of 200 000-240 000 m² against their zero, not against 200 000.
+        let r = y_range(200_000.0, 240_000.0);
+        assert_eq!(r.start, 0.0);
+        assert!(r.end > 240_000.0);
+        let r = y_range(-3.0, 5.0);
+        assert!(r.start < -3.0 && r.end > 5.0);
+        assert!(y_range(0.0, 0.0).end > 0.0);
+    }
+
+    #[test]
+    fn a_long_title_gets_a_smaller_caption_and_a_short_one_keeps_its_size() {
+        assert_eq!(caption_px("lattice-10: affected area (m²)", 700), 22.0);
+        let long =
+            "a-scenario-file-with-a-very-long-name-indeed: fire-out time (s; hollow: not out)";
+        let px = caption_px(long, 700);
+        assert!(px < 22.0 && px >= 14.0, "{px}");
+        assert!(0.6 * px * long.chars().count() as f64 <= 700.0 || px == 14.0);
+    }
 
     #[test]
     fn jitter_stays_inside_the_column() {
