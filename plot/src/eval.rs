@@ -542,7 +542,7 @@ mod tests {
         let long =
             "a-scenario-file-with-a-very-long-name-indeed: fire-out time (s; hollow: not out)";
         let px = caption_px(long, 700);
-        assert!(px < 22.0 && px >= 14.0, "{px}");
+        assert!((14.0..22.0).contains(&px), "{px}");
         assert!(0.6 * px * long.chars().count() as f64 <= 700.0 || px == 14.0);
     }
 
