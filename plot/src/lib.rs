@@ -30,6 +30,7 @@ pub use replay::REPLAY_HTML;
 use firefleet_common::rundir::{
     self, AscGrid, SnapshotRow, Summary, TickRow, TrajectoryRow, read_asc, read_rows,
 };
+use firefleet_common::scenario::FireModel;
 
 /// The only font family the pictures use (registered from an embedded TTF).
 const FONT: &str = "sans-serif";
@@ -186,6 +187,12 @@ struct Run {
     snaps: Vec<Snap>,
     /// The run's outcome, when it got as far as writing one.
     summary: Option<Summary>,
+    /// Where tanks are refilled (`[[bases]]`) and within what distance.
+    bases: Vec<[f64; 2]>,
+    base_reach_m: f64,
+    /// The wind (speed m/s, direction ° clockwise from north) from each sim time on, the
+    /// first from the start (`fire.wind_*` and its schedule; empty without a scenario).
+    wind: Vec<(f64, f64, f64)>,
 }
 
 impl Run {
@@ -271,6 +278,29 @@ impl Run {
             tracks,
             snaps,
             summary,
+            bases: sc
+                .as_ref()
+                .map(|s| s.bases.iter().map(|b| [b.x_m, b.y_m]).collect())
+                .unwrap_or_default(),
+            base_reach_m: sc.as_ref().map_or(0.0, |s| s.vehicle.suppress_radius_m),
+            wind: sc
+                .as_ref()
+                .filter(|s| s.fire.model.on_cells() || s.fire.model == FireModel::Envelope)
+                .map(|s| {
+                    std::iter::once((
+                        f64::NEG_INFINITY,
+                        s.fire.wind_speed_mps,
+                        s.fire.wind_dir_deg,
+                    ))
+                    .chain(
+                        s.fire
+                            .wind_schedule
+                            .iter()
+                            .map(|w| (w.at_s, w.speed_mps, w.dir_deg)),
+                    )
+                    .collect()
+                })
+                .unwrap_or_default(),
         })
     }
 

@@ -59,6 +59,10 @@ const MAX_DRAWN_CELLS: usize = 1024 * 1024;
 pub(crate) const MAX_FRONT_POINTS: usize = 200_000;
 /// Points of one time series.
 const MAX_SERIES_POINTS: usize = 2_000;
+/// Bases and wind changes drawn (the scenario bounds both far below these).
+const MAX_BASES_DRAWN: usize = 64;
+const MAX_WIND_DRAWN: usize = 64;
+
 /// Timeline markers (deadline misses, rejoins, ...) and fault windows kept.
 const MAX_MARKS: usize = 2_000;
 const MAX_WINDOWS: usize = 500;
@@ -104,7 +108,16 @@ fn page(run: &Run, events: &[EventLine]) -> Result<String> {
     let q = Quant::of(&bounds);
     let uavs = uav_data(run, &q);
     let t_end = t_end_s(run);
-    let (windows, marks) = fault_marks(events, t_end);
+    let (windows, mut marks) = fault_marks(events, t_end);
+    // The wind's shifts, beside the faults on the timeline.
+    for &(t, v, d) in run.wind.iter().skip(1).take(MAX_WIND_DRAWN) {
+        if (0.0..=t_end).contains(&t) && marks.len() < MAX_MARKS {
+            marks.push(json!({
+                "t_s": round3(t), "kind": "wind",
+                "label": format!("wind {v:.1} m/s toward {d:.0}°"),
+            }));
+        }
+    }
     let title = title(run);
     let data = json!({
         "title": title,
@@ -124,6 +137,12 @@ fn page(run: &Run, events: &[EventLine]) -> Result<String> {
         "series": series(run),
         "windows": windows,
         "marks": marks,
+        "bases": run.bases.iter().take(MAX_BASES_DRAWN).map(|b| [round3(b[0]), round3(b[1])]).collect::<Vec<_>>(),
+        "base_reach_m": round3(run.base_reach_m),
+        // The wind from each sim time on (the first from the start: null).
+        "wind": run.wind.iter().take(MAX_WIND_DRAWN).map(|&(t, v, d)| json!({
+            "t_s": t.is_finite().then(|| round3(t)), "speed_mps": round3(v), "dir_deg": round3(d),
+        })).collect::<Vec<_>>(),
     });
     let data = serde_json::to_string(&data)?.replace('<', "\\u003c");
     let html = TEMPLATE
@@ -266,6 +285,9 @@ fn fault_marks(events: &[EventLine], t_end_s: f64) -> (Vec<Value>, Vec<Value>) {
     // Open windows: kill/term by the agent they took down (None: the world), hangs and
     // radio windows by their fault index.
     let mut down: Vec<(usize, Option<usize>)> = Vec::new();
+    // Wall time of each open kill/term window's injection (the world's downtime is wall
+    // time: sim time stands still until it is restored).
+    let mut down_wall: Vec<f64> = Vec::new();
     let mut hung: Vec<(usize, usize)> = Vec::new();
     let mut comm: Vec<(usize, usize, CommFaultAction, Vec<String>)> = Vec::new();
     let mut marks = Vec::new();
@@ -301,7 +323,8 @@ fn fault_marks(events: &[EventLine], t_end_s: f64) -> (Vec<Value>, Vec<Value>) {
                 match action {
                     ProcessFaultAction::Hang => hung.push((w, *fault)),
                     ProcessFaultAction::Kill | ProcessFaultAction::Term => {
-                        down.push((w, agent_of(target)))
+                        down.push((w, agent_of(target)));
+                        down_wall.push(line.wall_s);
                     }
                 }
             }
@@ -339,13 +362,17 @@ fn fault_marks(events: &[EventLine], t_end_s: f64) -> (Vec<Value>, Vec<Value>) {
             RunEvent::Rejoin { id, .. } => {
                 if let Some(k) = down.iter().position(|d| d.1 == Some(*id)) {
                     let (w, _) = down.remove(k);
+                    down_wall.remove(k);
                     close(&mut windows, w, t);
                 }
             }
             RunEvent::Started { epoch, .. } if *epoch > 0 => {
                 if let Some(k) = down.iter().position(|d| d.1.is_none()) {
                     let (w, _) = down.remove(k);
+                    let wall = line.wall_s - down_wall.remove(k);
                     close(&mut windows, w, t);
+                    let label = format!("{} (restored in {wall:.2} s wall)", windows[w].label);
+                    windows[w].label = label.chars().take(60).collect();
                 }
             }
             _ => {}
@@ -357,7 +384,8 @@ fn fault_marks(events: &[EventLine], t_end_s: f64) -> (Vec<Value>, Vec<Value>) {
             | RunEvent::RestartLimit { id, .. }
             | RunEvent::AgentRejected { id, .. }
             | RunEvent::TermTimeout { id, .. }
-            | RunEvent::Restart { id, .. } => format!(" agent:{id}"),
+            | RunEvent::Restart { id, .. }
+            | RunEvent::Refill { id, .. } => format!(" agent:{id}"),
             RunEvent::FaultSkipped { target, .. } => format!(" {target}"),
             RunEvent::WorldDied { .. } => String::new(),
             _ => continue,
@@ -1094,6 +1122,35 @@ mod tests {
         assert_eq!(w[4]["lane"], 1);
         let kinds: Vec<&str> = m.iter().map(|m| m["kind"].as_str().unwrap()).collect();
         assert_eq!(kinds, ["restart", "rejoin", "deadline-miss"]);
+    }
+
+    #[test]
+    fn a_killed_and_restored_world_is_drawn_closed_with_its_wall_downtime() {
+        // Sim time stands still while the world is down: the window is closed at once and
+        // says how long the restore took in wall time, not "to the end".
+        let kill = RunEvent::Fault {
+            fault: 0,
+            action: ProcessFaultAction::Kill,
+            target: "world".into(),
+            pid: None,
+            signal: String::new(),
+        };
+        let mut down = line(400, kill);
+        down.wall_s = 1.0;
+        let mut back = line(
+            400,
+            RunEvent::Started {
+                agents: 3,
+                epoch: 1,
+            },
+        );
+        back.wall_s = 1.3;
+        let (w, _) = fault_marks(&[down, back], 100.0);
+        assert_eq!(w.len(), 1);
+        assert_eq!(w[0]["open"], false, "{w:?}");
+        assert_eq!(w[0]["t0_s"], 40.0);
+        assert_eq!(w[0]["t1_s"], 40.0);
+        assert_eq!(w[0]["label"], "kill world (restored in 0.30 s wall)");
     }
 
     #[test]
