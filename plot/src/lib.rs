@@ -45,6 +45,11 @@ const BURNT: RGBColor = RGBColor(35, 35, 35);
 const SUPPRESSED: RGBColor = RGBColor(110, 165, 240);
 /// Snapshot code 4 (rock, water, roads: cells that cannot burn).
 const UNBURNABLE: RGBColor = RGBColor(150, 140, 125);
+/// Fuel that burns faster / slower than the map's multiplier 1 (drawn under the fire).
+const FAST_FUEL: RGBColor = RGBColor(245, 222, 150);
+const SLOW_FUEL: RGBColor = RGBColor(200, 230, 190);
+/// A base where tanks are refilled.
+const BASE: RGBColor = RGBColor(30, 90, 200);
 const UAV: RGBColor = RGBColor(0, 150, 60);
 const FRONT: RGBColor = RGBColor(230, 90, 0);
 const GRID_LINE: RGBColor = RGBColor(225, 225, 225);
@@ -193,6 +198,19 @@ struct Run {
     /// The wind (speed m/s, direction ° clockwise from north) from each sim time on, the
     /// first from the start (`fire.wind_*` and its schedule; empty without a scenario).
     wind: Vec<(f64, f64, f64)>,
+    /// The run's fuel map (its copy in the run directory), when it has one.
+    fuel: Option<AscGrid>,
+}
+
+impl Run {
+    /// The wind in force at sim time `t_s`: (speed m/s, direction °).
+    fn wind_at(&self, t_s: f64) -> Option<(f64, f64)> {
+        self.wind
+            .iter()
+            .rev()
+            .find(|w| w.0 <= t_s)
+            .map(|w| (w.1, w.2))
+    }
 }
 
 impl Run {
@@ -283,6 +301,18 @@ impl Run {
                 .map(|s| s.bases.iter().map(|b| [b.x_m, b.y_m]).collect())
                 .unwrap_or_default(),
             base_reach_m: sc.as_ref().map_or(0.0, |s| s.vehicle.suppress_radius_m),
+            fuel: match sc.as_ref().map(|s| s.fire.fuel_map.is_empty()) {
+                Some(false) => {
+                    let p = dir.join(firefleet_common::fuel::RUN_DIR_FUEL_MAP);
+                    match replay::read_bounded(&p, replay::MAX_ASC_BYTES) {
+                        Ok(text) => {
+                            Some(read_asc(&text).map_err(|e| anyhow!("{}: {e}", p.display()))?)
+                        }
+                        Err(_) => None,
+                    }
+                }
+                _ => None,
+            },
             wind: sc
                 .as_ref()
                 .filter(|s| s.fire.model.on_cells() || s.fire.model == FireModel::Envelope)
@@ -478,6 +508,40 @@ fn swatch(
     Ok(x + 40 + w as i32 + 40)
 }
 
+/// A legend row that wraps onto a second line when the next swatch would pass `max_x`.
+struct Legend {
+    x: i32,
+    y: i32,
+    start_x: i32,
+    max_x: i32,
+    row_px: i32,
+}
+
+impl Legend {
+    fn add(
+        &mut self,
+        area: &DrawingArea<BitMapBackend<'_>, Shift>,
+        color: RGBColor,
+        kind: Swatch,
+        label: &str,
+    ) -> Result<()> {
+        let (w, _) = area.estimate_text_size(label, &font(24.0))?;
+        if self.x > self.start_x && self.x + 40 + w as i32 > self.max_x {
+            self.x = self.start_x;
+            self.y += self.row_px;
+        }
+        self.x = swatch(area, self.x, self.y, color, kind, label)?;
+        Ok(())
+    }
+}
+
+/// A panel caption's font size: `max_px`, smaller for a caption too long for its
+/// `width_px` (the monospace font's advance is about 0.6 of its size), never below 16 px.
+fn caption_fit_px(label: &str, width_px: u32, max_px: f64) -> f64 {
+    let fit = 0.94 * width_px as f64 / (0.6 * label.chars().count().max(1) as f64);
+    fit.clamp(16.0, max_px)
+}
+
 #[derive(Clone, Copy)]
 enum Swatch {
     Cell,
@@ -504,20 +568,38 @@ fn snapshots_figure(run: &Run, root: &DrawingArea<BitMapBackend<'_>, Shift>) -> 
         (w as i32 / 2, 14),
     )?;
     let trail = run.trail_s();
-    let mut x = 150;
-    let y = 88;
+    let mut legend = Legend {
+        x: 60,
+        y: 74,
+        start_x: 60,
+        max_x: w as i32 - 30,
+        row_px: 32,
+    };
     if run.is_track() {
-        x = swatch(&head, x, y, FRONT, Swatch::Line, "fire front")?;
+        legend.add(&head, FRONT, Swatch::Line, "fire front")?;
     } else {
-        x = swatch(&head, x, y, BURNING, Swatch::Cell, "burning")?;
-        x = swatch(&head, x, y, BURNT, Swatch::Cell, "burnt")?;
-        x = swatch(&head, x, y, SUPPRESSED, Swatch::Cell, "suppressed")?;
+        legend.add(&head, BURNING, Swatch::Cell, "burning")?;
+        legend.add(&head, BURNT, Swatch::Cell, "burnt")?;
+        legend.add(&head, SUPPRESSED, Swatch::Cell, "suppressed")?;
+        if let Some(f) = &run.fuel {
+            let has = |p: &dyn Fn(f32) -> bool| f.values.iter().any(|v| !v.is_nan() && p(*v));
+            if has(&|v| v <= 0.0) || f.values.iter().any(|v| v.is_nan()) {
+                legend.add(&head, UNBURNABLE, Swatch::Cell, "unburnable (fuel 0)")?;
+            }
+            if has(&|v| v > 1.0) {
+                legend.add(&head, FAST_FUEL, Swatch::Cell, "faster fuel")?;
+            }
+            if has(&|v| v > 0.0 && v < 1.0) {
+                legend.add(&head, SLOW_FUEL, Swatch::Cell, "slower fuel")?;
+            }
+        }
     }
-    x = swatch(&head, x, y, UAV, Swatch::Uav, "UAV")?;
-    swatch(
+    if !run.bases.is_empty() {
+        legend.add(&head, BASE, Swatch::Cell, "base (its reach)")?;
+    }
+    legend.add(&head, UAV, Swatch::Uav, "UAV")?;
+    legend.add(
         &head,
-        x,
-        y,
         UAV,
         Swatch::Line,
         &format!("its path over the last {trail:.0} s"),
@@ -540,6 +622,9 @@ fn snapshots_figure(run: &Run, root: &DrawingArea<BitMapBackend<'_>, Shift>) -> 
             let cells = if burning == 1 { "cell" } else { "cells" };
             label.push_str(&format!(", {burning} {cells} burning"));
         }
+        if let Some((v, d)) = run.wind_at(snap.t).filter(|w| w.0 > 0.0) {
+            label.push_str(&format!(", wind {v:.1} m/s toward {d:.0}°"));
+        }
         panel(run, area, &label, snap, grid.as_ref(), trail)?;
     }
     Ok(())
@@ -552,13 +637,16 @@ fn panel_builder<'a, 'b, DB: DrawingBackend>(
     extra_bottom: u32,
 ) -> ChartBuilder<'a, 'b, DB> {
     let mut b = ChartBuilder::on(area);
-    b.caption(label, font(30.0))
-        .margin_top(8)
-        .margin_bottom(14 + extra_bottom)
-        .margin_left(14)
-        .margin_right(30 + extra_right)
-        .x_label_area_size(56)
-        .y_label_area_size(76);
+    b.caption(
+        label,
+        font(caption_fit_px(label, area.dim_in_pixel().0, 30.0)),
+    )
+    .margin_top(8)
+    .margin_bottom(14 + extra_bottom)
+    .margin_left(14)
+    .margin_right(30 + extra_right)
+    .x_label_area_size(56)
+    .y_label_area_size(76);
     b
 }
 
@@ -603,6 +691,23 @@ fn panel(
         .x_label_formatter(&fx)
         .y_label_formatter(&fy)
         .draw()?;
+    // Fuel patches under the fire: faster and slower fuel, lightly.
+    if let Some(f) = &run.fuel {
+        let c = f.cell_m;
+        let cells = (0..f.rows).flat_map(|iy| (0..f.cols).map(move |ix| (ix, iy)));
+        chart.draw_series(cells.filter_map(|(ix, iy)| {
+            let v = f.get(ix, iy)?;
+            let color = if v > 1.0 {
+                FAST_FUEL
+            } else if v > 0.0 && v < 1.0 {
+                SLOW_FUEL
+            } else {
+                return None;
+            };
+            let (x0, y0) = (f.xll + ix as f64 * c, f.yll + iy as f64 * c);
+            Some(Rectangle::new([(x0, y0), (x0 + c, y0 + c)], color.filled()))
+        }))?;
+    }
     if let Some(g) = grid {
         let c = g.cell_m;
         let cells = (0..g.rows).flat_map(|iy| (0..g.cols).map(move |ix| (ix, iy)));
@@ -644,6 +749,27 @@ fn panel(
                 FRONT.stroke_width(4),
             )))?;
         }
+    }
+    // Bases: their reach (where a UAV refills) and a square.
+    for b in &run.bases {
+        let r = run.base_reach_m.max(wm.max(hm) / 200.0);
+        let ring: Vec<(f64, f64)> = (0..=48)
+            .map(|k| {
+                let a = k as f64 / 48.0 * std::f64::consts::TAU;
+                (b[0] + r * a.cos(), b[1] + r * a.sin())
+            })
+            .collect();
+        chart.draw_series(std::iter::once(Polygon::new(
+            ring.clone(),
+            BASE.mix(0.12).filled(),
+        )))?;
+        chart.draw_series(std::iter::once(PathElement::new(
+            ring,
+            BASE.stroke_width(2),
+        )))?;
+        let marker =
+            EmptyElement::at((b[0], b[1])) + Rectangle::new([(-7, -7), (7, 7)], BASE.filled());
+        chart.draw_series(std::iter::once(marker))?;
     }
     let t = snap.t;
     for track in &run.tracks {
