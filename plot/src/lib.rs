@@ -27,8 +27,9 @@ mod replay;
 pub use eval::{render_eval, render_eval_faults};
 pub use replay::REPLAY_HTML;
 
+use firefleet_common::rundir::events::EventLine;
 use firefleet_common::rundir::{
-    self, AscGrid, SnapshotRow, Summary, TickRow, TrajectoryRow, read_asc, read_rows,
+    self, AscGrid, SnapshotRow, Summary, TickRow, TrajectoryRow, events, read_asc, read_rows,
 };
 use firefleet_common::scenario::FireModel;
 
@@ -200,6 +201,9 @@ struct Run {
     wind: Vec<(f64, f64, f64)>,
     /// The run's fuel map (its copy in the run directory), when it has one.
     fuel: Option<AscGrid>,
+    /// Fault windows from `events.jsonl` (sim s from, sim s to, label), as the replay page
+    /// draws them: shaded behind every time series.
+    windows: Vec<(f64, f64, String)>,
 }
 
 impl Run {
@@ -282,7 +286,15 @@ impl Run {
             .as_ref()
             .map(|s| (s.terrain.width_m, s.terrain.height_m))
             .unwrap_or_else(|| bounds_of(&tracks));
+        let windows = match events::read_events(&dir.join(rundir::EVENTS_JSONL)) {
+            Ok(Some(lines)) => {
+                let lines: Vec<EventLine> = lines.into_iter().map(|(_, e)| e).collect();
+                replay::fault_windows(&lines, last_t)
+            }
+            _ => Vec::new(),
+        };
         Ok(Run {
+            windows,
             dir: dir.to_path_buf(),
             preset,
             seed,
@@ -961,6 +973,43 @@ fn time_mesh(
         .x_label_formatter(&tick_fmt(t_range(run).end))
         .y_label_formatter(&tick_fmt(yr.end - yr.start))
         .draw()?;
+    let (lo, hi) = (yr.start, yr.end);
+    shade_windows(run, &mut |x0, x1, label| {
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(x0, lo), (x1, hi)],
+            WINDOW.mix(0.12).filled(),
+        )))?;
+        if let Some(l) = label {
+            chart.draw_series(std::iter::once(Text::new(
+                l.to_string(),
+                (x0, hi),
+                window_label_style(),
+            )))?;
+        }
+        Ok(())
+    })
+}
+
+/// Fault windows shade every time series (the replay page's, `events.jsonl`).
+const WINDOW: RGBColor = RGBColor(200, 60, 60);
+
+fn window_label_style() -> TextStyle<'static> {
+    font(16.0).color(&WINDOW)
+}
+
+/// Calls `draw(x0_min, x1_min, label)` for each of the run's fault windows, at least a
+/// visible sliver wide (a world killed and restored takes no sim time); labels only while
+/// there are few enough to read.
+fn shade_windows(
+    run: &Run,
+    draw: &mut dyn FnMut(f64, f64, Option<&str>) -> Result<()>,
+) -> Result<()> {
+    let span = t_range(run).end;
+    let labelled = run.windows.len() <= 6;
+    for (t0, t1, label) in &run.windows {
+        let (x0, x1) = (t0 / 60.0, (t1 / 60.0).max(t0 / 60.0 + span * 0.004));
+        draw(x0, x1, labelled.then_some(label.as_str()))?;
+    }
     Ok(())
 }
 
@@ -989,7 +1038,22 @@ fn log_time_mesh(
         .x_label_formatter(&tick_fmt(t_range(run).end))
         .y_label_formatter(&log_tick)
         .draw()?;
-    Ok(())
+    let yr = chart.y_range();
+    let (lo, hi) = (yr.start, yr.end);
+    shade_windows(run, &mut |x0, x1, label| {
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(x0, lo), (x1, hi)],
+            WINDOW.mix(0.12).filled(),
+        )))?;
+        if let Some(l) = label {
+            chart.draw_series(std::iter::once(Text::new(
+                l.to_string(),
+                (x0, hi),
+                window_label_style(),
+            )))?;
+        }
+        Ok(())
+    })
 }
 
 fn burning_figure(run: &Run, root: &DrawingArea<BitMapBackend<'_>, Shift>) -> Result<()> {

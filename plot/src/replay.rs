@@ -398,6 +398,21 @@ fn fault_marks(events: &[EventLine], t_end_s: f64) -> (Vec<Value>, Vec<Value>) {
     (windows_json(windows), marks)
 }
 
+/// The fault windows of an event log as (sim s from, sim s to, label), for the PNGs.
+pub(crate) fn fault_windows(events: &[EventLine], t_end_s: f64) -> Vec<(f64, f64, String)> {
+    fault_marks(events, t_end_s)
+        .0
+        .iter()
+        .filter_map(|w| {
+            Some((
+                w["t0_s"].as_f64()?,
+                w["t1_s"].as_f64()?,
+                w["label"].as_str()?.to_string(),
+            ))
+        })
+        .collect()
+}
+
 /// Windows as JSON, each on the first lane where it overlaps no other.
 fn windows_json(mut windows: Vec<Window>) -> Vec<Value> {
     windows.truncate(MAX_WINDOWS);
@@ -1151,6 +1166,30 @@ mod tests {
         assert_eq!(w[0]["t0_s"], 40.0);
         assert_eq!(w[0]["t1_s"], 40.0);
         assert_eq!(w[0]["label"], "kill world (restored in 0.30 s wall)");
+        // The PNGs shade the same windows.
+        let mut down = line(
+            400,
+            RunEvent::Fault {
+                fault: 0,
+                action: ProcessFaultAction::Hang,
+                target: "agent:1".into(),
+                pid: None,
+                signal: String::new(),
+            },
+        );
+        down.wall_s = 1.0;
+        let end = line(
+            450,
+            RunEvent::FaultEnd {
+                fault: 0,
+                id: 1,
+                pid: None,
+            },
+        );
+        assert_eq!(
+            fault_windows(&[down, end], 100.0),
+            vec![(40.0, 45.0, "hang agent:1".to_string())]
+        );
     }
 
     #[test]
