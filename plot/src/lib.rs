@@ -990,6 +990,9 @@ fn time_mesh(
     })
 }
 
+/// Draws one fault window: from and to (minutes), its label if it is to be written.
+type DrawWindow<'a> = dyn FnMut(f64, f64, Option<&str>) -> Result<()> + 'a;
+
 /// Fault windows shade every time series (the replay page's, `events.jsonl`).
 const WINDOW: RGBColor = RGBColor(200, 60, 60);
 
@@ -1000,10 +1003,7 @@ fn window_label_style() -> TextStyle<'static> {
 /// Calls `draw(x0_min, x1_min, label)` for each of the run's fault windows, at least a
 /// visible sliver wide (a world killed and restored takes no sim time); labels only while
 /// there are few enough to read.
-fn shade_windows(
-    run: &Run,
-    draw: &mut dyn FnMut(f64, f64, Option<&str>) -> Result<()>,
-) -> Result<()> {
+fn shade_windows(run: &Run, draw: &mut DrawWindow<'_>) -> Result<()> {
     let span = t_range(run).end;
     let labelled = run.windows.len() <= 6;
     for (t0, t1, label) in &run.windows {
