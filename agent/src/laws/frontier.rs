@@ -18,8 +18,8 @@
 //!   full speed while more than two cells away, then by its own cells. Where every owner is
 //!   more than two moves nearer, it holds its position instead.
 //! - **Apart.** Near the fire it moves only onto cells of its own Voronoi split, so two UAVs
-//!   do not land on one cell; UAVs that end up over one cell anyway (from a flight) leave it
-//!   but the lowest id, each for another free neighbour.
+//!   do not land on one cell; of UAVs that end up over one cell anyway (from a flight) the
+//!   lowest id stays a tick and the others leave it, each for another free neighbour.
 //! - **Tanks.** Empty, it flies to the nearest base and waits there to be refilled.
 //!
 //! Its memory (what burnt, who treated what) is keyed by tick, so a world restored from a
@@ -137,7 +137,7 @@ impl Controller for Frontier {
                 self.frontier.push((p, w));
             }
         }
-        // UAVs over one cell: all but the lowest id leave it (every cell around is as near to
+        // UAVs over one cell: all but the lowest id (which stays) leave it (every cell around is as near to
         // each of them, so the split gives the others nothing), the k-th lowest to the k-th
         // free neighbour, the most valuable first: each picks another.
         let rank = self
@@ -145,6 +145,10 @@ impl Controller for Frontier {
             .iter()
             .filter(|&&(o, j)| o == at && j < obs.id)
             .count();
+        if rank == 0 && self.others.iter().any(|&(o, _)| o == at) {
+            // The lowest id keeps the cell for this tick while the others fan out.
+            return fly_to(obs, self.view.centre_of(at.0, at.1), self.dt_s);
+        }
         if rank > 0 {
             let value = |n: (i32, i32)| {
                 if self.view.state(n.0, n.1) == BURNING && !self.is_treated(n) {
@@ -262,5 +266,102 @@ impl Controller for Frontier {
             .min_by_key(|&n| d2(n))
             .unwrap_or(at);
         fly_to(obs, self.view.centre_of(step.0, step.1), self.dt_s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use firefleet_common::{CellIndex, FrontEllipse, VehicleState};
+
+    fn sc(agents: usize) -> Scenario {
+        let mut sc = Scenario::preset("lattice-10").unwrap();
+        sc.agents = agents;
+        sc
+    }
+
+    fn at_cell(x: i32, y: i32) -> VehicleState {
+        VehicleState {
+            x_m: (x as f64 + 0.5) * 10.0,
+            y_m: (y as f64 + 0.5) * 10.0,
+            ..VehicleState::default()
+        }
+    }
+
+    /// Where the command takes the UAV in one tick (the dead-beat double integrator).
+    fn lands(obs: &Observation, u: Control) -> (i32, i32) {
+        let me = obs.me();
+        let (vx, vy) = (me.vx_mps + u.ux_mps2, me.vy_mps + u.uy_mps2);
+        let (x, y) = (me.x_m + vx, me.y_m + vy);
+        ((x / 10.0).floor() as i32, (y / 10.0).floor() as i32)
+    }
+
+    fn obs<'a>(
+        id: usize,
+        vs: &'a [VehicleState],
+        alive: &'a [bool],
+        ages: &'a [u32],
+        burning: &'a [CellIndex],
+    ) -> Observation<'a> {
+        Observation {
+            id,
+            tick: 1,
+            sim_time_s: 1.0,
+            vehicles: vs,
+            alive,
+            age_ticks: ages,
+            front: FrontEllipse::default(),
+            burning,
+            cell_m: 10.0,
+            far_field: None,
+            tank: None,
+            bases: &[],
+        }
+    }
+
+    fn cells(list: &[(u32, u32)]) -> Vec<CellIndex> {
+        list.iter().map(|&(ix, iy)| CellIndex { ix, iy }).collect()
+    }
+
+    #[test]
+    fn it_steps_onto_the_most_valuable_frontier_cell_next_to_it() {
+        // A burning column at x = 20, y 22-25, and (21, 24). A cell's value is its healthy
+        // 4-neighbours: the top end (20, 25) has three (west, north, east), (20, 24) one.
+        let burning = cells(&[(20, 22), (20, 23), (20, 24), (20, 25), (21, 24)]);
+        let vs = vec![at_cell(19, 26)];
+        let (alive, ages) = (vec![true], vec![0]);
+        let o = obs(0, &vs, &alive, &ages, &burning);
+        let mut law = Frontier::new(&sc(1));
+        let to = lands(&o, law.control(&o));
+        // (20, 25) is the top end: west, north, east healthy (3); it is a king's move away.
+        assert_eq!(to, (20, 25));
+    }
+
+    #[test]
+    fn uavs_over_one_cell_leave_it_for_distinct_cells() {
+        let burning = cells(&[(10, 10), (11, 10), (12, 10), (10, 11), (11, 11)]);
+        let vs = vec![at_cell(11, 11), at_cell(11, 11), at_cell(11, 11)];
+        let (alive, ages) = (vec![true; 3], vec![0; 3]);
+        let s = sc(3);
+        let to: Vec<(i32, i32)> = (0..3)
+            .map(|id| {
+                let o = obs(id, &vs, &alive, &ages, &burning);
+                lands(&o, Frontier::new(&s).control(&o))
+            })
+            .collect();
+        assert_ne!(to[0], to[1], "{to:?}");
+        assert_ne!(to[0], to[2], "{to:?}");
+        assert_ne!(to[1], to[2], "{to:?}");
+    }
+
+    #[test]
+    fn it_never_steps_onto_a_cell_another_uav_is_over() {
+        // The only frontier cell next to UAV 0 is under UAV 1.
+        let burning = cells(&[(5, 5)]);
+        let vs = vec![at_cell(4, 5), at_cell(5, 5)];
+        let (alive, ages) = (vec![true; 2], vec![0; 2]);
+        let o = obs(0, &vs, &alive, &ages, &burning);
+        let to = lands(&o, Frontier::new(&sc(2)).control(&o));
+        assert_ne!(to, (5, 5));
     }
 }
