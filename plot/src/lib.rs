@@ -974,41 +974,43 @@ fn time_mesh(
         .y_label_formatter(&tick_fmt(yr.end - yr.start))
         .draw()?;
     let (lo, hi) = (yr.start, yr.end);
-    shade_windows(run, &mut |x0, x1, label| {
-        chart.draw_series(std::iter::once(Rectangle::new(
-            [(x0, lo), (x1, hi)],
-            WINDOW.mix(0.12).filled(),
-        )))?;
-        if let Some(l) = label {
-            chart.draw_series(std::iter::once(Text::new(
-                l.to_string(),
-                (x0, hi),
-                window_label_style(),
-            )))?;
-        }
-        Ok(())
-    })
+    shade_windows(chart, run, lo, hi)
 }
-
-/// Draws one fault window: from and to (minutes), its label if it is to be written.
-type DrawWindow<'a> = dyn FnMut(f64, f64, Option<&str>) -> Result<()> + 'a;
 
 /// Fault windows shade every time series (the replay page's, `events.jsonl`).
 const WINDOW: RGBColor = RGBColor(200, 60, 60);
 
-fn window_label_style() -> TextStyle<'static> {
-    font(16.0).color(&WINDOW)
-}
-
-/// Calls `draw(x0_min, x1_min, label)` for each of the run's fault windows, at least a
-/// visible sliver wide (a world killed and restored takes no sim time); labels only while
-/// there are few enough to read.
-fn shade_windows(run: &Run, draw: &mut DrawWindow<'_>) -> Result<()> {
+/// Shades the run's fault windows over `lo..hi` of a time chart (x in minutes, y linear or
+/// log), each at least a visible sliver wide (a world killed and restored takes no sim
+/// time), labelled while there are few enough to read.
+fn shade_windows<Y>(
+    chart: &mut ChartContext<
+        '_,
+        BitMapBackend<'_>,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, Y>,
+    >,
+    run: &Run,
+    lo: f64,
+    hi: f64,
+) -> Result<()>
+where
+    Y: plotters::coord::ranged1d::Ranged<ValueType = f64>,
+{
     let span = t_range(run).end;
     let labelled = run.windows.len() <= 6;
     for (t0, t1, label) in &run.windows {
         let (x0, x1) = (t0 / 60.0, (t1 / 60.0).max(t0 / 60.0 + span * 0.004));
-        draw(x0, x1, labelled.then_some(label.as_str()))?;
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(x0, lo), (x1, hi)],
+            WINDOW.mix(0.12).filled(),
+        )))?;
+        if labelled {
+            chart.draw_series(std::iter::once(Text::new(
+                label.clone(),
+                (x0, hi),
+                font(16.0).color(&WINDOW),
+            )))?;
+        }
     }
     Ok(())
 }
@@ -1040,20 +1042,7 @@ fn log_time_mesh(
         .draw()?;
     let yr = chart.y_range();
     let (lo, hi) = (yr.start, yr.end);
-    shade_windows(run, &mut |x0, x1, label| {
-        chart.draw_series(std::iter::once(Rectangle::new(
-            [(x0, lo), (x1, hi)],
-            WINDOW.mix(0.12).filled(),
-        )))?;
-        if let Some(l) = label {
-            chart.draw_series(std::iter::once(Text::new(
-                l.to_string(),
-                (x0, hi),
-                window_label_style(),
-            )))?;
-        }
-        Ok(())
-    })
+    shade_windows(chart, run, lo, hi)
 }
 
 fn burning_figure(run: &Run, root: &DrawingArea<BitMapBackend<'_>, Shift>) -> Result<()> {
