@@ -752,14 +752,7 @@ fn panel(
         let text = replay::read_bounded(&run.snap_path(&snap.geojson), replay::MAX_GEOJSON_BYTES)
             .unwrap_or_default();
         for ring in geojson_rings(&text, "front") {
-            chart.draw_series(std::iter::once(Polygon::new(
-                ring.clone(),
-                FRONT.mix(0.12).filled(),
-            )))?;
-            chart.draw_series(std::iter::once(PathElement::new(
-                ring,
-                FRONT.stroke_width(4),
-            )))?;
+            outlined(&mut chart, ring, FRONT, 4)?;
         }
     }
     // Bases: their reach (where a UAV refills) and a square.
@@ -771,14 +764,7 @@ fn panel(
                 (b[0] + r * a.cos(), b[1] + r * a.sin())
             })
             .collect();
-        chart.draw_series(std::iter::once(Polygon::new(
-            ring.clone(),
-            BASE.mix(0.12).filled(),
-        )))?;
-        chart.draw_series(std::iter::once(PathElement::new(
-            ring,
-            BASE.stroke_width(2),
-        )))?;
+        outlined(&mut chart, ring, BASE, 2)?;
         let marker =
             EmptyElement::at((b[0], b[1])) + Rectangle::new([(-7, -7), (7, 7)], BASE.filled());
         chart.draw_series(std::iter::once(marker))?;
@@ -826,6 +812,28 @@ fn panel(
             );
         chart.draw_series(std::iter::once(marker))?;
     }
+    Ok(())
+}
+
+/// A region on a map panel: lightly filled in `color`, outlined `width` px.
+fn outlined(
+    chart: &mut ChartContext<
+        '_,
+        BitMapBackend<'_>,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    ring: Vec<(f64, f64)>,
+    color: RGBColor,
+    width: u32,
+) -> Result<()> {
+    chart.draw_series(std::iter::once(Polygon::new(
+        ring.clone(),
+        color.mix(0.12).filled(),
+    )))?;
+    chart.draw_series(std::iter::once(PathElement::new(
+        ring,
+        color.stroke_width(width),
+    )))?;
     Ok(())
 }
 
