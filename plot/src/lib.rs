@@ -201,6 +201,8 @@ struct Run {
     wind: Vec<(f64, f64, f64)>,
     /// The run's fuel map (its copy in the run directory), when it has one.
     fuel: Option<AscGrid>,
+    /// The disc beneath a UAV it puts out (grid suppress runs; the lattice treats a cell).
+    suppress_radius_m: Option<f64>,
     /// Fault windows from `events.jsonl` (sim s from, sim s to, label), as the replay page
     /// draws them: shaded behind every time series.
     windows: Vec<(f64, f64, String)>,
@@ -313,6 +315,10 @@ impl Run {
                 .map(|s| s.bases.iter().map(|b| [b.x_m, b.y_m]).collect())
                 .unwrap_or_default(),
             base_reach_m: sc.as_ref().map_or(0.0, |s| s.vehicle.suppress_radius_m),
+            suppress_radius_m: sc
+                .as_ref()
+                .filter(|s| s.fire.model == FireModel::Grid && s.vehicle.suppress_radius_m > 0.0)
+                .map(|s| s.vehicle.suppress_radius_m),
             fuel: match sc.as_ref().map(|s| s.fire.fuel_map.is_empty()) {
                 Some(false) => {
                     let p = dir.join(firefleet_common::fuel::RUN_DIR_FUEL_MAP);
@@ -510,6 +516,7 @@ fn swatch(
             vec![(x, y), (x + 30, y)],
             color.stroke_width(4),
         ))?,
+        Swatch::Ring => area.draw(&Circle::new((x + 9, y), 9, color.stroke_width(2)))?,
     }
     let style = font(24.0).pos(plotters::style::text_anchor::Pos::new(
         plotters::style::text_anchor::HPos::Left,
@@ -559,6 +566,7 @@ enum Swatch {
     Cell,
     Uav,
     Line,
+    Ring,
 }
 
 fn snapshots_figure(run: &Run, root: &DrawingArea<BitMapBackend<'_>, Shift>) -> Result<()> {
@@ -610,6 +618,14 @@ fn snapshots_figure(run: &Run, root: &DrawingArea<BitMapBackend<'_>, Shift>) -> 
         legend.add(&head, BASE, Swatch::Cell, "base (its reach)")?;
     }
     legend.add(&head, UAV, Swatch::Uav, "UAV")?;
+    if let Some(r) = run.suppress_radius_m {
+        legend.add(
+            &head,
+            UAV,
+            Swatch::Ring,
+            &format!("what it puts out (within {r} m)"),
+        )?;
+    }
     legend.add(
         &head,
         UAV,
@@ -792,6 +808,18 @@ fn panel(
         else {
             continue;
         };
+        if let Some(rm) = run.suppress_radius_m.filter(|_| f.alive) {
+            let ring: Vec<(f64, f64)> = (0..=36)
+                .map(|k| {
+                    let a = k as f64 / 36.0 * std::f64::consts::TAU;
+                    (f.x + rm * a.cos(), f.y + rm * a.sin())
+                })
+                .collect();
+            chart.draw_series(std::iter::once(PathElement::new(
+                ring,
+                UAV.mix(0.8).stroke_width(2),
+            )))?;
+        }
         let r = 8;
         let marker = EmptyElement::at((f.x, f.y))
             + Rectangle::new(
