@@ -594,28 +594,22 @@ impl World {
             }
             // An empty tank puts out nothing (its flow credit waits, capped as always).
             let cap = if tank { *left as usize } else { usize::MAX };
-            let n = if lattice {
-                // The lattice treats the burning cells the UAV left and reached this tick,
-                // under the same flow credit and tank as the grid's disc.
-                if rate > 0.0 {
-                    *credit = (*credit + per_tick).min(per_tick + 1.0);
-                    let n = g.treat_path(from.pos(), v.pos(), (credit.floor() as usize).min(cap));
-                    *credit -= n as f64;
-                    n
-                } else {
-                    g.treat_path(from.pos(), v.pos(), cap)
-                }
-            } else if rate > 0.0 {
+            let limit = if rate > 0.0 {
                 *credit = (*credit + per_tick).min(per_tick + 1.0);
-                let n =
-                    g.suppress_disc_limited(v.pos(), radius_m, (credit.floor() as usize).min(cap));
-                *credit -= n as f64;
-                n
-            } else if tank {
-                g.suppress_disc_limited(v.pos(), radius_m, cap)
+                (credit.floor() as usize).min(cap)
             } else {
-                g.suppress_disc(v.pos(), radius_m)
+                cap
             };
+            // The lattice treats the burning cells the UAV left and reached this tick; the
+            // grid puts out its disc. Both under the same flow credit and tank.
+            let n = if lattice {
+                g.treat_path(from.pos(), v.pos(), limit)
+            } else {
+                g.suppress_disc_limited(v.pos(), radius_m, limit)
+            };
+            if rate > 0.0 {
+                *credit -= n as f64;
+            }
             if tank {
                 *left -= n as u32;
             }
@@ -967,8 +961,6 @@ pub fn separation_min_m_exhaustive(vehicles: &[VehicleState]) -> f64 {
     best
 }
 
-/// Seeded start positions: uniform in the start region, no two closer than
-/// `start.min_separation_m`, random headings, at rest.
 /// The points whose cells an ignition point `p` lights: the centres of the
 /// `fire.ignition_block_cells`² cells around it (cells whose centres lie within the square of
 /// that side centred on `p`), or `p` itself for a block of one. Off-grid cells are skipped by
@@ -995,6 +987,9 @@ fn ignition_block(sc: &Scenario, p: [f64; 2]) -> Vec<[f64; 2]> {
     out
 }
 
+/// Seeded start positions: uniform in the start region (on cell centres if
+/// `start.on_cell_centres`), no two closer than `start.min_separation_m`, random headings, at
+/// rest.
 fn start_positions(sc: &Scenario) -> Result<Vec<VehicleState>, WorldError> {
     const TRIES_PER_UAV: usize = 10_000;
     let mut rng = SplitMix64::new(sc.seed).fork(RNG_START_POSITIONS);

@@ -110,7 +110,8 @@ impl FireGrid {
         n
     }
 
-    /// [`FireGrid::treat_path`] of a UAV that stayed over `pos_m`.
+    /// [`FireGrid::treat_path`] of a UAV that stayed over `pos_m` (the tests' shorthand).
+    #[cfg(test)]
     pub fn treat_at(&mut self, pos_m: [f64; 2], max_cells: usize) -> usize {
         self.treat_path(pos_m, pos_m, max_cells)
     }
