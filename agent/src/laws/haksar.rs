@@ -62,6 +62,15 @@ fn right_of(a: usize) -> usize {
     }
 }
 
+/// Python's `min` over tuples, as their code takes it: the first item that no later one is
+/// strictly below (lexicographic, floats by `<`).
+fn python_min<T: PartialOrd>(items: impl Iterator<Item = T>) -> Option<T> {
+    items.fold(None, |best, x| match best {
+        Some(b) if x.partial_cmp(&b) != Some(std::cmp::Ordering::Less) => Some(b),
+        _ => Some(x),
+    })
+}
+
 pub struct Haksar {
     view: LatticeView,
     centre: [f64; 2],
@@ -89,24 +98,19 @@ impl Haksar {
     /// Their approach move: the L1 distance to the centre after the move plus a bias by
     /// action (−0.8 for "up" … −0.1 for "down-left"); ties by new position, then action.
     fn approach(&self, x: i32, y: i32) -> (i32, i32) {
-        let mut best: Option<(f64, (i32, i32), usize)> = None;
-        for (idx, a) in [2usize, 5, 7, 4, 1, 3, 8, 6].into_iter().enumerate() {
-            let (dx, dy) = MOVES[a - 1];
-            let n = (x + dx, y + dy);
-            let bias = -((8 - idx) as f64) * 0.1;
-            let score =
-                (self.centre[0] - n.0 as f64).abs() + (self.centre[1] - n.1 as f64).abs() + bias;
-            let better = match best {
-                None => true,
-                Some((s, p, b)) => {
-                    (score, n, a).partial_cmp(&(s, p, b)) == Some(std::cmp::Ordering::Less)
-                }
-            };
-            if better {
-                best = Some((score, n, a));
-            }
-        }
-        best.expect("eight moves").1
+        let moves = [2usize, 5, 7, 4, 1, 3, 8, 6]
+            .into_iter()
+            .enumerate()
+            .map(|(idx, a)| {
+                let (dx, dy) = MOVES[a - 1];
+                let n = (x + dx, y + dy);
+                let bias = -((8 - idx) as f64) * 0.1;
+                let score = (self.centre[0] - n.0 as f64).abs()
+                    + (self.centre[1] - n.1 as f64).abs()
+                    + bias;
+                (score, n, a)
+            });
+        python_min(moves).expect("eight moves").1
     }
 
     /// Their circling move from (x, y), with the closest other UAV `close` (id, cell).
@@ -115,22 +119,12 @@ impl Haksar {
         let (cx, cy) = (x as f64 - self.centre[0], y as f64 - self.centre[1]);
         let norm = cx.hypot(cy);
         let (cx, cy) = (cx / norm, cy / norm);
-        let mut tangent: Option<(f64, (i32, i32), usize)> = None;
-        for a in 1..=8usize {
+        let tangent = python_min((1..=8usize).map(|a| {
             let (dx, dy) = MOVES[a - 1];
             let m = (dx as f64).hypot(dy as f64);
             let cross = cx * (dy as f64 / m) - cy * (dx as f64 / m);
-            let n = (x + dx, y + dy);
-            let better = match tangent {
-                None => true,
-                Some((c, p, b)) => {
-                    (cross, n, a).partial_cmp(&(c, p, b)) == Some(std::cmp::Ordering::Less)
-                }
-            };
-            if better {
-                tangent = Some((cross, n, a));
-            }
-        }
+            (cross, (x + dx, y + dy), a)
+        }));
         let (_, tan_pos, tan_act) = tangent.expect("eight moves");
         let target = |a: usize| (x + MOVES[a - 1].0, y + MOVES[a - 1].1);
         let left = left_of(tan_act);
