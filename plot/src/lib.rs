@@ -97,7 +97,14 @@ fn draw_into(
 /// their paths.
 pub fn render(dir: &Path) -> Result<Vec<PathBuf>> {
     init_font();
-    let run = Run::load(dir)?;
+    let mut run = Run::load(dir)?;
+    // The event log, read once: its fault windows shade the pictures, the page draws it all.
+    let events = events::read_events(&dir.join(rundir::EVENTS_JSONL))
+        .map(|lines| lines.map(|v| v.into_iter().map(|(_, e)| e).collect::<Vec<EventLine>>()));
+    if let Ok(Some(lines)) = &events {
+        let last_t = run.ticks.col("sim_time_s").last().copied().unwrap_or(0.0);
+        run.windows = replay::fault_windows(lines, last_t);
+    }
     let mut out = Vec::new();
     if !run.snaps.is_empty() {
         let p = draw_into(&dir.join(SNAPSHOTS_PNG), (1600, 1740), |r| {
@@ -124,7 +131,7 @@ pub fn render(dir: &Path) -> Result<Vec<PathBuf>> {
     })
     .context("drawing separation_psi.png")?;
     out.push(p);
-    out.push(replay::write(&run).context("writing replay.html")?);
+    out.push(replay::write(&run, events).context("writing replay.html")?);
     Ok(out)
 }
 
@@ -204,7 +211,8 @@ struct Run {
     /// The disc beneath a UAV it puts out (grid suppress runs; the lattice treats a cell).
     suppress_radius_m: Option<f64>,
     /// Fault windows from `events.jsonl` (sim s from, sim s to, label), as the replay page
-    /// draws them: shaded behind every time series.
+    /// draws them: shaded behind every time series (set by [`render`], which reads the log
+    /// once for the pictures and the page).
     windows: Vec<(f64, f64, String)>,
 }
 
@@ -288,15 +296,8 @@ impl Run {
             .as_ref()
             .map(|s| (s.terrain.width_m, s.terrain.height_m))
             .unwrap_or_else(|| bounds_of(&tracks));
-        let windows = match events::read_events(&dir.join(rundir::EVENTS_JSONL)) {
-            Ok(Some(lines)) => {
-                let lines: Vec<EventLine> = lines.into_iter().map(|(_, e)| e).collect();
-                replay::fault_windows(&lines, last_t)
-            }
-            _ => Vec::new(),
-        };
         Ok(Run {
-            windows,
+            windows: Vec::new(),
             dir: dir.to_path_buf(),
             preset,
             seed,

@@ -74,11 +74,14 @@ const MAX_SNAPSHOTS: usize = 10_000;
 /// The i16 value that marks "no fix" (a UAV not in the table at that tick).
 const ABSENT: i16 = i16::MIN;
 
-/// Writes `replay.html` into the run's directory from what [`Run::load`] read and the
-/// snapshot and event files; returns its path.
-pub(crate) fn write(run: &Run) -> Result<PathBuf> {
-    let events = read_events(&run.dir.join(rundir::EVENTS_JSONL))?;
-    let events: Vec<EventLine> = events.into_iter().flatten().map(|(_, e)| e).collect();
+/// Writes `replay.html` into the run's directory from what [`Run::load`] read, the snapshot
+/// files and `events` (its `events.jsonl` as [`render`](crate::render) read it: a log that
+/// could not be read is this page's error); returns its path.
+pub(crate) fn write(
+    run: &Run,
+    events: std::result::Result<Option<Vec<EventLine>>, events::EventsError>,
+) -> Result<PathBuf> {
+    let events: Vec<EventLine> = events?.unwrap_or_default();
     let html = page(run, &events)?;
     let path = run.dir.join(REPLAY_HTML);
     rundir::write_replace(&path, html.as_bytes())
@@ -249,11 +252,6 @@ fn subtitle(run: &Run) -> String {
 pub(crate) fn read_bounded(path: &Path, max: u64) -> Result<String> {
     firefleet_common::bounded::read_to_string(path, max)
         .with_context(|| format!("reading {}", path.display()))
-}
-
-/// `events.jsonl`, typed, bounded in size; a line that is not an event names its line.
-fn read_events(path: &Path) -> Result<Option<Vec<(usize, EventLine)>>> {
-    Ok(events::read_events(path)?)
 }
 
 /// A window on the timeline (a fault, a comm fault) and where it ends.
