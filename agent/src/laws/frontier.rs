@@ -50,8 +50,8 @@ pub struct Frontier {
     fire_step_ticks: u64,
     /// (cell, tick) of each burning cell a live UAV stood on in the current fire step.
     treated: Vec<((i32, i32), u64)>,
-    /// Scratch: this tick's frontier cells and their value.
-    frontier: Vec<((i32, i32), u32)>,
+    /// Scratch: this tick's frontier cells.
+    frontier: Vec<(i32, i32)>,
     /// Scratch: the other live UAVs' cells.
     others: Vec<((i32, i32), usize)>,
 }
@@ -84,13 +84,19 @@ impl Frontier {
         self.treated.iter().any(|(t, _)| *t == c)
     }
 
-    /// The value of landing on `c`: its healthy neighbours if it is an untreated frontier
-    /// cell of this UAV's, else 0.
-    fn gain(&self, c: (i32, i32), me: (i32, i32), id: usize) -> f64 {
-        if self.view.state(c.0, c.1) != BURNING || self.is_treated(c) {
-            return 0.0;
+    /// What treating `c` now is worth: its healthy neighbours if it burns and no UAV
+    /// treated it this fire step, else 0.
+    fn value(&self, c: (i32, i32)) -> u32 {
+        if self.view.state(c.0, c.1) == BURNING && !self.is_treated(c) {
+            self.view.healthy_neighbours(c.0, c.1)
+        } else {
+            0
         }
-        let w = self.view.healthy_neighbours(c.0, c.1);
+    }
+
+    /// The value of landing on `c`: [`Frontier::value`] if the cell is this UAV's, else 0.
+    fn gain(&self, c: (i32, i32), me: (i32, i32), id: usize) -> f64 {
+        let w = self.value(c);
         if w == 0 || !self.mine(c, me, id) {
             return 0.0;
         }
@@ -132,14 +138,13 @@ impl Controller for Frontier {
         self.frontier.clear();
         for c in obs.burning {
             let p = (c.ix as i32, c.iy as i32);
-            let w = self.view.healthy_neighbours(p.0, p.1);
-            if w > 0 {
-                self.frontier.push((p, w));
+            if self.view.healthy_neighbours(p.0, p.1) > 0 {
+                self.frontier.push(p);
             }
         }
-        // UAVs over one cell: all but the lowest id (which stays) leave it (every cell around is as near to
-        // each of them, so the split gives the others nothing), the k-th lowest to the k-th
-        // free neighbour, the most valuable first: each picks another.
+        // UAVs over one cell: all but the lowest id (which stays) leave it (every cell around
+        // is as near to each of them, so the split gives the others nothing), the k-th lowest
+        // to the k-th free neighbour, the most valuable first: each picks another.
         let rank = self
             .others
             .iter()
@@ -150,13 +155,6 @@ impl Controller for Frontier {
             return fly_to(obs, self.view.centre_of(at.0, at.1), self.dt_s);
         }
         if rank > 0 {
-            let value = |n: (i32, i32)| {
-                if self.view.state(n.0, n.1) == BURNING && !self.is_treated(n) {
-                    self.view.healthy_neighbours(n.0, n.1)
-                } else {
-                    0
-                }
-            };
             // The ring of 8, else (a crowd) the ring of 16 around it.
             let ring = |r: i32| {
                 let mut cells = Vec::new();
@@ -178,7 +176,7 @@ impl Controller for Frontier {
                             && (0..self.view.rows).contains(&n.1)
                             && self.others.iter().all(|(o, _)| o != n)
                     })
-                    .map(|(k, n)| (u32::MAX - value(n), k, n))
+                    .map(|(k, n)| (u32::MAX - self.value(n), k, n))
                     .collect()
             };
             let mut free = free_in(
@@ -239,13 +237,13 @@ impl Controller for Frontier {
         let target = near(
             &mut f
                 .iter()
-                .map(|x| x.0)
+                .copied()
                 .filter(|&c| !self.is_treated(c) && self.mine(c, at, obs.id)),
         )
-        .or_else(|| near(&mut f.iter().map(|x| x.0).filter(|&c| self.mine(c, at, obs.id))))
+        .or_else(|| near(&mut f.iter().copied().filter(|&c| self.mine(c, at, obs.id))))
         .or_else(|| {
             f.iter()
-                .map(|x| x.0)
+                .copied()
                 .min_by_key(|&c| (outdone(c), (c.0 - at.0).pow(2) + (c.1 - at.1).pow(2), c))
         });
         let Some(t) = target else {
