@@ -357,12 +357,10 @@ fn tidy_number(v: f64) -> String {
     s.to_string()
 }
 
-/// The caption's font size: 22 px, smaller for a title too long for its panel of
+/// An eval chart's caption size: 22 px, smaller for a title too long for its panel of
 /// `width_px` (a long scenario file name), never below 14 px.
 fn caption_px(title: &str, width_px: u32) -> f64 {
-    // The monospace font's advance is about 0.6 of its size.
-    let fit = 0.92 * width_px as f64 / (0.6 * title.chars().count().max(1) as f64);
-    fit.clamp(14.0, 22.0)
+    crate::caption_fit_px(title, width_px, 14.0, 22.0)
 }
 
 /// The room both eval charts leave above and below their values.

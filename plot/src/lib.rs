@@ -555,11 +555,12 @@ impl Legend {
     }
 }
 
-/// A panel caption's font size: `max_px`, smaller for a caption too long for its
-/// `width_px` (the monospace font's advance is about 0.6 of its size), never below 16 px.
-fn caption_fit_px(label: &str, width_px: u32, max_px: f64) -> f64 {
-    let fit = 0.94 * width_px as f64 / (0.6 * label.chars().count().max(1) as f64);
-    fit.clamp(16.0, max_px)
+/// A caption's font size: `max_px`, smaller for a caption too long for its `width_px` (a
+/// long scenario name, a long label), never below `min_px`. The monospace font's advance is
+/// about 0.6 of its size; the caption may fill 92 % of the width.
+pub(crate) fn caption_fit_px(label: &str, width_px: u32, min_px: f64, max_px: f64) -> f64 {
+    let fit = 0.92 * width_px as f64 / (0.6 * label.chars().count().max(1) as f64);
+    fit.clamp(min_px, max_px)
 }
 
 #[derive(Clone, Copy)]
@@ -668,7 +669,7 @@ fn panel_builder<'a, 'b, DB: DrawingBackend>(
     let mut b = ChartBuilder::on(area);
     b.caption(
         label,
-        font(caption_fit_px(label, area.dim_in_pixel().0, 30.0)),
+        font(caption_fit_px(label, area.dim_in_pixel().0, 16.0, 30.0)),
     )
     .margin_top(8)
     .margin_bottom(14 + extra_bottom)
