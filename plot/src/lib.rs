@@ -776,13 +776,7 @@ fn panel(
     // Bases: their reach (where a UAV refills) and a square.
     for b in &run.bases {
         let r = run.base_reach_m.max(wm.max(hm) / 200.0);
-        let ring: Vec<(f64, f64)> = (0..=48)
-            .map(|k| {
-                let a = k as f64 / 48.0 * std::f64::consts::TAU;
-                (b[0] + r * a.cos(), b[1] + r * a.sin())
-            })
-            .collect();
-        outlined(&mut chart, ring, BASE, 2)?;
+        outlined(&mut chart, circle_m((b[0], b[1]), r, 48), BASE, 2)?;
         let marker =
             EmptyElement::at((b[0], b[1])) + Rectangle::new([(-7, -7), (7, 7)], BASE.filled());
         chart.draw_series(std::iter::once(marker))?;
@@ -811,14 +805,8 @@ fn panel(
             continue;
         };
         if let Some(rm) = run.suppress_radius_m.filter(|_| f.alive) {
-            let ring: Vec<(f64, f64)> = (0..=36)
-                .map(|k| {
-                    let a = k as f64 / 36.0 * std::f64::consts::TAU;
-                    (f.x + rm * a.cos(), f.y + rm * a.sin())
-                })
-                .collect();
             chart.draw_series(std::iter::once(PathElement::new(
-                ring,
+                circle_m((f.x, f.y), rm, 36),
                 UAV.mix(0.8).stroke_width(2),
             )))?;
         }
@@ -843,6 +831,16 @@ fn panel(
         chart.draw_series(std::iter::once(marker))?;
     }
     Ok(())
+}
+
+/// A closed circle of radius `r_m` around `c`, as `n` + 1 points on a map panel.
+fn circle_m(c: (f64, f64), r_m: f64, n: usize) -> Vec<(f64, f64)> {
+    (0..=n)
+        .map(|k| {
+            let a = k as f64 / n as f64 * std::f64::consts::TAU;
+            (c.0 + r_m * a.cos(), c.1 + r_m * a.sin())
+        })
+        .collect()
 }
 
 /// A region on a map panel: lightly filled in `color`, outlined `width` px.
