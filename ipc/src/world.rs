@@ -1129,6 +1129,7 @@ fn run_on<S: WorldWake>(c: &WorldConfig) -> Result<(), WorldProcessError> {
         scenario: sc,
         faults: &c.faults,
         out_dir: &c.out_dir,
+        files: true,
         restore: c.restore,
         deadlines: Deadlines {
             tick: Duration::from_millis(c.tick_deadline_ms.max(1)),

@@ -115,8 +115,8 @@ pub fn fly(
     dir: &Path,
     replay: String,
     layer: &dyn ProcessLayer,
-    progress: &mut dyn FnMut(u64),
-    stop: &dyn Fn() -> bool,
+    progress: &mut (dyn FnMut(u64) + Send),
+    stop: &(dyn Fn() -> bool + Sync),
 ) -> anyhow::Result<Flown> {
     let t0 = Instant::now();
     let r = match transport {

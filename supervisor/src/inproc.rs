@@ -13,6 +13,7 @@
 //! (pids, wall-clock times). Its clock is the sim time.
 
 use std::path::Path;
+use std::sync::Arc;
 use std::time::Duration;
 
 use firefleet_agent::FlightComputer;
@@ -43,8 +44,8 @@ enum Proc {
     Dead,
 }
 
-struct InprocControllers<'a> {
-    plan: &'a SwarmPlan,
+pub(crate) struct InprocControllers<'a> {
+    pub(crate) plan: Arc<SwarmPlan>,
     procs: Vec<Proc>,
     exits: Vec<Exit>,
     /// The run's record, kept as the ipc supervisor keeps it, and its one writer.
@@ -56,9 +57,15 @@ struct InprocControllers<'a> {
     world_restores_left: u32,
     /// A world fault ended the run: a kill not restored (`WorldDied`, the simulated world is
     /// gone), a term (`Interrupted`, a clean stop).
-    ended: Option<EndReason>,
-    stop: &'a dyn Fn() -> bool,
-    progress: &'a mut dyn FnMut(u64),
+    pub(crate) ended: Option<EndReason>,
+    stop: Box<dyn Fn() -> bool + Send + 'a>,
+    progress: Box<dyn FnMut(u64) + Send + 'a>,
+    /// The learning environment's commands for this tick, per agent (`docs/learning.md`):
+    /// `Some`, the agents answer with these instead of their laws.
+    pub(crate) given: Option<Vec<Control>>,
+    /// Warnings are dropped, not printed (the learning environment: every refusal is
+    /// counted in the outcome's `refusals` all the same).
+    pub(crate) quiet: bool,
     ages: Vec<u32>,
     /// One receiver's heard states (an imperfect radio).
     heard: Vec<VehicleState>,
@@ -122,7 +129,8 @@ impl InprocControllers<'_> {
                 Note::Log(at, e) => {
                     self.events.log(at, e);
                 }
-                Note::Warn(m) => eprintln!("firefleet: {m}"),
+                Note::Warn(m) if !self.quiet => eprintln!("firefleet: {m}"),
+                Note::Warn(_) => {}
             }
         }
     }
@@ -234,7 +242,7 @@ impl ProcessControl for InprocControllers<'_> {
                     }
                 }
                 ProcessAction::Restart { id, incarnation } => {
-                    self.procs[id] = Proc::Running(flight(self.plan, id));
+                    self.procs[id] = Proc::Running(flight(&self.plan, id));
                     self.book.spawned(Who::Agent { id, incarnation }, None, now);
                     self.hello(lockstep, id, incarnation);
                 }
@@ -295,43 +303,19 @@ impl AgentLink for InprocControllers<'_> {
             if lockstep.state(id) == SlotState::Down {
                 continue;
             }
-            if radio.is_perfect() {
-                self.heard.clear();
-                self.heard.extend_from_slice(world.vehicles());
-                self.ages.clear();
-                self.ages.resize(n, 0);
-            } else {
-                heard_into(radio.row(id), tick, &mut self.heard, &mut self.ages);
-            }
-            let plan = self.plan;
-            let sc = &plan.scenario;
-            let q = world.vehicles()[id].pos();
-            // Without a sensing range every agent sees the same cells: the world's own
-            // far-field index of them is the one each agent process builds.
-            let shared = if sc.sensing.range_m > 0.0 {
-                None
-            } else {
-                world.far_field()
+            let control: Control = match &self.given {
+                Some(given) => given[id],
+                None => {
+                    let obs = observe(
+                        &self.plan.scenario,
+                        world,
+                        radio,
+                        id,
+                        (&mut self.heard, &mut self.ages, &mut self.senses[id]),
+                    );
+                    fc.command(&obs)
+                }
             };
-            let (burning, far_field) = self.senses[id].sense(sc, world.burning(), q, shared);
-            let obs = Observation {
-                id,
-                tick,
-                sim_time_s: world.sim_time_s(),
-                vehicles: &self.heard,
-                alive: world.alive(),
-                age_ticks: &self.ages,
-                front: world.front(),
-                burning,
-                cell_m: world.cell_m(),
-                far_field,
-                tank: world.tank_capacity().map(|capacity_cells| Tank {
-                    left_cells: world.tank_left()[id],
-                    capacity_cells,
-                }),
-                bases: &sc.bases,
-            };
-            let control: Control = fc.command(&obs);
             let incarnation = lockstep.incarnation(id);
             let h = lockstep.heard(&AgentToWorld {
                 agent_id: id as u32,
@@ -364,6 +348,54 @@ impl AgentLink for InprocControllers<'_> {
     }
 }
 
+/// What agent `id` observes of `world` this tick (through `radio`), built in the caller's
+/// buffers (heard states, their ages, the sensing filter): exactly what an agent process
+/// builds from the broadcast, so a law or a learned policy sees the same in both.
+pub(crate) fn observe<'s>(
+    sc: &'s firefleet_common::Scenario,
+    world: &'s World,
+    radio: &'s Radio,
+    id: usize,
+    (heard, ages, senses): (&'s mut Vec<VehicleState>, &'s mut Vec<u32>, &'s mut Senses),
+) -> Observation<'s> {
+    let tick = world.tick();
+    let n = world.vehicles().len();
+    if radio.is_perfect() {
+        heard.clear();
+        heard.extend_from_slice(world.vehicles());
+        ages.clear();
+        ages.resize(n, 0);
+    } else {
+        heard_into(radio.row(id), tick, heard, ages);
+    }
+    let q = world.vehicles()[id].pos();
+    // Without a sensing range every agent sees the same cells: the world's own far-field
+    // index of them is the one each agent process builds.
+    let shared = if sc.sensing.range_m > 0.0 {
+        None
+    } else {
+        world.far_field()
+    };
+    let (burning, far_field) = senses.sense(sc, world.burning(), q, shared);
+    Observation {
+        id,
+        tick,
+        sim_time_s: world.sim_time_s(),
+        vehicles: heard,
+        alive: world.alive(),
+        age_ticks: ages,
+        front: world.front(),
+        burning,
+        cell_m: world.cell_m(),
+        far_field,
+        tank: world.tank_capacity().map(|capacity_cells| Tank {
+            left_cells: world.tank_left()[id],
+            capacity_cells,
+        }),
+        bases: &sc.bases,
+    }
+}
+
 /// The in-process run's nominal deadlines: it never waits for an answer.
 const INPROC_DEADLINES: Deadlines = Deadlines {
     tick: Duration::from_nanos(1),
@@ -375,141 +407,183 @@ const INPROC_DEADLINES: Deadlines = Deadlines {
 pub fn run(
     plan: &SwarmPlan,
     out_dir: &Path,
-    progress: &mut dyn FnMut(u64),
-    stop: &dyn Fn() -> bool,
+    progress: &mut (dyn FnMut(u64) + Send),
+    stop: &(dyn Fn() -> bool + Sync),
 ) -> anyhow::Result<RunResult> {
-    let sc = &plan.scenario;
-    let mut b = Begin::new(&RunSpec {
-        scenario: sc,
-        faults: &plan.faults,
-        out_dir,
-        restore: plan.resume,
-        deadlines: INPROC_DEADLINES,
-        realtime_factor: plan.realtime_factor,
-        checkpoint_every_s: plan.checkpoint_every_s,
-        stop,
-    })
-    .map_err(|e| match e {
-        BeginError::Restore(_) | BeginError::Mismatch(_) => anyhow::anyhow!("{e}"),
-        e => anyhow::Error::new(e),
-    })?;
-    let events_path = out_dir.join(firefleet_common::rundir::EVENTS_JSONL);
-    let mut c = InprocControllers {
-        plan,
-        procs: Vec::new(),
-        exits: Vec::new(),
-        book: Book::new(sc.agents, plan.schedule.clone(), true),
-        events: if plan.resume {
-            EventLog::append(&events_path)?
-        } else {
-            EventLog::create(&events_path)?
-        },
-        world_epoch: 0,
-        world_restores_left: plan.world_restarts(),
-        ended: None,
-        stop,
-        progress,
-        ages: Vec::new(),
-        heard: Vec::new(),
-        now: sim_clock(b.world.sim_time_s()),
-        senses: Vec::new(),
-    };
-    let now = c.now;
-    match b.start {
-        Start::Fresh => {
-            c.book.spawned(Who::World { epoch: 0 }, None, now);
-            c.procs = (0..sc.agents)
-                .map(|id| Proc::Running(flight(plan, id)))
-                .collect();
-            for id in 0..sc.agents {
-                c.book.spawned(Who::Agent { id, incarnation: 0 }, None, now);
-                c.hello(&mut b.lockstep, id, 0);
+    let mut r = Inproc::begin(
+        Arc::new(plan.clone()),
+        Some(out_dir),
+        Box::new(progress),
+        Box::new(stop),
+    )?;
+    let (end, _) = r.b.drive(&mut r.c)?;
+    r.finish(end)
+}
+
+/// An in-process run set up: its world's drive and its simulated processes. [`run`] drives
+/// it to the end; the learning environment (`crate::env`) steps it.
+pub(crate) struct Inproc<'a> {
+    pub(crate) b: Begin,
+    pub(crate) c: InprocControllers<'a>,
+}
+
+impl<'a> Inproc<'a> {
+    /// Sets a run up: its files in `out_dir`, or none (`None`: the learning environment's
+    /// episodes, whose scenario has its files loaded already).
+    pub(crate) fn begin(
+        plan: Arc<SwarmPlan>,
+        out_dir: Option<&Path>,
+        progress: Box<dyn FnMut(u64) + Send + 'a>,
+        stop: Box<dyn Fn() -> bool + Send + 'a>,
+    ) -> anyhow::Result<Inproc<'a>> {
+        let sc = &plan.scenario;
+        let mut b = Begin::new(&RunSpec {
+            scenario: sc,
+            faults: &plan.faults,
+            out_dir: out_dir.unwrap_or(Path::new(".")),
+            files: out_dir.is_some(),
+            restore: plan.resume,
+            deadlines: INPROC_DEADLINES,
+            realtime_factor: plan.realtime_factor,
+            checkpoint_every_s: plan.checkpoint_every_s.filter(|_| out_dir.is_some()),
+            stop: &*stop,
+        })
+        .map_err(|e| match e {
+            BeginError::Restore(_) | BeginError::Mismatch(_) => anyhow::anyhow!("{e}"),
+            e => anyhow::Error::new(e),
+        })?;
+        let events = match out_dir {
+            Some(dir) => {
+                let path = dir.join(firefleet_common::rundir::EVENTS_JSONL);
+                if plan.resume {
+                    EventLog::append(&path)?
+                } else {
+                    EventLog::create(&path)?
+                }
             }
-        }
-        Start::Restored => {
-            // A resumed run: a new world restored from the checkpoint, and the processes as
-            // the checkpoint has them, each with a fresh flight computer (its law's initial
-            // state, as a restarted process would have).
-            c.world_epoch = 1;
-            c.book.log(RunEvent::RunResumed);
-            c.book.spawned(Who::World { epoch: 1 }, None, now);
-            let (tick, sim_time_s) = (b.world.tick(), b.world.sim_time_s());
-            c.book.world(
-                &WorldEvent::Restored {
-                    tick,
-                    sim_time_s,
-                    agents: Vec::new(),
-                },
-                now,
-            );
-            for (id, (incarnation, life)) in b.timeline.lives().into_iter().enumerate() {
-                c.procs.push(match life {
-                    AgentLifeState::Up => Proc::Running(flight(plan, id)),
-                    AgentLifeState::Hung => Proc::Stopped(flight(plan, id)),
-                    AgentLifeState::Down => Proc::Dead,
-                });
-                if life != AgentLifeState::Down {
-                    c.book.spawned(Who::Agent { id, incarnation }, None, now);
-                    b.lockstep
-                        .rebind(id, incarnation, id as u32, token(id, incarnation), true);
+            None => EventLog::discard(),
+        };
+        let mut c = InprocControllers {
+            book: Book::new(sc.agents, plan.schedule.clone(), true),
+            events,
+            procs: Vec::new(),
+            exits: Vec::new(),
+            world_epoch: 0,
+            world_restores_left: plan.world_restarts(),
+            ended: None,
+            stop,
+            progress,
+            given: None,
+            quiet: false,
+            ages: Vec::new(),
+            heard: Vec::new(),
+            now: sim_clock(b.world.sim_time_s()),
+            senses: Vec::new(),
+            plan: plan.clone(),
+        };
+        let now = c.now;
+        match b.start {
+            Start::Fresh => {
+                c.book.spawned(Who::World { epoch: 0 }, None, now);
+                c.procs = (0..sc.agents)
+                    .map(|id| Proc::Running(flight(&plan, id)))
+                    .collect();
+                for id in 0..sc.agents {
+                    c.book.spawned(Who::Agent { id, incarnation: 0 }, None, now);
+                    c.hello(&mut b.lockstep, id, 0);
+                }
+            }
+            Start::Restored => {
+                // A resumed run: a new world restored from the checkpoint, and the processes
+                // as the checkpoint has them, each with a fresh flight computer (its law's
+                // initial state, as a restarted process would have).
+                c.world_epoch = 1;
+                c.book.log(RunEvent::RunResumed);
+                c.book.spawned(Who::World { epoch: 1 }, None, now);
+                let (tick, sim_time_s) = (b.world.tick(), b.world.sim_time_s());
+                c.book.world(
+                    &WorldEvent::Restored {
+                        tick,
+                        sim_time_s,
+                        agents: Vec::new(),
+                    },
+                    now,
+                );
+                for (id, (incarnation, life)) in b.timeline.lives().into_iter().enumerate() {
+                    c.procs.push(match life {
+                        AgentLifeState::Up => Proc::Running(flight(&plan, id)),
+                        AgentLifeState::Hung => Proc::Stopped(flight(&plan, id)),
+                        AgentLifeState::Down => Proc::Dead,
+                    });
+                    if life != AgentLifeState::Down {
+                        c.book.spawned(Who::Agent { id, incarnation }, None, now);
+                        b.lockstep
+                            .rebind(id, incarnation, id as u32, token(id, incarnation), true);
+                    }
                 }
             }
         }
+        c.book
+            .world(&WorldEvent::Started { agents: sc.agents }, now);
+        c.write_notes();
+        Ok(Inproc { b, c })
     }
-    c.book
-        .world(&WorldEvent::Started { agents: sc.agents }, now);
-    c.write_notes();
-    let (end, _) = b.drive(&mut c)?;
-    b.recorder.finish()?;
-    // The run is over: every simulated process still running exits cleanly, as it would.
-    let (tick, sim_time_s) = (b.world.tick(), b.world.sim_time_s());
-    c.now = sim_clock(sim_time_s);
-    c.book
-        .world(&WorldEvent::Ending { tick, sim_time_s }, c.now);
-    for id in 0..c.procs.len() {
-        if !matches!(c.procs[id], Proc::Dead) {
-            let incarnation = b.lockstep.incarnation(id);
+
+    /// Ends a run driven to `end` ([`Begin::drive`], or the stepped drive's
+    /// [`Begin::end_drive`]): every simulated process still running exits cleanly, the world
+    /// last, and the run's result as the ipc supervisor would book it.
+    pub(crate) fn finish(mut self, end: EndReason) -> anyhow::Result<RunResult> {
+        let (b, c) = (&mut self.b, &mut self.c);
+        b.recorder.flush()?;
+        let (tick, sim_time_s) = (b.world.tick(), b.world.sim_time_s());
+        c.now = sim_clock(sim_time_s);
+        c.book
+            .world(&WorldEvent::Ending { tick, sim_time_s }, c.now);
+        for id in 0..c.procs.len() {
+            if !matches!(c.procs[id], Proc::Dead) {
+                let incarnation = b.lockstep.incarnation(id);
+                c.book.exited(
+                    Who::Agent { id, incarnation },
+                    None,
+                    ExitKind::Code(0),
+                    false,
+                    c.now,
+                );
+            }
+        }
+        if c.ended != Some(EndReason::WorldDied) {
+            // As the supervisor does: the world's exit detects a world fault that caused it.
             c.book.exited(
-                Who::Agent { id, incarnation },
+                Who::World {
+                    epoch: c.world_epoch,
+                },
                 None,
                 ExitKind::Code(0),
-                false,
+                true,
                 c.now,
             );
         }
+        let end = match c.ended {
+            Some(e) => e,
+            None if (c.stop)() && !end.completed() => EndReason::Interrupted,
+            None => end,
+        };
+        c.book.log(RunEvent::RunEnd {
+            reason: end,
+            shm_left: 0,
+        });
+        c.write_notes();
+        let mut outcome = record::outcome(&b.world, &b.lockstep, end);
+        outcome.comm = b.radio.stats();
+        Ok(RunResult {
+            end: outcome.end,
+            outcome,
+            processes: c.book.processes.clone(),
+            faults: c.book.ledger.records(),
+            unplanned_exits: c.book.unplanned_exits(),
+            ..RunResult::default()
+        })
     }
-    if c.ended != Some(EndReason::WorldDied) {
-        // As the supervisor does: the world's exit detects a world fault that caused it.
-        c.book.exited(
-            Who::World {
-                epoch: c.world_epoch,
-            },
-            None,
-            ExitKind::Code(0),
-            true,
-            c.now,
-        );
-    }
-    let end = match c.ended {
-        Some(e) => e,
-        None if (c.stop)() && !end.completed() => EndReason::Interrupted,
-        None => end,
-    };
-    c.book.log(RunEvent::RunEnd {
-        reason: end,
-        shm_left: 0,
-    });
-    c.write_notes();
-    let mut outcome = record::outcome(&b.world, &b.lockstep, end);
-    outcome.comm = b.radio.stats();
-    Ok(RunResult {
-        end: outcome.end,
-        outcome,
-        processes: c.book.processes.clone(),
-        faults: c.book.ledger.records(),
-        unplanned_exits: c.book.unplanned_exits(),
-        ..RunResult::default()
-    })
 }
 
 #[cfg(test)]

@@ -153,6 +153,9 @@ pub struct RunSpec<'a> {
     pub faults: &'a FaultPlan,
     /// The run directory: its files, its checkpoint, the files the scenario names.
     pub out_dir: &'a Path,
+    /// Write the run's per-tick files there (false: the learning environment's episodes,
+    /// which keep no files; the trajectory hash is the world's own either way).
+    pub files: bool,
     /// Continue from `out_dir`'s checkpoint (a restored world, a resumed run).
     pub restore: bool,
     /// The tick's wall-clock bounds (the in-process run's are nominal: it never waits).
@@ -193,6 +196,7 @@ pub struct Begin {
     pub latency: Option<HistogramsState>,
     pub start: Start,
     opts: DriveOptions,
+    pace: Pace,
 }
 
 impl Begin {
@@ -237,6 +241,7 @@ impl Begin {
                 lockstep,
                 start: Start::Restored,
                 opts,
+                pace: Pace::default(),
             });
         }
         let world = if !sc.fire.fuel_map.is_empty() && sc.fire.fuel_data.0.is_none() {
@@ -262,11 +267,16 @@ impl Begin {
             radio: Radio::new(sc, windows, world.vehicles()),
             timeline: FaultTimeline::new(schedule, spec.faults.restart_rules(sc.dt_s), sc.agents),
             lockstep: Lockstep::new(sc.agents, spec.deadlines, world.command_limit_mps2()),
-            recorder: Recorder::create(spec.out_dir)?,
+            recorder: if spec.files {
+                Recorder::create(spec.out_dir)?
+            } else {
+                Recorder::discard()
+            },
             latency: None,
             world,
             start: Start::Fresh,
             opts,
+            pace: Pace::default(),
         })
     }
 
@@ -285,94 +295,79 @@ impl Begin {
             .collect()
     }
 
-    /// Runs the world to its end (or a stop) over `controllers`.
+    /// Runs the world to its end (or a stop) over `controllers`: the stepped drive below,
+    /// with the exchange of each tick in between its halves.
     pub fn drive<C: Controllers>(
         &mut self,
         controllers: &mut C,
     ) -> Result<(EndReason, CheckpointStats), C::Error> {
-        drive(
+        self.start_drive()?;
+        while self.open_tick(controllers)? {
+            let closed = controllers.exchange(&self.world, &self.radio, &mut self.lockstep)?;
+            if controllers.stop_requested() {
+                break;
+            }
+            self.close_tick(controllers, closed)?;
+        }
+        self.end_drive(controllers)
+    }
+
+    /// Starts a stepped drive (the learning environment's, `docs/learning.md`: it builds the
+    /// observations itself between [`Begin::open_tick`] and [`Begin::close_tick`]). Records
+    /// tick 0 of a fresh run. [`Begin::drive`] is this, the two halves per tick with the
+    /// exchange between, and [`Begin::end_drive`].
+    pub fn start_drive(&mut self) -> std::io::Result<()> {
+        self.pace = Pace {
+            stats: CheckpointStats::default(),
+            restored_tick: match self.start {
+                Start::Fresh => {
+                    self.recorder.record(&self.world, 0)?;
+                    None
+                }
+                Start::Restored => Some(self.world.tick()),
+            },
+            wall0: Instant::now(),
+            sim0: self.world.sim_time_s(),
+            next_progress_s: self.world.sim_time_s(),
+        };
+        Ok(())
+    }
+
+    /// The first half of the next tick, up to its exchange: pacing, progress, the fault
+    /// timeline's steps due now (process actions, checkpoint, world faults), what each UAV
+    /// hears, the held slots' hellos, the alive mask. Returns false when the run is over (its
+    /// end, or a stop): then only [`Begin::end_drive`] is left.
+    pub fn open_tick<C: Controllers>(&mut self, controllers: &mut C) -> Result<bool, C::Error> {
+        let (world, timeline, radio, lockstep, recorder, opts, pace) = (
             &mut self.world,
             &mut self.timeline,
             &mut self.radio,
             &mut self.lockstep,
-            controllers,
             &mut self.recorder,
             &self.opts,
-            self.start,
-        )
-    }
-}
-
-/// Writes a checkpoint of the run as it stands (the top of tick `world.tick()`).
-#[allow(clippy::too_many_arguments)]
-fn write_checkpoint<C: Controllers>(
-    cp: &Checkpointing,
-    world: &World,
-    timeline: &FaultTimeline,
-    radio: &Radio,
-    lockstep: &Lockstep,
-    recorder: &mut Recorder,
-    controllers: &C,
-    stats: &mut CheckpointStats,
-) -> std::io::Result<()> {
-    let t0 = Instant::now();
-    let c = CheckpointRef {
-        world,
-        timeline,
-        radio,
-        lockstep: lockstep.checkpoint(),
-        recorder: recorder.checkpoint()?,
-        latency: controllers.latency(),
-    };
-    stats.last_bytes = checkpoint::write(&cp.path, &cp.digest, &c)?;
-    stats.written += 1;
-    stats.total_ns += t0.elapsed().as_nanos() as u64;
-    Ok(())
-}
-
-/// Runs the world to its end (or a stop), recording every tick. Returns how it ended and
-/// what the checkpoints cost. Only through [`Begin::drive`]: one start-up path.
-#[allow(clippy::too_many_arguments)]
-fn drive<C: Controllers>(
-    world: &mut World,
-    timeline: &mut FaultTimeline,
-    radio: &mut Radio,
-    lockstep: &mut Lockstep,
-    controllers: &mut C,
-    recorder: &mut Recorder,
-    opts: &DriveOptions,
-    start: Start,
-) -> Result<(EndReason, CheckpointStats), C::Error> {
-    let mut stats = CheckpointStats::default();
-    let mut restored_tick = match start {
-        Start::Fresh => {
-            recorder.record(world, 0)?;
-            None
+            &mut self.pace,
+        );
+        if world.is_done() || controllers.stop_requested() {
+            return Ok(false);
         }
-        Start::Restored => Some(world.tick()),
-    };
-    let wall0 = Instant::now();
-    let sim0 = world.sim_time_s();
-    let mut next_progress_s = sim0;
-    while !world.is_done() && !controllers.stop_requested() {
         let k = world.tick();
         let t = world.sim_time_s();
         if let Some(f) = opts.realtime_factor {
-            let due = Duration::from_secs_f64(((t - sim0) / f).min(1e9));
-            if let Some(wait) = due.checked_sub(wall0.elapsed()) {
+            let due = Duration::from_secs_f64(((t - pace.sim0) / f).min(1e9));
+            if let Some(wait) = due.checked_sub(pace.wall0.elapsed()) {
                 std::thread::sleep(wait);
             }
         }
-        if t >= next_progress_s {
+        if t >= pace.next_progress_s {
             recorder.flush()?;
             controllers.report(WorldEvent::Progress {
                 tick: k,
                 sim_time_s: t,
             });
-            next_progress_s = t.floor() + 1.0;
+            pace.next_progress_s = t.floor() + 1.0;
         }
         // A restored tick's fault steps were performed before its checkpoint was taken.
-        if restored_tick.take() != Some(k) {
+        if pace.restored_tick.take() != Some(k) {
             let steps = timeline.due(k);
             let mut world_faults = Vec::new();
             let mut actions = Vec::new();
@@ -410,7 +405,7 @@ fn drive<C: Controllers>(
                         lockstep,
                         recorder,
                         controllers,
-                        &mut stats,
+                        &mut pace.stats,
                     )?;
                 }
             }
@@ -423,7 +418,7 @@ fn drive<C: Controllers>(
         }
         after_exits(controllers, timeline, k, t);
         if controllers.stop_requested() {
-            break;
+            return Ok(false);
         }
         // What each UAV hears this tick, before any law sees anything.
         for e in radio.listen(k, world.vehicles(), world.alive()) {
@@ -447,10 +442,25 @@ fn drive<C: Controllers>(
         for id in 0..lockstep.len() {
             world.set_alive(id, lockstep.is_member(id));
         }
-        let closed = controllers.exchange(world, radio, lockstep)?;
-        if controllers.stop_requested() {
-            break;
-        }
+        Ok(true)
+    }
+
+    /// The second half of the tick [`Begin::open_tick`] opened, once its exchange `closed`:
+    /// the misses and rejoins reported, the commands taken from the slot table (an up-link
+    /// drop loses its command), the world's step, the record.
+    pub fn close_tick<C: Controllers>(
+        &mut self,
+        controllers: &mut C,
+        closed: Closed,
+    ) -> Result<(), C::Error> {
+        let (world, radio, lockstep, recorder) = (
+            &mut self.world,
+            &mut self.radio,
+            &mut self.lockstep,
+            &mut self.recorder,
+        );
+        let k = world.tick();
+        let t = world.sim_time_s();
         for &id in &closed.misses {
             controllers.report(WorldEvent::DeadlineMiss {
                 id,
@@ -495,13 +505,74 @@ fn drive<C: Controllers>(
             });
         }
         recorder.record(world, closed.misses.len() as u64)?;
+        Ok(())
     }
-    // A stopped run is resumed from its last checkpoint (taken at a tick's top, the one point
-    // a run can continue from); what ran after it is run again, the files cut back to it.
-    recorder.snapshot(world)?;
-    recorder.flush()?;
-    report_refusals(controllers, lockstep, world.sim_time_s());
-    Ok((record::end_reason(world), stats))
+
+    /// Ends a drive: the last snapshot, the files flushed, the refusals not yet reported.
+    /// Returns how the run ended and what its checkpoints cost.
+    pub fn end_drive<C: Controllers>(
+        &mut self,
+        controllers: &mut C,
+    ) -> Result<(EndReason, CheckpointStats), C::Error> {
+        // A stopped run is resumed from its last checkpoint (taken at a tick's top, the one
+        // point a run can continue from); what ran after it is run again, the files cut back
+        // to it.
+        self.recorder.snapshot(&self.world)?;
+        self.recorder.flush()?;
+        report_refusals(controllers, &mut self.lockstep, self.world.sim_time_s());
+        Ok((record::end_reason(&self.world), self.pace.stats))
+    }
+}
+
+/// A drive's own variables between ticks: what its checkpoints cost, its pacing, its
+/// progress reports.
+#[derive(Clone, Copy, Debug)]
+struct Pace {
+    stats: CheckpointStats,
+    /// The restored tick, whose fault steps were performed before its checkpoint.
+    restored_tick: Option<u64>,
+    wall0: Instant,
+    sim0: f64,
+    next_progress_s: f64,
+}
+
+impl Default for Pace {
+    fn default() -> Self {
+        Pace {
+            stats: CheckpointStats::default(),
+            restored_tick: None,
+            wall0: Instant::now(),
+            sim0: 0.0,
+            next_progress_s: 0.0,
+        }
+    }
+}
+
+/// Writes a checkpoint of the run as it stands (the top of tick `world.tick()`).
+#[allow(clippy::too_many_arguments)]
+fn write_checkpoint<C: Controllers>(
+    cp: &Checkpointing,
+    world: &World,
+    timeline: &FaultTimeline,
+    radio: &Radio,
+    lockstep: &Lockstep,
+    recorder: &mut Recorder,
+    controllers: &C,
+    stats: &mut CheckpointStats,
+) -> std::io::Result<()> {
+    let t0 = Instant::now();
+    let c = CheckpointRef {
+        world,
+        timeline,
+        radio,
+        lockstep: lockstep.checkpoint(),
+        recorder: recorder.checkpoint()?,
+        latency: controllers.latency(),
+    };
+    stats.last_bytes = checkpoint::write(&cp.path, &cp.digest, &c)?;
+    stats.written += 1;
+    stats.total_ns += t0.elapsed().as_nanos() as u64;
+    Ok(())
 }
 
 /// Reports the first refusal of each reason per agent since the last call (each is booked

@@ -107,10 +107,15 @@ pub struct RecorderState {
 /// Streams one row per tick to `ticks.csv` and one row per vehicle per tick to
 /// `trajectories.csv`, buffered: the hot loop never waits on the disk for long.
 pub struct Recorder {
+    /// `None`: a recorder that writes nothing ([`Recorder::discard`]).
+    files: Option<Files>,
+    line: String,
+}
+
+struct Files {
     ticks: BufWriter<File>,
     traj: BufWriter<File>,
     snaps: Snapshots,
-    line: String,
 }
 
 /// Fire snapshots (`snapshots/`): taken every `every_ticks`, at the start and at the end.
@@ -151,25 +156,43 @@ impl Recorder {
             last_tick: None,
         };
         Ok(Recorder {
-            ticks,
-            traj,
-            snaps,
+            files: Some(Files { ticks, traj, snaps }),
             line: String::with_capacity(256),
         })
+    }
+
+    /// A recorder that writes no file: the learning environment's (`docs/learning.md`),
+    /// whose episodes are thousands of runs nobody plots. The world's trajectory hash is the
+    /// world's own, so it is the same with or without files.
+    pub fn discard() -> Self {
+        Recorder {
+            files: None,
+            line: String::new(),
+        }
     }
 
     /// Flushes and says where every file stands (for a checkpoint).
     pub fn checkpoint(&mut self) -> io::Result<RecorderState> {
         self.flush()?;
-        self.snaps.index.flush()?;
+        let Some(f) = &mut self.files else {
+            return Ok(RecorderState {
+                ticks_bytes: 0,
+                trajectories_bytes: 0,
+                index_bytes: 0,
+                every_ticks: 0,
+                every_s: None,
+                last_snapshot_tick: None,
+            });
+        };
+        f.snaps.index.flush()?;
         let len = |w: &BufWriter<File>| w.get_ref().metadata().map(|m| m.len());
         Ok(RecorderState {
-            ticks_bytes: len(&self.ticks)?,
-            trajectories_bytes: len(&self.traj)?,
-            index_bytes: len(&self.snaps.index)?,
-            every_ticks: self.snaps.every_ticks,
-            every_s: self.snaps.every_s,
-            last_snapshot_tick: self.snaps.last_tick,
+            ticks_bytes: len(&f.ticks)?,
+            trajectories_bytes: len(&f.traj)?,
+            index_bytes: len(&f.snaps.index)?,
+            every_ticks: f.snaps.every_ticks,
+            every_s: f.snaps.every_s,
+            last_snapshot_tick: f.snaps.last_tick,
         })
     }
 
@@ -213,21 +236,23 @@ impl Recorder {
             }
         }
         Ok(Recorder {
-            ticks: BufWriter::with_capacity(
-                1 << 16,
-                open(&dir.join(rundir::TICKS_CSV), st.ticks_bytes)?,
-            ),
-            traj: BufWriter::with_capacity(
-                1 << 16,
-                open(&dir.join(rundir::TRAJECTORIES_CSV), st.trajectories_bytes)?,
-            ),
-            snaps: Snapshots {
-                dir: snap_dir,
-                index: BufWriter::new(open(&index_path, st.index_bytes)?),
-                every_ticks: st.every_ticks,
-                every_s: st.every_s,
-                last_tick: st.last_snapshot_tick,
-            },
+            files: Some(Files {
+                ticks: BufWriter::with_capacity(
+                    1 << 16,
+                    open(&dir.join(rundir::TICKS_CSV), st.ticks_bytes)?,
+                ),
+                traj: BufWriter::with_capacity(
+                    1 << 16,
+                    open(&dir.join(rundir::TRAJECTORIES_CSV), st.trajectories_bytes)?,
+                ),
+                snaps: Snapshots {
+                    dir: snap_dir,
+                    index: BufWriter::new(open(&index_path, st.index_bytes)?),
+                    every_ticks: st.every_ticks,
+                    every_s: st.every_s,
+                    last_tick: st.last_snapshot_tick,
+                },
+            }),
             line: String::with_capacity(256),
         })
     }
@@ -235,7 +260,9 @@ impl Recorder {
     /// Takes fire snapshots every `s` sim seconds instead of the default
     /// ([`default_snapshot_every_s`]).
     pub fn with_snapshot_every_s(mut self, s: f64) -> Self {
-        self.snaps.every_s = Some(s);
+        if let Some(f) = &mut self.files {
+            f.snaps.every_s = Some(s);
+        }
         self
     }
 
@@ -244,15 +271,23 @@ impl Recorder {
     /// calls it when one is due and at the run's end; call it before [`Self::finish`] when
     /// a run is stopped early.
     pub fn snapshot(&mut self, w: &World) -> io::Result<()> {
-        if self.snaps.last_tick == Some(w.tick()) {
+        let Some(f) = &mut self.files else {
+            return Ok(());
+        };
+        Self::snapshot_into(f, &mut self.line, w)
+    }
+
+    fn snapshot_into(files: &mut Files, line: &mut String, w: &World) -> io::Result<()> {
+        let snaps = &mut files.snaps;
+        if snaps.last_tick == Some(w.tick()) {
             return Ok(());
         }
-        self.snaps.last_tick = Some(w.tick());
+        snaps.last_tick = Some(w.tick());
         let t = w.sim_time_s();
         let asc = match w.fire() {
             Fire::Grid(g) => {
                 let name = rundir::asc_name(t);
-                let mut f = BufWriter::new(create_new_file(&self.snaps.dir.join(&name))?);
+                let mut f = BufWriter::new(create_new_file(&snaps.dir.join(&name))?);
                 snapshot::write_grid_asc(&mut f, g)?;
                 f.flush()?;
                 name
@@ -261,7 +296,7 @@ impl Recorder {
         };
         let geojson = rundir::geojson_name(t);
         rundir::write_new_file(
-            &self.snaps.dir.join(&geojson),
+            &snaps.dir.join(&geojson),
             snapshot::fire_geojson(w).as_bytes(),
         )?;
         let row = SnapshotRow {
@@ -270,21 +305,24 @@ impl Recorder {
             asc,
             geojson,
         };
-        self.line.clear();
-        row.write(&mut self.line);
-        writeln!(self.snaps.index, "{}", self.line)?;
-        self.snaps.index.flush()
+        line.clear();
+        row.write(line);
+        writeln!(snaps.index, "{line}")?;
+        snaps.index.flush()
     }
 
     /// Records the world's current state; `deadline_misses` is this tick's count.
     pub fn record(&mut self, w: &World, deadline_misses: u64) -> io::Result<()> {
+        let Some(f) = &mut self.files else {
+            return Ok(());
+        };
         let row = TickRow {
             deadline_misses,
             ..*w.last_record()
         };
         self.line.clear();
         row.write(&mut self.line);
-        writeln!(self.ticks, "{}", self.line)?;
+        writeln!(f.ticks, "{}", self.line)?;
         for (id, (v, a)) in w.vehicles().iter().zip(w.alive()).enumerate() {
             let t = TrajectoryRow {
                 tick: row.tick,
@@ -298,26 +336,29 @@ impl Recorder {
             };
             self.line.clear();
             t.write(&mut self.line);
-            writeln!(self.traj, "{}", self.line)?;
+            writeln!(f.traj, "{}", self.line)?;
         }
-        if self.snaps.every_ticks == 0 {
+        if f.snaps.every_ticks == 0 {
             let sc = w.scenario();
-            let every_s = self
+            let every_s = f
                 .snaps
                 .every_s
                 .unwrap_or_else(|| default_snapshot_every_s(sc));
-            self.snaps.every_ticks = ((every_s / sc.dt_s).round() as u64).max(1);
+            f.snaps.every_ticks = ((every_s / sc.dt_s).round() as u64).max(1);
         }
-        if w.tick().is_multiple_of(self.snaps.every_ticks) || w.is_done() {
-            self.snapshot(w)?;
+        if w.tick().is_multiple_of(f.snaps.every_ticks) || w.is_done() {
+            Self::snapshot_into(f, &mut self.line, w)?;
         }
         Ok(())
     }
 
     /// Pushes buffered rows to the files, so a world killed later loses nothing before this.
     pub fn flush(&mut self) -> io::Result<()> {
-        self.ticks.flush()?;
-        self.traj.flush()
+        let Some(f) = &mut self.files else {
+            return Ok(());
+        };
+        f.ticks.flush()?;
+        f.traj.flush()
     }
 
     pub fn finish(mut self) -> io::Result<()> {

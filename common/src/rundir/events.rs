@@ -299,7 +299,8 @@ impl EventLine {
 /// The one writer of `events.jsonl`. Events are rare, so each line is flushed at once: a
 /// killed supervisor loses nothing already logged.
 pub struct EventLog {
-    out: BufWriter<std::fs::File>,
+    /// `None`: a log that keeps nothing ([`EventLog::discard`]).
+    out: Option<BufWriter<std::fs::File>>,
     t0: Instant,
 }
 
@@ -307,9 +308,17 @@ impl EventLog {
     /// A new log (refused if the file exists).
     pub fn create(path: &Path) -> std::io::Result<Self> {
         Ok(EventLog {
-            out: BufWriter::new(super::create_new_file(path)?),
+            out: Some(BufWriter::new(super::create_new_file(path)?)),
             t0: Instant::now(),
         })
+    }
+
+    /// A log that writes nothing: the learning environment's episodes (`docs/learning.md`).
+    pub fn discard() -> Self {
+        EventLog {
+            out: None,
+            t0: Instant::now(),
+        }
     }
 
     /// Continues an existing log (a resumed run appends to its run directory's log), or
@@ -324,7 +333,7 @@ impl EventLog {
             .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
             .open(path)?;
         Ok(EventLog {
-            out: BufWriter::new(f),
+            out: Some(BufWriter::new(f)),
             t0: Instant::now(),
         })
     }
@@ -336,9 +345,11 @@ impl EventLog {
             at,
             event,
         };
-        if let Ok(text) = serde_json::to_string(&line) {
-            let _ = writeln!(self.out, "{text}");
-            let _ = self.out.flush();
+        if let Some(out) = &mut self.out
+            && let Ok(text) = serde_json::to_string(&line)
+        {
+            let _ = writeln!(out, "{text}");
+            let _ = out.flush();
         }
         line
     }

@@ -686,7 +686,7 @@ fn one_run(
     dir: &Path,
     job: &Job,
     bar: Option<&indicatif::ProgressBar>,
-    stop: &dyn Fn() -> bool,
+    stop: &(dyn Fn() -> bool + Sync),
 ) -> RunResult {
     one_run_inner(plan, layer, dir, job, bar, stop).map_err(|e| format!("{e:#}"))
 }
@@ -697,7 +697,7 @@ fn one_run_inner(
     dir: &Path,
     job: &Job,
     bar: Option<&indicatif::ProgressBar>,
-    stop: &dyn Fn() -> bool,
+    stop: &(dyn Fn() -> bool + Sync),
 ) -> anyhow::Result<EvalRow> {
     let swarm = plan.swarm(job)?;
     let rel = plan.run_dir(job);
