@@ -8,6 +8,7 @@ pub mod command;
 pub mod controller;
 pub mod fixture;
 pub mod laws;
+pub mod learn;
 
 pub use command::FlightComputer;
 pub use controller::{Controller, LawInfo, Observation, law};

@@ -181,6 +181,7 @@ class Observation:
     cells                (M, 2) float64: the burning cells' centres, metres (suppress task),
                          in the broadcast's order; only those within scenario
                          ["sensing"]["range_m"] of this UAV when that is set (> 0)
+    cells_ix             (M, 2) uint32: the same cells' column and row
     cells_truncated      burning cells the broadcast had no room for (normally 0)
     front                `Front` (track task)
     tank                 (cells left, capacity) of this UAV's tank; None: unlimited
@@ -203,6 +204,7 @@ class Observation:
         "alive",
         "age_ticks",
         "cells",
+        "cells_ix",
         "cells_truncated",
         "front",
         "tank",
@@ -247,14 +249,17 @@ def observation(h: WorldToAgentHeader, cells_ptr: int, n_cells: int, agent_id: i
         ).reshape(n_cells, 2)
         # (ix + 0.5)·cell_m, as firefleet computes it.
         cells = (ix.astype(np.float64) + 0.5) * cell_m
+        cells_ix = ix.copy()
     else:
         cells = np.empty((0, 2), dtype=np.float64)
+        cells_ix = np.empty((0, 2), dtype=np.uint32)
     range_m = float(scenario.get("sensing", {}).get("range_m", 0.0))
     if range_m > 0.0 and len(cells) > 0:
         # The same test as firefleet's own agents: squared distance of the cell centres.
         dx = cells[:, 0] - vs[agent_id, 0]
         dy = cells[:, 1] - vs[agent_id, 1]
-        cells = cells[dx * dx + dy * dy <= range_m * range_m]
+        kept = dx * dx + dy * dy <= range_m * range_m
+        cells, cells_ix = cells[kept], cells_ix[kept]
     tank = None
     if h.tank_capacity_cells > 0:
         tank = (int(h.tank_left_cells[agent_id]), int(h.tank_capacity_cells))
@@ -277,6 +282,7 @@ def observation(h: WorldToAgentHeader, cells_ptr: int, n_cells: int, agent_id: i
         alive=alive,
         age_ticks=np.zeros(n, dtype=np.int64),
         cells=cells,
+        cells_ix=cells_ix,
         cells_truncated=int(h.cells_truncated),
         front=Front(f.xc_m, f.yc_m, f.e_m, f.f_m, f.alpha_rad, f.valid != 0),
         tank=tank,

@@ -4,6 +4,7 @@
 //! iceoryx2.
 
 pub mod book;
+pub mod env;
 pub mod eval;
 pub mod flight;
 pub mod inproc;
