@@ -11,6 +11,7 @@ mod faults;
 mod hostile;
 mod hosts;
 mod lattice;
+mod learn;
 mod outputs;
 mod python;
 mod record;

@@ -1,0 +1,151 @@
+//! The learning environment (`python/`, docs/learning.md): the package builds and installs
+//! into a venv from the package index, passes PettingZoo's and Gymnasium's API checkers, is
+//! deterministic, applies fault plans and refuses NaN (`python/tests/env_checks.py`); and a
+//! policy's env rollout and its flight as one process per UAV (`--agent-cmd
+//! examples/python/policy_agent.py`) give the same `trajectory_sha256`, without faults and
+//! with a kill and a radio drop.
+//!
+//! The venv (`target/learn-venv`) is made once from `python/requirements-test.txt` and kept
+//! until that file changes; the package itself is reinstalled from this checkout by every
+//! test run (maturin builds it into the workspace's target directory).
+
+use std::os::fd::AsRawFd;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+use std::time::Duration;
+
+use crate::util::{Guarded, TempDir, run_with_watchdog, summary, text};
+
+/// Making the venv downloads its packages on a fresh clone; building the package compiles
+/// the binding crate (the workspace's release build is reused).
+const INSTALL_T: Duration = Duration::from_secs(1200);
+const T: Duration = Duration::from_secs(300);
+
+fn repo() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn checked(what: &str, cmd: Command, timeout: Duration) -> String {
+    let out = Guarded::spawn(cmd).wait(timeout);
+    assert!(out.status.success(), "{what} failed:\n{}", text(&out));
+    text(&out)
+}
+
+/// The venv's python with the package of this checkout installed (one test process at a
+/// time: a file lock).
+fn python() -> &'static Path {
+    static PY: OnceLock<PathBuf> = OnceLock::new();
+    PY.get_or_init(|| {
+        let target = Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .parent()
+            .expect("CARGO_TARGET_TMPDIR is target/tmp")
+            .to_path_buf();
+        let venv = target.join("learn-venv");
+        let lock = std::fs::File::create(target.join("learn-venv.lock")).unwrap();
+        // SAFETY: flock on an fd we own; released when `lock` is dropped.
+        assert_eq!(unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX) }, 0);
+        let reqs_path = repo().join("python/requirements-test.txt");
+        let reqs = std::fs::read_to_string(&reqs_path).unwrap();
+        let stamp = venv.join("firefleet-requirements.txt");
+        let py = venv.join("bin/python");
+        if !(py.exists() && std::fs::read_to_string(&stamp).ok().as_deref() == Some(&reqs)) {
+            let _ = std::fs::remove_dir_all(&venv);
+            let mut mk = Command::new("python3");
+            mk.args(["-m", "venv"]).arg(&venv);
+            checked("python3 -m venv", mk, INSTALL_T);
+            let mut pip = Command::new(&py);
+            pip.args([
+                "-m",
+                "pip",
+                "install",
+                "--disable-pip-version-check",
+                "-q",
+                "-r",
+            ])
+            .arg(&reqs_path);
+            checked(
+                "pip install -r python/requirements-test.txt",
+                pip,
+                INSTALL_T,
+            );
+            std::fs::write(&stamp, &reqs).unwrap();
+        }
+        // The package of this checkout, its dependencies already in the venv.
+        let mut pip = Command::new(&py);
+        pip.args([
+            "-m",
+            "pip",
+            "install",
+            "--disable-pip-version-check",
+            "-q",
+            "--no-deps",
+            "--no-build-isolation",
+            "--force-reinstall",
+        ])
+        .arg(repo().join("python"));
+        // Without build isolation the build backend is the venv's own maturin: on the PATH.
+        let path = std::env::var("PATH").unwrap_or_default();
+        pip.env("PATH", format!("{}:{path}", venv.join("bin").display()));
+        checked("pip install ./python", pip, INSTALL_T);
+        py
+    })
+}
+
+const FAULTS: &str = "[[fault]]\nat_s = 2.0\naction = \"kill\"\ntarget = \"agent:1\"\n\n\
+    [[fault]]\nat_s = 1.0\naction = \"drop\"\ntarget = \"all\"\nprobability = 0.3\nduration_s = 10.0\n";
+
+/// The env's checks pass, and the policy's process runs hash as its env rollouts.
+#[test]
+fn the_env_passes_its_checks_and_a_deployed_policy_flies_the_env_rollout() {
+    let dir = TempDir::new("learn");
+    let faults = dir.join("faults.toml");
+    std::fs::write(&faults, FAULTS).unwrap();
+    let mut checks = Command::new(python());
+    checks
+        .arg(repo().join("python/tests/env_checks.py"))
+        .arg(dir.path())
+        .arg(&faults);
+    let out = checked("python/tests/env_checks.py", checks, T);
+    assert_eq!(out.matches("ok: ").count(), 7, "every check ran:\n{out}");
+    let rollouts: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("rollouts.json")).unwrap()).unwrap();
+    let agent_cmd = format!(
+        "'{}' '{}' '{}'",
+        python().display(),
+        repo().join("examples/python/policy_agent.py").display(),
+        dir.join("policy.npz").display()
+    );
+    let duration = rollouts["duration_s"].as_f64().unwrap().to_string();
+    for (name, key, plan) in [
+        ("plain", "seed3", None),
+        ("faults", "seed3_faults", Some(&faults)),
+    ] {
+        let run_dir = dir.join(name);
+        let mut args = vec![
+            "run",
+            "--preset",
+            "hard-tanks-small",
+            "--seed",
+            "3",
+            "--duration",
+            &duration,
+            "--quiet",
+            "--no-plots",
+            "--agent-cmd",
+            &agent_cmd,
+            "--out",
+            run_dir.to_str().unwrap(),
+        ];
+        if let Some(p) = plan {
+            args.extend(["--faults", p.to_str().unwrap()]);
+        }
+        let out = run_with_watchdog(&args, T);
+        assert!(out.status.success(), "{name}: {}", text(&out));
+        let s = summary(&run_dir);
+        assert_eq!(
+            s["trajectory_sha256"], rollouts[key],
+            "{name}: the process run and the env rollout of the same policy and seed"
+        );
+    }
+}
