@@ -203,6 +203,20 @@ impl CoreEnv {
         self.lock().env.alive().to_vec()
     }
 
+    /// Makes the built-in law `name` the teacher (from the next reset).
+    fn set_expert(&self, name: &str) -> PyResult<()> {
+        self.lock().env.set_expert(name).map_err(err)
+    }
+
+    /// The teacher's commands for the open tick into `out` (float32, agents × 2).
+    fn expert(&self, py: Python<'_>, out: &Bound<'_, PyAny>) -> PyResult<()> {
+        let mut st = self.lock();
+        let mut u = vec![0f32; 2 * st.env.agents()];
+        let env = &mut st.env;
+        py.detach(|| env.expert(&mut u)).map_err(err)?;
+        write_into(py, out, "out", &u)
+    }
+
     #[getter]
     fn tick(&self) -> u64 {
         self.lock().env.tick()
@@ -344,6 +358,32 @@ impl CoreVecEnv {
         write_into(py, rewards, "rewards", &r)?;
         write_into(py, terminated, "terminated", &te)?;
         write_into(py, truncated, "truncated", &tr)
+    }
+
+    /// Makes the built-in law `name` every environment's teacher (from the next reset).
+    fn set_expert(&self, name: &str) -> PyResult<()> {
+        let mut st = self.lock();
+        for e in &mut st.v.envs {
+            e.set_expert(name).map_err(err)?;
+        }
+        Ok(())
+    }
+
+    /// Every environment's teacher commands for its open tick (float32, n × agents × 2;
+    /// zeros for an environment whose episode is over).
+    fn expert(&self, py: Python<'_>, out: &Bound<'_, PyAny>) -> PyResult<()> {
+        let mut st = self.lock();
+        let per = 2 * st.v.agents();
+        let mut u = vec![0f32; per * st.v.envs.len()];
+        let envs = &mut st.v.envs;
+        py.detach(|| {
+            envs.iter_mut()
+                .zip(u.chunks_exact_mut(per))
+                .filter(|(e, _)| !e.is_over())
+                .try_for_each(|(e, o)| e.expert(o))
+        })
+        .map_err(err)?;
+        write_into(py, out, "out", &u)
     }
 
     /// Per environment: its trajectory hash so far.

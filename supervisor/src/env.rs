@@ -10,6 +10,7 @@
 
 use std::sync::Arc;
 
+use firefleet_agent::FlightComputer;
 use firefleet_agent::command::clamp_accel;
 use firefleet_agent::controller::Senses;
 use firefleet_agent::learn::{Encoding, OBS_LEN};
@@ -91,6 +92,9 @@ pub struct Env {
     heard: Vec<VehicleState>,
     ages: Vec<u32>,
     senses: Vec<Senses>,
+    /// A built-in law's flight computers, one per agent, asked for what they would command
+    /// ([`Env::expert`]): a teacher for imitation, fresh each episode.
+    expert: Option<(&'static firefleet_agent::LawInfo, Vec<FlightComputer>)>,
 }
 
 impl Env {
@@ -139,7 +143,55 @@ impl Env {
             heard: Vec::new(),
             ages: Vec::new(),
             senses: Vec::new(),
+            expert: None,
         })
+    }
+
+    /// Makes the built-in law `name` this environment's teacher: from the next reset on,
+    /// [`Env::expert`] says what it would command.
+    pub fn set_expert(&mut self, name: &str) -> Result<(), EnvError> {
+        let info = firefleet_agent::law(name).map_err(|e| EnvError::Scenario {
+            key: "expert".into(),
+            message: e.to_string(),
+        })?;
+        self.expert = Some((info, Vec::new()));
+        Ok(())
+    }
+
+    /// What the teacher law would command this tick, agent by agent (agents × 2, m/s², as
+    /// its process would send them), from the observation each agent has. Call it once per
+    /// tick, before the step: a law keeps state between ticks and sees only the ticks it
+    /// is asked about.
+    pub fn expert(&mut self, out: &mut [f32]) -> Result<(), EnvError> {
+        let n = self.scenario.agents;
+        if out.len() != 2 * n {
+            return Err(EnvError::Shape(format!(
+                "expert actions: room for {} values, expected {}",
+                out.len(),
+                2 * n
+            )));
+        }
+        let run = self.run.as_ref().ok_or(EnvError::Over)?;
+        let Some((_, fcs)) = &mut self.expert else {
+            return Err(EnvError::Scenario {
+                key: "expert".into(),
+                message: "no teacher law set (expert=\"sweep\")".into(),
+            });
+        };
+        self.senses.resize_with(n, Senses::default);
+        for (id, o) in out.chunks_exact_mut(2).enumerate() {
+            let obs = observe(
+                &self.scenario,
+                &run.b.world,
+                &run.b.radio,
+                id,
+                (&mut self.heard, &mut self.ages, &mut self.senses[id]),
+            );
+            let u = fcs[id].command(&obs);
+            o[0] = u.ux_mps2 as f32;
+            o[1] = u.uy_mps2 as f32;
+        }
+        Ok(())
     }
 
     pub fn agents(&self) -> usize {
@@ -175,6 +227,11 @@ impl Env {
         plan.schedule = schedule;
         let mut run = Inproc::begin(Arc::new(plan), None, Box::new(|_| {}), Box::new(|| false))?;
         run.c.quiet = true;
+        if let Some((info, fcs)) = &mut self.expert {
+            *fcs = (0..self.scenario.agents)
+                .map(|_| FlightComputer::new(info, &self.scenario))
+                .collect();
+        }
         run.b.start_drive().map_err(anyhow::Error::from)?;
         self.affected_before = run.b.world.affected_cells();
         self.used_before = run.b.world.suppressant_used_cells();

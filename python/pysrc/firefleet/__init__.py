@@ -110,9 +110,11 @@ class ParallelEnv(_PZParallel):
 
     def __init__(self, scenario: str = DEFAULT_SCENARIO, seed: int = 1, agents: int | None = None,
                  faults: str | None = None, duration_s: float | None = None,
-                 reward: dict | None = None):
+                 reward: dict | None = None, expert: str | None = None):
         self.scenario = str(scenario)
         self._core = _core_env(scenario, agents, duration_s, faults, reward)
+        if expert is not None:
+            self._core.set_expert(str(expert))
         n = self._core.agents
         self.possible_agents = [f"uav_{i}" for i in range(n)]
         self.agents: list[str] = []
@@ -165,6 +167,13 @@ class ParallelEnv(_PZParallel):
         if terminated or truncated:
             self.agents = []
         return obs, rewards, terms, truncs, infos
+
+    def expert_actions(self) -> dict:
+        """What the teacher law (`expert=` of the constructor, a built-in law) would command
+        this tick, per agent, from the same observations; once per tick, before `step`."""
+        u = np.zeros((len(self.possible_agents), 2), dtype=np.float32)
+        self._core.expert(u)
+        return {a: u[i] for i, a in enumerate(self.possible_agents)}
 
     def trajectory_sha256(self) -> str | None:
         """The episode's trajectory hash so far (summary.json's `trajectory_sha256`)."""
@@ -259,12 +268,15 @@ class VectorEnv:
 
     def __init__(self, n: int, scenario: str = DEFAULT_SCENARIO, agents: int | None = None,
                  faults: str | None = None, duration_s: float | None = None,
-                 reward: dict | None = None, threads: int | None = None):
+                 reward: dict | None = None, threads: int | None = None,
+                 expert: str | None = None):
         self._core = _core.CoreVecEnv(
             int(n), str(scenario), agents=agents, duration_s=duration_s,
             faults=None if faults is None else str(faults), threads=threads,
             **_reward_kwargs(reward),
         )
+        if expert is not None:
+            self._core.set_expert(str(expert))
         self.n = self._core.n
         self.agents = self._core.agents
         self.action_limit_mps2 = float(self._core.action_limit_mps2)
@@ -288,6 +300,13 @@ class VectorEnv:
         self._core.step(a, self._rew, self._term, self._trunc)
         self._core.observe(self._obs)
         return self._obs, self._rew, self._term.astype(bool), self._trunc.astype(bool)
+
+    def expert_actions(self) -> np.ndarray:
+        """The teacher law's commands (`expert=`), float32 (n, N, 2); once per tick, before
+        `step` (zeros for an environment whose episode is over)."""
+        u = np.zeros((self.n, self.agents, 2), dtype=np.float32)
+        self._core.expert(u)
+        return u
 
     def trajectory_sha256(self) -> list:
         return self._core.trajectory_sha256()

@@ -74,3 +74,12 @@ class Policy:
                 raise ValueError(f"{path}: not a firefleet policy file")
             return Policy(header["obs_len"], header["hidden"], header["speed_mps"],
                           header["gain_per_s"], z["params"])
+
+
+def act_batch(policy: Policy, obs: np.ndarray) -> np.ndarray:
+    """Every row's command at once, float32 (..., 2): for training, where speed matters more
+    than bits (a batched product may round differently from `act`, which deployment uses)."""
+    o = np.asarray(obs, dtype=np.float64)
+    z = np.tanh(np.tanh(o @ policy.w1.T + policy.b1) @ policy.w2.T + policy.b2)
+    k = policy.gain_per_s * policy.speed_mps
+    return (k * (z - o[..., 2:4])).astype(np.float32)

@@ -59,8 +59,13 @@ pub struct EvalArgs {
     pub seeds: String,
     /// Comma-separated built-in laws (see `firefleet controllers`); the first is the baseline
     /// the others are compared against.
-    #[arg(long, value_name = "LIST")]
+    #[arg(long, value_name = "LIST", default_value = "")]
     pub controllers: String,
+    /// An external agent program as one more controller of the table, under NAME (a learned
+    /// policy: `--agent-cmd es="python3 examples/python/policy_agent.py policy.npz"`,
+    /// docs/learning.md). Repeatable; needs `--transport ipc` (a program is a process).
+    #[arg(long = "agent-cmd", value_name = "NAME=COMMAND")]
+    pub agent_cmds: Vec<String>,
     /// The eval directory. It must be new or empty: an eval never overwrites another.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -108,6 +113,8 @@ pub struct NamedPlan {
 pub struct EvalPlan {
     pub scenarios: Vec<NamedScenario>,
     pub controllers: Vec<String>,
+    /// Controllers that are external programs (`--agent-cmd NAME=COMMAND`): name → command.
+    pub external: std::collections::BTreeMap<String, String>,
     pub seeds: Vec<u64>,
     pub jobs: usize,
     pub transport: Transport,
@@ -176,16 +183,32 @@ impl EvalPlan {
     /// [--faults P]` resolves to.
     pub fn swarm(&self, job: &Job) -> anyhow::Result<SwarmPlan> {
         let mut sc = self.scenarios[job.scenario].scenario.clone();
-        let law = &self.controllers[job.controller];
+        let name = &self.controllers[job.controller];
+        let command = self.external.get(name);
+        // An external program flies as `run --agent-cmd` does: the default law recorded.
+        let law = match command {
+            Some(_) => firefleet_agent::laws::DEFAULT_LAW,
+            None => name.as_str(),
+        };
         sc.seed = job.seed;
-        sc.control.controller = law.clone();
+        sc.control.controller = law.to_string();
         let faults = &self.plans[job.faults].plan;
         let schedule = faults
             .schedule(sc.agents, sc.seed, sc.dt_s)
             .map_err(|e| anyhow::anyhow!("fault plan: {e}"))?;
+        let agents = sc.agents;
         let mut plan = SwarmPlan::new(sc, self.exe.clone(), law);
         plan.faults = faults.clone();
         plan.schedule = schedule;
+        if let Some(command) = command {
+            plan.programs = vec![
+                crate::plan::AgentProgram::External {
+                    command: command.clone(),
+                    label: format!("external:{name}"),
+                };
+                agents
+            ];
+        }
         Ok(plan)
     }
 
@@ -337,9 +360,41 @@ pub fn resolve(
     command: String,
     layer: &dyn ProcessLayer,
 ) -> anyhow::Result<EvalPlan> {
-    let controllers = parse_list("--controllers", &args.controllers)?;
+    let mut controllers = if args.controllers.trim().is_empty() {
+        Vec::new()
+    } else {
+        parse_list("--controllers", &args.controllers)?
+    };
     for c in &controllers {
         firefleet_agent::controller::law(c).map_err(|e| anyhow::anyhow!("--controllers: {e}"))?;
+    }
+    let mut external = std::collections::BTreeMap::new();
+    for item in &args.agent_cmds {
+        let Some((name, command)) = item.split_once('=') else {
+            bail!("--agent-cmd `{item}`: NAME=COMMAND (the name is the controller's in the table)");
+        };
+        let (name, command) = (name.trim(), command.trim());
+        if name.is_empty()
+            || !name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        {
+            bail!("--agent-cmd `{item}`: the name must be letters, digits, `-` or `_`");
+        }
+        if command.is_empty() {
+            bail!("--agent-cmd `{item}`: empty command");
+        }
+        if controllers.iter().any(|c| c == name) {
+            bail!("--agent-cmd `{item}`: `{name}` is already a controller of this eval");
+        }
+        if args.transport != Transport::Ipc {
+            bail!("--agent-cmd: needs --transport ipc (an external program is a process)");
+        }
+        controllers.push(name.to_string());
+        external.insert(name.to_string(), command.to_string());
+    }
+    if controllers.is_empty() {
+        bail!("--controllers: at least one controller (or an --agent-cmd)");
     }
     let seeds = parse_seeds(&args.seeds).map_err(|m| anyhow::anyhow!("--seeds: {m}"))?;
     let mut scenarios: Vec<NamedScenario> = Vec::new();
@@ -412,6 +467,7 @@ pub fn resolve(
     Ok(EvalPlan {
         scenarios,
         controllers,
+        external,
         seeds,
         jobs,
         transport: args.transport,
@@ -718,6 +774,9 @@ fn one_run_inner(
         let p = run_dir.join(FAULTS_TOML);
         rundir::write_new_file(&p, text.as_bytes()).context("writing faults.toml")?;
         replay += &format!(" --faults {}", p.display());
+    }
+    if let Some(command) = plan.external.get(&plan.controllers[job.controller]) {
+        replay += &format!(" --agent-cmd '{}'", command.replace('\'', r"'\''"));
     }
     replay += &format!(" --out {}", run_dir.with_extension("replay").display());
     let ticks = sc.ticks().max(1);
@@ -1320,6 +1379,7 @@ mod tests {
             scenarios: scenarios.into(),
             seeds: seeds.into(),
             controllers: controllers.into(),
+            agent_cmds: Vec::new(),
             out: std::env::temp_dir().join(format!("ff-eval-unit-{}", std::process::id())),
             force: false,
             jobs: Some(2),
@@ -1337,6 +1397,20 @@ mod tests {
                 .unwrap_err()
                 .to_string()
         };
+        // An external program as a controller: NAME=COMMAND, a fresh name, processes only.
+        for (cmds, transport, want) in [
+            (vec!["nocommand"], Transport::Ipc, "NAME=COMMAND"),
+            (vec!["paper=python3 x.py"], Transport::Ipc, "already a controller"),
+            (vec!["a b=python3 x.py"], Transport::Ipc, "letters, digits"),
+            (vec!["es="], Transport::Ipc, "empty command"),
+            (vec!["es=python3 x.py"], Transport::Inproc, "needs --transport ipc"),
+        ] {
+            let mut a = args("paper-suppress-single", "1-2", "paper");
+            a.agent_cmds = cmds.into_iter().map(String::from).collect();
+            a.transport = transport;
+            let e = r(a);
+            assert!(e.contains("--agent-cmd") && e.contains(want), "{e}");
+        }
         let e = r(args("paper-suppress-single", "1-2", "paper,nope"));
         assert!(
             e.contains("unknown controller `nope`") && e.contains("paper"),
