@@ -15,7 +15,7 @@ use std::process::Command;
 use std::sync::OnceLock;
 use std::time::Duration;
 
-use crate::util::{Guarded, TempDir, run_with_watchdog, summary, text};
+use crate::util::{Guarded, TempDir, run_group, run_with_watchdog, summary, text};
 
 /// Making the venv downloads its packages on a fresh clone; building the package compiles
 /// the binding crate (the workspace's release build is reused).
@@ -37,41 +37,37 @@ fn checked(what: &str, cmd: Command, timeout: Duration) -> String {
 fn python() -> &'static Path {
     static PY: OnceLock<PathBuf> = OnceLock::new();
     PY.get_or_init(|| {
-        let target = Path::new(env!("CARGO_TARGET_TMPDIR"))
-            .parent()
-            .expect("CARGO_TARGET_TMPDIR is target/tmp")
-            .to_path_buf();
-        let venv = target.join("learn-venv");
-        let lock = std::fs::File::create(target.join("learn-venv.lock")).unwrap();
-        // SAFETY: flock on an fd we own; released when `lock` is dropped.
-        assert_eq!(unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX) }, 0);
-        let reqs_path = repo().join("python/requirements-test.txt");
-        let reqs = std::fs::read_to_string(&reqs_path).unwrap();
-        let stamp = venv.join("firefleet-requirements.txt");
-        let py = venv.join("bin/python");
-        if !(py.exists() && std::fs::read_to_string(&stamp).ok().as_deref() == Some(&reqs)) {
-            let _ = std::fs::remove_dir_all(&venv);
-            let mut mk = Command::new("python3");
-            mk.args(["-m", "venv"]).arg(&venv);
-            checked("python3 -m venv", mk, INSTALL_T);
-            let mut pip = Command::new(&py);
-            pip.args([
-                "-m",
-                "pip",
-                "install",
-                "--disable-pip-version-check",
-                "-q",
-                "-r",
-            ])
-            .arg(&reqs_path);
-            checked(
-                "pip install -r python/requirements-test.txt",
-                pip,
-                INSTALL_T,
-            );
-            std::fs::write(&stamp, &reqs).unwrap();
+        venv("learn-venv", "python/requirements-test.txt").unwrap_or_else(|e| panic!("{e}"))
+    })
+}
+
+/// `target/NAME` made from `requirements` (kept until that file changes) with the package
+/// of this checkout installed; the failing step's output on failure.
+fn venv(name: &str, requirements: &str) -> Result<PathBuf, String> {
+    let target = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .parent()
+        .expect("CARGO_TARGET_TMPDIR is target/tmp")
+        .to_path_buf();
+    let venv = target.join(name);
+    let lock = std::fs::File::create(target.join(format!("{name}.lock"))).unwrap();
+    // SAFETY: flock on an fd we own; released when `lock` is dropped.
+    assert_eq!(unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX) }, 0);
+    let run = |what: &str, cmd: Command| -> Result<(), String> {
+        let out = Guarded::spawn(cmd).wait(INSTALL_T);
+        match out.status.success() {
+            true => Ok(()),
+            false => Err(format!("{what} failed:\n{}", text(&out))),
         }
-        // The package of this checkout, its dependencies already in the venv.
+    };
+    let reqs_path = repo().join(requirements);
+    let reqs = std::fs::read_to_string(&reqs_path).unwrap();
+    let stamp = venv.join("firefleet-requirements.txt");
+    let py = venv.join("bin/python");
+    if !(py.exists() && std::fs::read_to_string(&stamp).ok().as_deref() == Some(&reqs)) {
+        let _ = std::fs::remove_dir_all(&venv);
+        let mut mk = Command::new("python3");
+        mk.args(["-m", "venv"]).arg(&venv);
+        run("python3 -m venv", mk)?;
         let mut pip = Command::new(&py);
         pip.args([
             "-m",
@@ -79,17 +75,69 @@ fn python() -> &'static Path {
             "install",
             "--disable-pip-version-check",
             "-q",
-            "--no-deps",
-            "--no-build-isolation",
-            "--force-reinstall",
+            "-r",
         ])
-        .arg(repo().join("python"));
-        // Without build isolation the build backend is the venv's own maturin: on the PATH.
-        let path = std::env::var("PATH").unwrap_or_default();
-        pip.env("PATH", format!("{}:{path}", venv.join("bin").display()));
-        checked("pip install ./python", pip, INSTALL_T);
-        py
-    })
+        .arg(&reqs_path);
+        run(&format!("pip install -r {requirements}"), pip)?;
+        std::fs::write(&stamp, &reqs).unwrap();
+    }
+    // The package of this checkout, its dependencies already in the venv.
+    let mut pip = Command::new(&py);
+    pip.args([
+        "-m",
+        "pip",
+        "install",
+        "--disable-pip-version-check",
+        "-q",
+        "--no-deps",
+        "--no-build-isolation",
+        "--force-reinstall",
+    ])
+    .arg(repo().join("python"));
+    // Without build isolation the build backend is the venv's own maturin: on the PATH.
+    let path = std::env::var("PATH").unwrap_or_default();
+    pip.env("PATH", format!("{}:{path}", venv.join("bin").display()));
+    run("pip install ./python", pip)?;
+    Ok(py)
+}
+
+/// Ray RLlib's PPO trains on the env under RLlib's own PettingZoo wrapper for two
+/// iterations (`examples/python/learn/rllib_ppo.py`), when Ray and torch install here from
+/// the package index (about 6 GB, 3 minutes on a fresh venv); if they do not, the test
+/// says SKIP and why.
+#[test]
+fn rllib_trains_on_the_env_when_ray_installs() {
+    let py = match venv("rllib-venv", "python/requirements-rllib.txt") {
+        Ok(py) => py,
+        Err(e) => {
+            eprintln!(
+                "SKIP: Ray RLlib did not install here: {}",
+                &e[..e.len().min(2000)]
+            );
+            return;
+        }
+    };
+    let dir = TempDir::new("rllib");
+    let mut cmd = Command::new(py);
+    cmd.arg(repo().join("examples/python/learn/rllib_ppo.py"))
+        .args(["--iterations", "2", "--duration-s", "10", "--batch", "800"])
+        .args(["--runners", "1"])
+        .current_dir(dir.path())
+        // Ray's session files and its token stay in the test's directory.
+        .env("RAY_TMPDIR", dir.path())
+        .env("HOME", dir.path());
+    // Ray starts helpers (its GCS, raylet, workers): in the script's process group, which
+    // is SIGKILLed whole at the deadline and after the script's exit.
+    let out = run_group(cmd, T);
+    assert!(out.status.success(), "rllib_ppo.py failed:\n{}", text(&out));
+    let out = text(&out);
+    let returns: Vec<f64> = out
+        .lines()
+        .filter_map(|l| l.split("episode return mean ").nth(1))
+        .filter_map(|r| r.split(',').next()?.trim().parse().ok())
+        .collect();
+    assert_eq!(returns.len(), 2, "two iterations reported:\n{out}");
+    assert!(returns.iter().all(|r| r.is_finite()), "{returns:?}\n{out}");
 }
 
 const FAULTS: &str = "[[fault]]\nat_s = 2.0\naction = \"kill\"\ntarget = \"agent:1\"\n\n\

@@ -19,11 +19,11 @@ pub const NEIGHBOUR_LEN: usize = 6;
 pub const FIRE_BINS: usize = 8;
 /// Own state: x, y, vx, vy, tank fraction, has a tank, alive, time fraction.
 pub const OWN_LEN: usize = 8;
-/// After the map: the nearest sensed burning cell (dx, dy, any), the sensed cells' centroid
-/// (dx, dy), their count.
-pub const FIRE_EXTRA_LEN: usize = 6;
-/// The nearest base: dx, dy, any.
-pub const BASE_LEN: usize = 3;
+/// After the map: the nearest sensed burning cell (its direction as a unit vector, its
+/// distance, any), the sensed cells' centroid (direction, distance), their count.
+pub const FIRE_EXTRA_LEN: usize = 8;
+/// The nearest base: direction (a unit vector), distance, any.
+pub const BASE_LEN: usize = 4;
 /// Length of one agent's observation vector.
 pub const OBS_LEN: usize =
     OWN_LEN + NEIGHBOURS * NEIGHBOUR_LEN + FIRE_BINS * FIRE_BINS + FIRE_EXTRA_LEN + BASE_LEN;
@@ -153,13 +153,20 @@ impl Encoding {
         }
         let m = obs.burning.len();
         let any = m > 0;
-        let mean = |t: f64| if any { t / m as f64 / l } else { 0.0 };
+        let (near, near_m) = unit(best);
+        let (centre, centre_m) = if any {
+            unit([sx / m as f64, sy / m as f64])
+        } else {
+            ([0.0, 0.0], 0.0)
+        };
         v[FIRE_EXTRA_AT..FIRE_EXTRA_AT + FIRE_EXTRA_LEN].copy_from_slice(&[
-            best[0] / l,
-            best[1] / l,
+            near[0],
+            near[1],
+            near_m / l,
             flag(any),
-            mean(sx),
-            mean(sy),
+            centre[0],
+            centre[1],
+            centre_m / l,
             (m as f64 / CELLS_SCALE).min(1.0),
         ]);
         let mut base = (f64::INFINITY, [0.0, 0.0]);
@@ -170,14 +177,27 @@ impl Encoding {
                 base = (d2, [dx, dy]);
             }
         }
+        let (to_base, base_m) = unit(base.1);
         v[BASE_AT..BASE_AT + BASE_LEN].copy_from_slice(&[
-            base.1[0] / l,
-            base.1[1] / l,
+            to_base[0],
+            to_base[1],
+            base_m / l,
             flag(!self.bases.is_empty()),
         ]);
         for (o, x) in out.iter_mut().zip(v) {
             *o = x as f32;
         }
+    }
+}
+
+/// A vector's direction (a unit vector; zero for the zero vector) and length: a policy turns
+/// toward a direction more easily than toward a tiny offset.
+fn unit(d: [f64; 2]) -> ([f64; 2], f64) {
+    let len = (d[0] * d[0] + d[1] * d[1]).sqrt();
+    if len > 0.0 {
+        ([d[0] / len, d[1] / len], len)
+    } else {
+        ([0.0, 0.0], 0.0)
     }
 }
 
@@ -241,10 +261,14 @@ mod tests {
             .filter(|&i| out[FIRE_MAP_AT + i] > 0.0)
             .collect();
         assert_eq!(lit, vec![4 * FIRE_BINS + 4]);
-        assert_eq!(out[FIRE_EXTRA_AT + 2], 1.0);
-        // Nearest base (20, 20).
-        assert_eq!(out[BASE_AT], (-80.0 / 300.0) as f32);
-        assert_eq!(out[BASE_AT + 2], 1.0);
+        assert_eq!(out[FIRE_EXTRA_AT + 3], 1.0);
+        let half = (0.5f64 / (0.5f64 * 0.5 * 2.0).sqrt()) as f32;
+        assert_eq!((out[FIRE_EXTRA_AT], out[FIRE_EXTRA_AT + 1]), (half, half));
+        // Nearest base (20, 20): south-west, 80·√2 m away.
+        let sw = -(0.5f64.sqrt()) as f32;
+        assert!((out[BASE_AT] - sw).abs() < 1e-6 && (out[BASE_AT + 1] - sw).abs() < 1e-6);
+        assert_eq!(out[BASE_AT + 2], (80.0 * 2f64.sqrt() / 300.0) as f32);
+        assert_eq!(out[BASE_AT + 3], 1.0);
         assert!(out.iter().all(|v| v.is_finite()));
     }
 }

@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 import firefleet
-from firefleet.policy import Policy, act_batch
+from firefleet.policy import Policy, act_batch, velocity_blind
 
 
 class Fit:
@@ -40,7 +40,8 @@ class Fit:
         u = g·V·(z − v/V) solved for z. For a law that tracks a wanted velocity with time
         constant 1/g (sweep's 0.5 s), z* is that velocity exactly, and it lies in [−1, 1]."""
         p = self.p
-        h = np.tanh(o @ p.w1.T + p.b1)                 # (B, H)
+        x = velocity_blind(o)
+        h = np.tanh(x @ p.w1.T + p.b1)                 # (B, H)
         z = np.tanh(h @ p.w2.T + p.b2)                 # (B, 2)
         target = np.clip(o[:, 2:4] + u / (p.gain_per_s * p.speed_mps), -0.999, 0.999)
         e = z - target                                 # (B, 2)
@@ -49,7 +50,7 @@ class Fit:
         gw2 = dz.T @ h
         gb2 = dz.sum(0)
         dh = (dz @ p.w2) * (1.0 - h * h)
-        gw1 = dh.T @ o
+        gw1 = dh.T @ x
         gb1 = dh.sum(0)
         return loss, np.concatenate([gw1.ravel(), gb1, gw2.ravel(), gb2])
 

@@ -20,6 +20,21 @@ import numpy as np
 DEFAULT_GAIN_PER_S = 2.0
 
 
+def velocity_blind(obs: np.ndarray) -> np.ndarray:
+    """The network's input: the observation without the agent's own velocity (entries 2, 3)
+    and the neighbours' velocities relative to it. The wanted velocity is the network's to
+    choose from where things are; given the current velocity, an imitating network learns
+    the shortcut "keep flying as now", which never turns (the velocity loop still sees v)."""
+    from . import NEIGHBOUR_LEN, NEIGHBOURS, NEIGHBOURS_AT
+
+    x = np.array(obs, dtype=np.float64)
+    x[..., 2:4] = 0.0
+    for k in range(NEIGHBOURS):
+        at = NEIGHBOURS_AT + k * NEIGHBOUR_LEN
+        x[..., at + 2:at + 4] = 0.0
+    return x
+
+
 class Policy:
     def __init__(self, obs_len: int, hidden: int, speed_mps: float,
                  gain_per_s: float = DEFAULT_GAIN_PER_S, params: np.ndarray | None = None):
@@ -50,7 +65,8 @@ class Policy:
         float32: the action space's type, which the environment's actions go through, so the
         process sends exactly what the environment flew."""
         o = np.asarray(obs, dtype=np.float64)
-        z = np.tanh(self.w2 @ np.tanh(self.w1 @ o + self.b1) + self.b2)
+        x = velocity_blind(o)
+        z = np.tanh(self.w2 @ np.tanh(self.w1 @ x + self.b1) + self.b2)
         k = self.gain_per_s * self.speed_mps
         u = np.array([k * (z[0] - o[2]), k * (z[1] - o[3])], dtype=np.float32)
         return float(u[0]), float(u[1])
@@ -61,7 +77,7 @@ class Policy:
         return np.array([self.act(o) for o in obs], dtype=np.float32)
 
     def save(self, path: str) -> None:
-        header = {"kind": "firefleet.policy.v1", "obs_len": self.obs_len, "hidden": self.hidden,
+        header = {"kind": "firefleet.policy.v2", "obs_len": self.obs_len, "hidden": self.hidden,
                   "speed_mps": self.speed_mps, "gain_per_s": self.gain_per_s}
         with open(path, "wb") as f:
             np.savez(f, params=self.params, header=np.array(json.dumps(header)))
@@ -70,7 +86,7 @@ class Policy:
     def load(path: str) -> "Policy":
         with np.load(path, allow_pickle=False) as z:
             header = json.loads(str(z["header"]))
-            if header.get("kind") != "firefleet.policy.v1":
+            if header.get("kind") != "firefleet.policy.v2":
                 raise ValueError(f"{path}: not a firefleet policy file")
             return Policy(header["obs_len"], header["hidden"], header["speed_mps"],
                           header["gain_per_s"], z["params"])
@@ -80,6 +96,7 @@ def act_batch(policy: Policy, obs: np.ndarray) -> np.ndarray:
     """Every row's command at once, float32 (..., 2): for training, where speed matters more
     than bits (a batched product may round differently from `act`, which deployment uses)."""
     o = np.asarray(obs, dtype=np.float64)
-    z = np.tanh(np.tanh(o @ policy.w1.T + policy.b1) @ policy.w2.T + policy.b2)
+    x = velocity_blind(o)
+    z = np.tanh(np.tanh(x @ policy.w1.T + policy.b1) @ policy.w2.T + policy.b2)
     k = policy.gain_per_s * policy.speed_mps
     return (k * (z - o[..., 2:4])).astype(np.float32)

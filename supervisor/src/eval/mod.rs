@@ -1400,10 +1400,18 @@ mod tests {
         // An external program as a controller: NAME=COMMAND, a fresh name, processes only.
         for (cmds, transport, want) in [
             (vec!["nocommand"], Transport::Ipc, "NAME=COMMAND"),
-            (vec!["paper=python3 x.py"], Transport::Ipc, "already a controller"),
+            (
+                vec!["paper=python3 x.py"],
+                Transport::Ipc,
+                "already a controller",
+            ),
             (vec!["a b=python3 x.py"], Transport::Ipc, "letters, digits"),
             (vec!["es="], Transport::Ipc, "empty command"),
-            (vec!["es=python3 x.py"], Transport::Inproc, "needs --transport ipc"),
+            (
+                vec!["es=python3 x.py"],
+                Transport::Inproc,
+                "needs --transport ipc",
+            ),
         ] {
             let mut a = args("paper-suppress-single", "1-2", "paper");
             a.agent_cmds = cmds.into_iter().map(String::from).collect();
