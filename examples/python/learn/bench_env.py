@@ -54,17 +54,15 @@ def parallel_rate(scenario, duration_s):
 def run_rate(exe, scenario, duration_s, law):
     with tempfile.TemporaryDirectory() as d:
         out = os.path.join(d, "r")
-        t0 = time.perf_counter()
         subprocess.run([exe, "run", "--preset", scenario, "--seed", "1", "--duration",
                         str(duration_s), "--transport", "inproc", "--controller", law,
                         "--quiet", "--no-plots", "--out", out], check=True,
                        stdout=subprocess.DEVNULL)
-        wall = time.perf_counter() - t0
         with open(os.path.join(out, "summary.json")) as f:
             s = json.load(f)
-        agents = len(s.get("controllers", [])) or None
-    ticks = s["world"]["ticks"] if "world" in s else s["ticks"]
-    return ticks, wall, agents
+    # The run's own wall time (summary.json): its world set up (the pre-burn), flown and
+    # recorded, as an environment's episode is reset and stepped.
+    return s["ticks"], s["wall_time_s"], s["agents"]
 
 
 def main():
