@@ -9,13 +9,12 @@
 //! until that file changes; the package itself is reinstalled from this checkout by every
 //! test run (maturin builds it into the workspace's target directory).
 
-use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 use std::time::Duration;
 
-use crate::util::{Guarded, TempDir, run_group, run_with_watchdog, summary, text};
+use crate::util::{TempDir, checked_step, run_group, run_with_watchdog, summary, text};
 
 /// Making the venv downloads its packages on a fresh clone; building the package compiles
 /// the binding crate (the workspace's release build is reused).
@@ -24,12 +23,6 @@ const T: Duration = Duration::from_secs(300);
 
 fn repo() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn checked(what: &str, cmd: Command, timeout: Duration) -> String {
-    let out = Guarded::spawn(cmd).wait(timeout);
-    assert!(out.status.success(), "{what} failed:\n{}", text(&out));
-    text(&out)
 }
 
 /// The venv's python with the package of this checkout installed (one test process at a
@@ -44,43 +37,8 @@ fn python() -> &'static Path {
 /// `target/NAME` made from `requirements` (kept until that file changes) with the package
 /// of this checkout installed; the failing step's output on failure.
 fn venv(name: &str, requirements: &str) -> Result<PathBuf, String> {
-    let target = Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .parent()
-        .expect("CARGO_TARGET_TMPDIR is target/tmp")
-        .to_path_buf();
-    let venv = target.join(name);
-    let lock = std::fs::File::create(target.join(format!("{name}.lock"))).unwrap();
-    // SAFETY: flock on an fd we own; released when `lock` is dropped.
-    assert_eq!(unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX) }, 0);
-    let run = |what: &str, cmd: Command| -> Result<(), String> {
-        let out = Guarded::spawn(cmd).wait(INSTALL_T);
-        match out.status.success() {
-            true => Ok(()),
-            false => Err(format!("{what} failed:\n{}", text(&out))),
-        }
-    };
-    let reqs_path = repo().join(requirements);
-    let reqs = std::fs::read_to_string(&reqs_path).unwrap();
-    let stamp = venv.join("firefleet-requirements.txt");
-    let py = venv.join("bin/python");
-    if !(py.exists() && std::fs::read_to_string(&stamp).ok().as_deref() == Some(&reqs)) {
-        let _ = std::fs::remove_dir_all(&venv);
-        let mut mk = Command::new("python3");
-        mk.args(["-m", "venv"]).arg(&venv);
-        run("python3 -m venv", mk)?;
-        let mut pip = Command::new(&py);
-        pip.args([
-            "-m",
-            "pip",
-            "install",
-            "--disable-pip-version-check",
-            "-q",
-            "-r",
-        ])
-        .arg(&reqs_path);
-        run(&format!("pip install -r {requirements}"), pip)?;
-        std::fs::write(&stamp, &reqs).unwrap();
-    }
+    let (py, _lock) = crate::util::venv(name, &repo().join(requirements), INSTALL_T)?;
+    let bin = py.parent().expect("the venv's bin").to_path_buf();
     // The package of this checkout, its dependencies already in the venv.
     let mut pip = Command::new(&py);
     pip.args([
@@ -96,8 +54,8 @@ fn venv(name: &str, requirements: &str) -> Result<PathBuf, String> {
     .arg(repo().join("python"));
     // Without build isolation the build backend is the venv's own maturin: on the PATH.
     let path = std::env::var("PATH").unwrap_or_default();
-    pip.env("PATH", format!("{}:{path}", venv.join("bin").display()));
-    run("pip install ./python", pip)?;
+    pip.env("PATH", format!("{}:{path}", bin.display()));
+    checked_step("pip install ./python", pip, INSTALL_T)?;
     Ok(py)
 }
 
@@ -154,7 +112,8 @@ fn the_env_passes_its_checks_and_a_deployed_policy_flies_the_env_rollout() {
         .arg(repo().join("python/tests/env_checks.py"))
         .arg(dir.path())
         .arg(&faults);
-    let out = checked("python/tests/env_checks.py", checks, T);
+    let out =
+        checked_step("python/tests/env_checks.py", checks, T).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(out.matches("ok: ").count(), 7, "every check ran:\n{out}");
     let rollouts: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("rollouts.json")).unwrap()).unwrap();

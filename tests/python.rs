@@ -7,15 +7,12 @@
 //! requirements.txt changes.
 
 use std::collections::BTreeMap;
-use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::OnceLock;
 use std::time::Duration;
 
-use crate::util::{
-    Guarded, RunEvent, TempDir, alive, count, events, run_with_watchdog, summary, text,
-};
+use crate::util::{RunEvent, TempDir, alive, count, events, run_with_watchdog, summary, text};
 
 const T: Duration = Duration::from_secs(300);
 /// Creating the venv downloads numpy and iceoryx2 on a fresh clone.
@@ -39,47 +36,13 @@ fn toml_str(s: &str) -> String {
     format!("\"{}\"", s.replace('\\', r"\\").replace('"', "\\\""))
 }
 
-fn checked(what: &str, cmd: Command) {
-    let out = Guarded::spawn(cmd).wait(VENV_T);
-    assert!(out.status.success(), "{what} failed:\n{}", text(&out));
-}
-
-/// The venv's python, made on first use (one test process at a time: a file lock).
+/// The venv's python, made on first use.
 fn python() -> &'static Path {
     static PY: OnceLock<PathBuf> = OnceLock::new();
     PY.get_or_init(|| {
-        let target = Path::new(env!("CARGO_TARGET_TMPDIR"))
-            .parent()
-            .expect("CARGO_TARGET_TMPDIR is target/tmp")
-            .to_path_buf();
-        let venv = target.join("python-venv");
-        let lock = std::fs::File::create(target.join("python-venv.lock")).unwrap();
-        // SAFETY: flock on an fd we own; released when `lock` is dropped.
-        assert_eq!(unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX) }, 0);
-        let reqs_path = examples().join("requirements.txt");
-        let reqs = std::fs::read_to_string(&reqs_path).unwrap();
-        let stamp = venv.join("firefleet-requirements.txt");
-        let py = venv.join("bin/python");
-        if py.exists() && std::fs::read_to_string(&stamp).ok().as_deref() == Some(&reqs) {
-            return py;
-        }
-        let _ = std::fs::remove_dir_all(&venv);
-        let mut mk = Command::new("python3");
-        mk.args(["-m", "venv"]).arg(&venv);
-        checked("python3 -m venv", mk);
-        let mut pip = Command::new(&py);
-        pip.args([
-            "-m",
-            "pip",
-            "install",
-            "--disable-pip-version-check",
-            "-q",
-            "-r",
-        ])
-        .arg(&reqs_path);
-        checked("pip install -r examples/python/requirements.txt", pip);
-        std::fs::write(&stamp, &reqs).unwrap();
-        py
+        crate::util::venv("python-venv", &examples().join("requirements.txt"), VENV_T)
+            .unwrap_or_else(|e| panic!("{e}"))
+            .0
     })
 }
 

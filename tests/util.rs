@@ -281,3 +281,58 @@ pub fn debian_tool(binary: &str, package: &str) -> Option<PathBuf> {
     }
     Some(on_path(binary).unwrap_or_else(|| panic!("{binary} on PATH after installing {package}")))
 }
+
+/// A venv `target/NAME` with `requirements` installed from the package index, made on first
+/// use and reused until that file changes (one test process at a time: a file lock, held
+/// while the returned guard lives). The failing step's output on failure.
+pub fn venv(
+    name: &str,
+    requirements: &Path,
+    timeout: Duration,
+) -> Result<(PathBuf, std::fs::File), String> {
+    use std::os::fd::AsRawFd;
+    let target = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .parent()
+        .expect("CARGO_TARGET_TMPDIR is target/tmp")
+        .to_path_buf();
+    let venv = target.join(name);
+    let lock = std::fs::File::create(target.join(format!("{name}.lock"))).unwrap();
+    // SAFETY: flock on an fd we own; released when `lock` is dropped.
+    assert_eq!(unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX) }, 0);
+    let reqs = std::fs::read_to_string(requirements).unwrap();
+    let stamp = venv.join("firefleet-requirements.txt");
+    let py = venv.join("bin/python");
+    if py.exists() && std::fs::read_to_string(&stamp).ok().as_deref() == Some(&reqs) {
+        return Ok((py, lock));
+    }
+    let _ = std::fs::remove_dir_all(&venv);
+    let mut mk = Command::new("python3");
+    mk.args(["-m", "venv"]).arg(&venv);
+    checked_step("python3 -m venv", mk, timeout)?;
+    let mut pip = Command::new(&py);
+    pip.args([
+        "-m",
+        "pip",
+        "install",
+        "--disable-pip-version-check",
+        "-q",
+        "-r",
+    ])
+    .arg(requirements);
+    checked_step(
+        &format!("pip install -r {}", requirements.display()),
+        pip,
+        timeout,
+    )?;
+    std::fs::write(&stamp, &reqs).unwrap();
+    Ok((py, lock))
+}
+
+/// Runs `cmd` under the watchdog; its output, or what failed and what it said.
+pub fn checked_step(what: &str, cmd: Command, timeout: Duration) -> Result<String, String> {
+    let out = Guarded::spawn(cmd).wait(timeout);
+    match out.status.success() {
+        true => Ok(text(&out)),
+        false => Err(format!("{what} failed:\n{}", text(&out))),
+    }
+}

@@ -107,11 +107,32 @@ fn reward_of(
     }
 }
 
+/// A pyclass must be shareable between threads; an environment is only sendable: each
+/// class holds its state behind a lock (uncontended: Python calls in one at a time).
+struct Locked<T>(std::sync::Mutex<T>);
+
+impl<T> Locked<T> {
+    fn new(t: T) -> Self {
+        Locked(std::sync::Mutex::new(t))
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, T> {
+        self.0.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+/// What `summary.json` would say of an episode, as JSON.
+fn outcome_json(env: &Env) -> PyResult<Option<String>> {
+    env.outcome()
+        .map(|o| serde_json::to_string(&o))
+        .transpose()
+        .map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
 /// One environment: `reset(seed)`, `observe(out)`, `step(actions)`.
 #[pyclass(module = "firefleet._core")]
 struct CoreEnv {
-    /// A pyclass must be shareable between threads; the environment is only sendable.
-    inner: std::sync::Mutex<EnvState>,
+    inner: Locked<EnvState>,
 }
 
 struct EnvState {
@@ -121,7 +142,7 @@ struct EnvState {
 
 impl CoreEnv {
     fn lock(&self) -> std::sync::MutexGuard<'_, EnvState> {
-        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+        self.inner.lock()
     }
 }
 
@@ -149,7 +170,7 @@ impl CoreEnv {
             per_front_m_s,
         );
         Ok(CoreEnv {
-            inner: std::sync::Mutex::new(EnvState {
+            inner: Locked::new(EnvState {
                 env: make_env(scenario, agents, duration_s, faults, reward)?,
                 obs: Vec::new(),
             }),
@@ -234,19 +255,14 @@ impl CoreEnv {
 
     /// What `summary.json` would say of the episode, as JSON.
     fn outcome_json(&self) -> PyResult<Option<String>> {
-        self.lock()
-            .env
-            .outcome()
-            .map(|o| serde_json::to_string(&o))
-            .transpose()
-            .map_err(|e| PyValueError::new_err(e.to_string()))
+        outcome_json(&self.lock().env)
     }
 }
 
 /// n environments stepped together on Rust threads, the GIL released.
 #[pyclass(module = "firefleet._core")]
 struct CoreVecEnv {
-    inner: std::sync::Mutex<VecState>,
+    inner: Locked<VecState>,
 }
 
 struct VecState {
@@ -256,7 +272,7 @@ struct VecState {
 
 impl CoreVecEnv {
     fn lock(&self) -> std::sync::MutexGuard<'_, VecState> {
-        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+        self.inner.lock()
     }
 }
 
@@ -299,7 +315,7 @@ impl CoreVecEnv {
         let threads =
             threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |p| p.get()));
         Ok(CoreVecEnv {
-            inner: std::sync::Mutex::new(VecState {
+            inner: Locked::new(VecState {
                 v: VecEnv::new(envs, threads.clamp(1, 256)).map_err(err)?,
                 obs: Vec::new(),
             }),
@@ -398,17 +414,7 @@ impl CoreVecEnv {
 
     /// Per environment: what `summary.json` would say of its episode, as JSON.
     fn outcome_json(&self) -> PyResult<Vec<Option<String>>> {
-        self.lock()
-            .v
-            .envs
-            .iter()
-            .map(|e| {
-                e.outcome()
-                    .map(|o| serde_json::to_string(&o))
-                    .transpose()
-                    .map_err(|e| PyValueError::new_err(e.to_string()))
-            })
-            .collect()
+        self.lock().v.envs.iter().map(outcome_json).collect()
     }
 }
 

@@ -164,13 +164,7 @@ impl Env {
     /// is asked about.
     pub fn expert(&mut self, out: &mut [f32]) -> Result<(), EnvError> {
         let n = self.scenario.agents;
-        if out.len() != 2 * n {
-            return Err(EnvError::Shape(format!(
-                "expert actions: room for {} values, expected {}",
-                out.len(),
-                2 * n
-            )));
-        }
+        sized("expert actions", out.len(), 2 * n, "agents × 2")?;
         let run = self.run.as_ref().ok_or(EnvError::Over)?;
         let Some((_, fcs)) = &mut self.expert else {
             return Err(EnvError::Scenario {
@@ -259,13 +253,7 @@ impl Env {
     /// the failsafe that tick), as from a process.
     pub fn step(&mut self, actions: &[f32]) -> Result<StepOut, EnvError> {
         let n = self.scenario.agents;
-        if actions.len() != 2 * n {
-            return Err(EnvError::Shape(format!(
-                "actions: {} values for {n} agents, expected {} (agents × 2)",
-                actions.len(),
-                2 * n
-            )));
-        }
+        sized("actions", actions.len(), 2 * n, "agents × 2")?;
         if self.end.is_some() {
             return Err(EnvError::Over);
         }
@@ -324,13 +312,7 @@ impl Env {
     /// state), agent by agent, [`OBS_LEN`] values each, into `out` (agents × [`OBS_LEN`]).
     pub fn observe(&mut self, out: &mut [f32]) -> Result<(), EnvError> {
         let n = self.scenario.agents;
-        if out.len() != n * OBS_LEN {
-            return Err(EnvError::Shape(format!(
-                "observations: room for {} values, expected {} (agents × {OBS_LEN})",
-                out.len(),
-                n * OBS_LEN
-            )));
-        }
+        sized("observations", out.len(), n * OBS_LEN, "agents × OBS_LEN")?;
         let run = self.run.as_ref().ok_or(EnvError::Over)?;
         self.senses.resize_with(n, Senses::default);
         for (id, o) in out.chunks_exact_mut(OBS_LEN).enumerate() {
@@ -380,6 +362,16 @@ impl Env {
     pub fn trajectory_sha256(&self) -> Option<String> {
         self.run.as_ref().map(|r| r.b.world.trajectory_sha256())
     }
+}
+
+/// An array of `got` values where `want` (`shape`) belong is refused, naming both.
+fn sized(what: &str, got: usize, want: usize, shape: &str) -> Result<(), EnvError> {
+    if got == want {
+        return Ok(());
+    }
+    Err(EnvError::Shape(format!(
+        "{what}: {got} values, expected {want} ({shape})"
+    )))
 }
 
 /// Several environments stepped together on `threads` threads: stacked arrays in and out,
@@ -460,13 +452,12 @@ impl VecEnv {
     /// it is reset.
     pub fn step(&mut self, actions: &[f32]) -> Result<Vec<StepOut>, EnvError> {
         let per_env = 2 * self.agents();
-        if actions.len() != per_env * self.envs.len() {
-            return Err(EnvError::Shape(format!(
-                "actions: {} values, expected {} (envs × agents × 2)",
-                actions.len(),
-                per_env * self.envs.len()
-            )));
-        }
+        sized(
+            "actions",
+            actions.len(),
+            per_env * self.envs.len(),
+            "envs × agents × 2",
+        )?;
         self.each(|i, e| {
             if e.is_over() {
                 return Ok(StepOut {
@@ -482,13 +473,12 @@ impl VecEnv {
     /// Every environment's observations (envs × agents × [`OBS_LEN`]) into `out`.
     pub fn observe(&mut self, out: &mut [f32]) -> Result<(), EnvError> {
         let per_env = self.agents() * OBS_LEN;
-        if out.len() != per_env * self.envs.len() {
-            return Err(EnvError::Shape(format!(
-                "observations: room for {} values, expected {}",
-                out.len(),
-                per_env * self.envs.len()
-            )));
-        }
+        sized(
+            "observations",
+            out.len(),
+            per_env * self.envs.len(),
+            "envs × agents × OBS_LEN",
+        )?;
         let per = self.envs.len().div_ceil(self.threads);
         std::thread::scope(|s| {
             let hs: Vec<_> = self
