@@ -114,7 +114,7 @@ fn the_env_passes_its_checks_and_a_deployed_policy_flies_the_env_rollout() {
         .arg(&faults);
     let out =
         checked_step("python/tests/env_checks.py", checks, T).unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(out.matches("ok: ").count(), 7, "every check ran:\n{out}");
+    assert_eq!(out.matches("ok: ").count(), 8, "every check ran:\n{out}");
     let rollouts: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("rollouts.json")).unwrap()).unwrap();
     let agent_cmd = format!(

@@ -114,5 +114,17 @@ for kw, needle in [({"scenario": "no-such-preset"}, "unknown preset"),
         raise AssertionError(f"{kw} was accepted")
 ok("bad arguments: unknown preset, 0 agents, unknown reward weight")
 
+# 8. The learning curve the training examples write is a well-formed SVG with round ticks.
+import xml.etree.ElementTree as ET  # noqa: E402
+
+from firefleet.curve import nice_ticks, write_svg  # noqa: E402
+
+svg = os.path.join(out_dir, "curve.svg")
+write_svg(svg, [0, 1, 2], {"learner": [12142, 10940, 9530]}, "t", "round", "cells",
+          {"paper": 13907})
+assert ET.parse(svg).getroot().tag.endswith("svg")
+assert nice_ticks(0, 15297) == [0, 5000, 10000, 15000], nice_ticks(0, 15297)
+ok("learning curve: SVG parses, ticks 0, 5000, 10000, 15000")
+
 with open(os.path.join(out_dir, "rollouts.json"), "w") as f:
     json.dump({"seed3": h1, "seed3_faults": hf, "duration_s": DURATION_S}, f)

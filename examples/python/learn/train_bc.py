@@ -11,7 +11,7 @@ goes). After each round the policy (`firefleet.policy.Policy`, two tanh layers a
 loop) is fitted to every sample so far by minibatch Adam on the squared command error, and
 scored on validation seeds; the best is kept. Training seeds are 10000 and up, validation
 seeds 20000 and up: the evaluation seeds 1–20 are never seen. Writes the policy, a
-learning curve (*-curve.csv, and *-curve.png with matplotlib) and prints one line per round.
+learning curve (*-curve.csv and *-curve.svg) and prints one line per round.
 """
 
 import argparse
@@ -24,6 +24,7 @@ import time
 import numpy as np
 
 import firefleet
+from firefleet.curve import write_svg
 from firefleet.policy import Policy, act_batch, velocity_blind
 
 
@@ -156,23 +157,12 @@ def main() -> int:
             w.writerow(["round", "wall_s", "samples", "loss", "flown_affected_median",
                         "validation_affected_median"])
             w.writerows(rows)
-    try:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-        rr = np.array(rows)
-        fig, ax = plt.subplots(figsize=(6, 3.5))
-        ax.plot(rr[:, 0], rr[:, 5], marker="o", label="learner, validation seeds")
-        ax.plot(rr[:, 0], rr[:, 4], marker="x", label="who flew the round")
-        ax.set_xlabel("DAgger round")
-        ax.set_ylabel("median affected cells")
-        ax.set_title(f"imitating {a.teacher} on {a.scenario}")
-        ax.legend()
-        fig.tight_layout()
-        fig.savefig(os.path.splitext(a.out)[0] + "-curve.png", dpi=100)
-    except ImportError:
-        pass
-    print(f"wrote {a.out} (validation median {best:.0f} cells) and {curve_path}")
+    rr = np.array(rows)
+    svg = os.path.splitext(a.out)[0] + "-curve.svg"
+    write_svg(svg, rr[:, 0], {"learner, validation seeds": rr[:, 5],
+                              "whoever flew the round (0: the teacher)": rr[:, 4]},
+              f"imitating {a.teacher} on {a.scenario}", "DAgger round", "median affected cells")
+    print(f"wrote {a.out} (validation median {best:.0f} cells), {curve_path} and {svg}")
     return 0
 
 

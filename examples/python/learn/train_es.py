@@ -7,7 +7,7 @@ OpenAI-style ES with antithetic pairs: each generation perturbs the policy's par
 training seed (the vector env: all episodes at once on Rust threads), and steps along the
 rank-weighted directions. Fitness is the episode's team reward (docs/learning.md §3: the
 burnt cells dominate). Writes the best policy so far after every generation, and a learning
-curve (curve.csv; curve.png when matplotlib is there) beside it. Training seeds are
+curve (*-curve.csv and *-curve.svg) beside it. Training seeds are
 10000 and up: the evaluation seeds 1–20 are never seen.
 """
 
@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 import firefleet
+from firefleet.curve import write_svg
 from firefleet.policy import Policy, act_batch
 
 
@@ -89,22 +90,11 @@ def main() -> int:
             w.writerow(["generation", "wall_s", "return_mean", "return_max",
                         "affected_cells_median"])
             w.writerows(rows)
-    try:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-        r = np.array(rows)
-        fig, ax = plt.subplots(figsize=(6, 3.5))
-        ax.plot(r[:, 0], r[:, 2], label="mean return")
-        ax.plot(r[:, 0], r[:, 3], label="best return")
-        ax.set_xlabel("generation")
-        ax.set_ylabel("episode return")
-        ax.set_title(f"ES on {a.scenario}, {2 * a.pairs} episodes a generation")
-        ax.legend()
-        fig.tight_layout()
-        fig.savefig(os.path.splitext(a.out)[0] + "-curve.png", dpi=100)
-    except ImportError:
-        pass
+    r = np.array(rows)
+    svg = os.path.splitext(a.out)[0] + "-curve.svg"
+    write_svg(svg, r[:, 0], {"mean return": r[:, 2], "best return": r[:, 3]},
+              f"ES on {a.scenario}, {2 * a.pairs} episodes a generation", "generation",
+              "episode return")
     print(f"wrote {a.out} and {curve_path} after {gen} generations")
     return 0
 
