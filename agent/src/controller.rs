@@ -8,6 +8,7 @@
 //!
 //! Adding a law is one file in `laws/` plus one line in [`crate::laws::LAWS`].
 
+use firefleet_common::cellgrid::CellGrid;
 use firefleet_common::farfield::CellTree;
 use firefleet_common::scenario::Base;
 use firefleet_common::world_to_agent::HeardVehicle;
@@ -67,18 +68,27 @@ impl Observation<'_> {
 pub struct Senses {
     kept: Vec<CellIndex>,
     tree: Option<CellTree>,
+    /// The candidates an index gave, by position in the burning list.
+    near: Vec<u32>,
+    /// The cells `tree` was built from: the same cells (in the same order) give the same
+    /// tree, so a UAV whose sensed cells did not change since the last tick keeps it (the
+    /// build was a tenth of the 1 km² world's in-process run).
+    tree_of: Vec<CellIndex>,
 }
 
 impl Senses {
     /// The cells agent at `q` senses out of `cells`, and their far-field index: `shared` is
     /// the index of all of `cells` if the caller has one (the in-process run shares the
-    /// world's), else it is built here when needed.
+    /// world's), else it is built here when needed. `grid`, an index of exactly `cells` for
+    /// the sensing range ([`CellGrid`]), only narrows what is tested: the same cells come
+    /// out in the same order with or without it.
     pub fn sense<'a>(
         &'a mut self,
         sc: &Scenario,
         cells: &'a [CellIndex],
         q: [f64; 2],
         shared: Option<&'a CellTree>,
+        grid: Option<&CellGrid>,
     ) -> (&'a [CellIndex], Option<&'a CellTree>) {
         let g = &sc.control;
         let applies = |n: usize| g.far_field_theta > 0.0 && n > g.far_field_min_cells;
@@ -91,18 +101,42 @@ impl Senses {
             if let Some(t) = shared {
                 return (cells, Some(t));
             }
-            self.tree = Some(CellTree::build(cells, cell_m));
+            self.keep_tree(cells, cell_m);
             return (cells, self.tree.as_ref());
         }
         let r2 = range * range;
-        self.kept.clear();
-        self.kept.extend(cells.iter().copied().filter(|c| {
+        let within = |c: &CellIndex| {
             let p = c.centre_m(cell_m);
             let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
             dx * dx + dy * dy <= r2
-        }));
-        self.tree = applies(self.kept.len()).then(|| CellTree::build(&self.kept, cell_m));
+        };
+        self.kept.clear();
+        match grid {
+            Some(g) => {
+                g.near(q, range, cell_m, &mut self.near);
+                let near = self.near.iter().map(|&k| cells[k as usize]);
+                self.kept.extend(near.filter(within));
+            }
+            None => self.kept.extend(cells.iter().copied().filter(within)),
+        }
+        if applies(self.kept.len()) {
+            let kept = std::mem::take(&mut self.kept);
+            self.keep_tree(&kept, cell_m);
+            self.kept = kept;
+        } else {
+            self.tree = None;
+        }
         (&self.kept, self.tree.as_ref())
+    }
+
+    /// `tree` becomes the far-field index of `cells`: the one it is when it was built from
+    /// the same cells, else a new one.
+    fn keep_tree(&mut self, cells: &[CellIndex], cell_m: f64) {
+        if self.tree.is_none() || self.tree_of != cells {
+            self.tree = Some(CellTree::build(cells, cell_m));
+            self.tree_of.clear();
+            self.tree_of.extend_from_slice(cells);
+        }
     }
 }
 

@@ -12,6 +12,7 @@
 
 pub mod agent_to_world;
 pub mod bounded;
+pub mod cellgrid;
 pub mod clock;
 pub mod farfield;
 pub mod fuel;

@@ -71,8 +71,9 @@ pub fn psi_parts(
             if j == i || (alive_j && j < i) {
                 continue;
             }
-            let (_, r) = away_from(i, q, j, vj.pos());
-            if let Some((v, _)) = pair_potential(task, gains, alive_j, r) {
+            // `away_from`'s distance, without the direction Ψ does not need.
+            let r = (q[0] - vj.x_m).hypot(q[1] - vj.y_m);
+            if let Some(v) = pair_value(task, gains, alive_j, r) {
                 parts.v += v;
             }
         }
@@ -152,6 +153,35 @@ pub fn pair_potential(task: Task, gains: &Gains, alive_j: bool, r: f64) -> Optio
     }
 }
 
+/// [`pair_potential`]'s value alone, bit for bit: what Ψ sums over every pair each tick,
+/// without the derivative (half of Ψ's cost at 256 UAVs went to the unused derivative and
+/// direction).
+pub fn pair_value(task: Task, gains: &Gains, alive_j: bool, r: f64) -> Option<f64> {
+    let r = r.max(R_MIN_M);
+    match task {
+        Task::Track => {
+            let (a, k) = (gains.track_a, gains.track_k);
+            let rk = r.powf(-k);
+            if alive_j {
+                Some(a * rk)
+            } else {
+                let cut_m = gains.dead_repulsion_m;
+                (r < cut_m).then(|| a * (rk - cut_m.powf(-k)))
+            }
+        }
+        Task::Suppress => {
+            let (a, d0) = (gains.suppress_a, gains.suppress_d0_m);
+            let v = a * (r.ln() + d0 / r);
+            if alive_j {
+                Some(v)
+            } else {
+                let cut_m = gains.dead_repulsion_m.min(d0);
+                (r < cut_m).then(|| v - ln_plus_inverse(a, d0, cut_m).0)
+            }
+        }
+    }
+}
+
 /// Unit vector from vehicle j toward vehicle i, and their distance. Vehicles at exactly the
 /// same point get a direction fixed by their ids, opposite for the two, so they separate
 /// deterministically instead of producing NaN.
@@ -215,6 +245,31 @@ impl ShapeEllipse {
             qm1 * qm1,
             [s * (gu * ca - gv * sa), s * (gu * sa + gv * ca)],
         )
+    }
+}
+
+#[cfg(test)]
+mod pair_value_tests {
+    use super::*;
+
+    #[test]
+    fn the_value_alone_is_the_value_of_the_pair_potential_to_the_bit() {
+        let gains = crate::presets::by_name("paper-track-static")
+            .unwrap()
+            .control;
+        for task in [Task::Track, Task::Suppress] {
+            for alive in [true, false] {
+                for k in 0..20_000 {
+                    let r = 1e-4 * 1.0012f64.powi(k);
+                    let full = pair_potential(task, &gains, alive, r).map(|p| p.0.to_bits());
+                    assert_eq!(
+                        pair_value(task, &gains, alive, r).map(f64::to_bits),
+                        full,
+                        "{task:?} {alive} r {r}"
+                    );
+                }
+            }
+        }
     }
 }
 

@@ -664,7 +664,7 @@ impl<'c> Flight<'c> {
         };
         let sc = &c.scenario;
         let me = h.vehicles[c.agent_id.min(MAX_AGENTS - 1)].pos();
-        let (burning, far_field) = self.senses.sense(sc, cells, me, None);
+        let (burning, far_field) = self.senses.sense(sc, cells, me, None, None);
         let obs = Observation {
             id: c.agent_id,
             tick: h.tick,

@@ -1201,6 +1201,7 @@ fn run_on<S: WorldWake>(c: &WorldConfig) -> Result<(), WorldProcessError> {
         }
         report_line(&WorldEvent::Started { agents: sc.agents });
         let (end, ck) = b.drive(&mut link)?;
+        let tick_cost = b.tick_cost();
         // The checkpoints' cost goes into summary.json (`checkpoints`), not onto the terminal.
         // Tell the supervisor first (agents exiting from now on are the run ending, not
         // failures), then the agents; they exit cleanly.
@@ -1222,6 +1223,7 @@ fn run_on<S: WorldWake>(c: &WorldConfig) -> Result<(), WorldProcessError> {
         };
         let mut outcome = record::outcome(&b.world, &b.lockstep, end);
         outcome.latency_us = Some(link.hist.summary());
+        outcome.tick_cost_us = Some(tick_cost);
         outcome.comm = b.radio.stats();
         outcome.checkpoints = Some(CheckpointCost {
             written: ck.written,

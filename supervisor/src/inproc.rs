@@ -376,7 +376,7 @@ pub(crate) fn observe<'s>(
     } else {
         world.far_field()
     };
-    let (burning, far_field) = senses.sense(sc, world.burning(), q, shared);
+    let (burning, far_field) = senses.sense(sc, world.burning(), q, shared, world.sensing_grid());
     Observation {
         id,
         tick,
@@ -575,6 +575,7 @@ impl<'a> Inproc<'a> {
         c.write_notes();
         let mut outcome = record::outcome(&b.world, &b.lockstep, end);
         outcome.comm = b.radio.stats();
+        outcome.tick_cost_us = Some(b.tick_cost());
         Ok(RunResult {
             end: outcome.end,
             outcome,

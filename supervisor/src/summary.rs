@@ -52,6 +52,7 @@ pub fn summary(r: RunRecord) -> Summary {
         rejected_commands: o.rejected_commands,
         late_commands: o.late_commands,
         latency_us: o.latency_us.as_ref().map(TickLatency::from),
+        tick_cost_us: o.tick_cost_us.clone(),
         completed: o.end.completed(),
         end_reason: o.end,
         run_id: r.run_id,

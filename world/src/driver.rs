@@ -19,6 +19,7 @@ use firefleet_common::supervisor_to_world::ExitKind;
 use firefleet_common::world_to_supervisor::{AgentAtCheckpoint, ProcessAction, WorldEvent};
 
 use crate::checkpoint::{self, CheckpointRef};
+use crate::cost::{Laps, Stage, StageClock};
 use crate::faults::{AfterExit, FaultPlan, FaultTimeline, Step};
 use crate::latency::HistogramsState;
 use crate::lockstep::{Deadlines, Lockstep};
@@ -329,6 +330,7 @@ impl Begin {
             wall0: Instant::now(),
             sim0: self.world.sim_time_s(),
             next_progress_s: self.world.sim_time_s(),
+            clock: StageClock::default(),
         };
         Ok(())
     }
@@ -358,6 +360,7 @@ impl Begin {
                 std::thread::sleep(wait);
             }
         }
+        pace.clock.restart();
         if t >= pace.next_progress_s {
             recorder.flush()?;
             controllers.report(WorldEvent::Progress {
@@ -420,6 +423,7 @@ impl Begin {
         if controllers.stop_requested() {
             return Ok(false);
         }
+        pace.clock.lap(Stage::Driver);
         // What each UAV hears this tick, before any law sees anything.
         for e in radio.listen(k, world.vehicles(), world.alive()) {
             controllers.report(WorldEvent::CommWindow {
@@ -442,6 +446,7 @@ impl Begin {
         for id in 0..lockstep.len() {
             world.set_alive(id, lockstep.is_member(id));
         }
+        pace.clock.lap(Stage::Radio);
         Ok(true)
     }
 
@@ -453,12 +458,14 @@ impl Begin {
         controllers: &mut C,
         closed: Closed,
     ) -> Result<(), C::Error> {
-        let (world, radio, lockstep, recorder) = (
+        let (world, radio, lockstep, recorder, clock) = (
             &mut self.world,
             &mut self.radio,
             &mut self.lockstep,
             &mut self.recorder,
+            &mut self.pace.clock,
         );
+        clock.lap(Stage::Exchange);
         let k = world.tick();
         let t = world.sim_time_s();
         for &id in &closed.misses {
@@ -495,7 +502,8 @@ impl Begin {
                 *c = None;
             }
         }
-        world.step(&commands);
+        clock.lap(Stage::Driver);
+        world.step_laps(&commands, clock);
         for r in world.take_refills() {
             controllers.report(WorldEvent::Refill {
                 id: r.agent,
@@ -505,7 +513,14 @@ impl Begin {
             });
         }
         recorder.record(world, closed.misses.len() as u64)?;
+        clock.lap(Stage::Record);
+        clock.tick_done();
         Ok(())
+    }
+
+    /// Where the ticks driven so far spent their wall time, by stage.
+    pub fn tick_cost(&self) -> firefleet_common::rundir::TickCost {
+        self.pace.clock.cost()
     }
 
     /// Ends a drive: the last snapshot, the files flushed, the refusals not yet reported.
@@ -534,6 +549,8 @@ struct Pace {
     wall0: Instant,
     sim0: f64,
     next_progress_s: f64,
+    /// Where the ticks' wall time went, by stage.
+    clock: StageClock,
 }
 
 impl Default for Pace {
@@ -544,6 +561,7 @@ impl Default for Pace {
             wall0: Instant::now(),
             sim0: 0.0,
             next_progress_s: 0.0,
+            clock: StageClock::default(),
         }
     }
 }

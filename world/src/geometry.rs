@@ -23,7 +23,8 @@ pub fn ellipse_polyline(el: &FrontEllipse, samples: usize) -> Vec<[f64; 2]> {
 }
 
 /// Nearest point of a closed polyline to `p`: (distance, arc length from vertex 0 to it,
-/// total perimeter). `None` for fewer than two vertices.
+/// total perimeter). `None` for fewer than two vertices. Every segment is measured: the
+/// definition [`FrontIndex::project`] equals bit for bit.
 pub fn project_on_closed(poly: &[[f64; 2]], p: [f64; 2]) -> Option<(f64, f64, f64)> {
     if poly.len() < 2 {
         return None;
@@ -31,24 +32,187 @@ pub fn project_on_closed(poly: &[[f64; 2]], p: [f64; 2]) -> Option<(f64, f64, f6
     let mut best = (f64::INFINITY, 0.0);
     let mut arc = 0.0;
     for k in 0..poly.len() {
-        let a = poly[k];
-        let b = poly[(k + 1) % poly.len()];
-        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-        let len2 = dx * dx + dy * dy;
-        let t = if len2 > 0.0 {
-            (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let (qx, qy) = (a[0] + t * dx, a[1] + t * dy);
-        let d = ((p[0] - qx).powi(2) + (p[1] - qy).powi(2)).sqrt();
-        let len = len2.sqrt();
+        let (d, t, len) = on_segment(poly, k, p);
         if d < best.0 {
             best = (d, arc + t * len);
         }
         arc += len;
     }
     Some((best.0, best.1, arc))
+}
+
+/// Segment k (vertex k to the next, closing the loop) and `p`: the distance to its nearest
+/// point, where that point lies along it (0–1), and its length. The one formula both the
+/// exhaustive and the indexed projection use, so they agree to the bit.
+fn on_segment(poly: &[[f64; 2]], k: usize, p: [f64; 2]) -> (f64, f64, f64) {
+    let a = poly[k];
+    let b = poly[(k + 1) % poly.len()];
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let len2 = dx * dx + dy * dy;
+    let t = if len2 > 0.0 {
+        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let (qx, qy) = (a[0] + t * dx, a[1] + t * dy);
+    let d = ((p[0] - qx).powi(2) + (p[1] - qy).powi(2)).sqrt();
+    (d, t, len2.sqrt())
+}
+
+/// A closed polyline with a uniform grid over its segments, so that the nearest point of
+/// the front to a UAV costs the segments near it instead of all of them: at 256 UAVs on the
+/// paper's 1024-vertex ellipse the exhaustive projection was a quarter of the in-process
+/// tick (`docs/latency.md` §6). The answer is [`project_on_closed`]'s to the bit: the
+/// segments are measured by the same formula, ties go to the lowest segment as there, the
+/// arc lengths are the same running sum, and the search stops only when no unvisited grid
+/// cell can hold a segment as near as the best found.
+#[derive(Clone, Debug)]
+pub struct FrontIndex {
+    poly: Vec<[f64; 2]>,
+    /// Arc length from vertex 0 to vertex k (the running sum of the exhaustive loop), and
+    /// the perimeter last.
+    arc_m: Vec<f64>,
+    origin_m: [f64; 2],
+    cell_m: f64,
+    cols: usize,
+    rows: usize,
+    /// Per grid cell (row-major), the segments whose bounding box meets it.
+    cells: Vec<Vec<u32>>,
+}
+
+impl FrontIndex {
+    /// Grid side limit: the index of a 10⁵-vertex front stays ≤ 65 536 cells.
+    const MAX_SIDE: usize = 256;
+
+    /// `None` for fewer than two vertices, or a front that is not finite (then the
+    /// exhaustive projection is the answer).
+    pub fn new(poly: &[[f64; 2]]) -> Option<FrontIndex> {
+        if poly.len() < 2 || poly.iter().flatten().any(|x| !x.is_finite()) {
+            return None;
+        }
+        let n = poly.len();
+        let mut arc_m = Vec::with_capacity(n + 1);
+        let mut arc = 0.0;
+        for k in 0..n {
+            arc_m.push(arc);
+            let (dx, dy) = (
+                poly[(k + 1) % n][0] - poly[k][0],
+                poly[(k + 1) % n][1] - poly[k][1],
+            );
+            arc += (dx * dx + dy * dy).sqrt();
+        }
+        arc_m.push(arc);
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for q in poly {
+            for i in 0..2 {
+                lo[i] = lo[i].min(q[i]);
+                hi[i] = hi[i].max(q[i]);
+            }
+        }
+        let side = ((n as f64).sqrt().ceil() as usize).clamp(1, Self::MAX_SIDE);
+        let span = (hi[0] - lo[0]).max(hi[1] - lo[1]);
+        let cell_m = if span > 0.0 { span / side as f64 } else { 1.0 };
+        let count = |extent: f64| ((extent / cell_m).floor() as usize + 1).min(Self::MAX_SIDE);
+        let (cols, rows) = (count(hi[0] - lo[0]), count(hi[1] - lo[1]));
+        let mut idx = FrontIndex {
+            poly: poly.to_vec(),
+            arc_m,
+            origin_m: lo,
+            cell_m,
+            cols,
+            rows,
+            cells: vec![Vec::new(); cols * rows],
+        };
+        for k in 0..n {
+            let (a, b) = (poly[k], poly[(k + 1) % n]);
+            let (c0, r0) = idx.cell_of([a[0].min(b[0]), a[1].min(b[1])]);
+            let (c1, r1) = idx.cell_of([a[0].max(b[0]), a[1].max(b[1])]);
+            for r in r0..=r1 {
+                for c in c0..=c1 {
+                    idx.cells[r * cols + c].push(k as u32);
+                }
+            }
+        }
+        Some(idx)
+    }
+
+    /// The grid cell holding `p`, clamped to the grid.
+    fn cell_of(&self, p: [f64; 2]) -> (usize, usize) {
+        let at = |v: f64, o: f64, n: usize| {
+            (((v - o) / self.cell_m).floor().max(0.0) as usize).min(n - 1)
+        };
+        (
+            at(p[0], self.origin_m[0], self.cols),
+            at(p[1], self.origin_m[1], self.rows),
+        )
+    }
+
+    /// [`project_on_closed`] of this polyline and `p`, to the bit.
+    pub fn project(&self, p: [f64; 2]) -> (f64, f64, f64) {
+        let perimeter = self.arc_m[self.arc_m.len() - 1];
+        let (pc, pr) = self.cell_of(p);
+        // The square of cells within `ring` of p's cell, as a box in metres: a segment in no
+        // cell of it is farther from p than p is from the box's outside.
+        let inside_m = |ring: usize| {
+            let x0 = self.origin_m[0] + pc.saturating_sub(ring) as f64 * self.cell_m;
+            let y0 = self.origin_m[1] + pr.saturating_sub(ring) as f64 * self.cell_m;
+            let x1 = self.origin_m[0] + ((pc + ring + 1).min(self.cols)) as f64 * self.cell_m;
+            let y1 = self.origin_m[1] + ((pr + ring + 1).min(self.rows)) as f64 * self.cell_m;
+            // Cells at the grid's edge reach to infinity (they hold everything beyond).
+            let x0 = if pc < ring + 1 { f64::NEG_INFINITY } else { x0 };
+            let y0 = if pr < ring + 1 { f64::NEG_INFINITY } else { y0 };
+            let x1 = if pc + ring + 1 >= self.cols {
+                f64::INFINITY
+            } else {
+                x1
+            };
+            let y1 = if pr + ring + 1 >= self.rows {
+                f64::INFINITY
+            } else {
+                y1
+            };
+            let d = (p[0] - x0).min(x1 - p[0]).min(p[1] - y0).min(y1 - p[1]);
+            d.max(0.0)
+        };
+        let mut best = (f64::INFINITY, usize::MAX, 0.0, 0.0);
+        let max_ring = self.cols.max(self.rows);
+        for ring in 0..=max_ring {
+            let (r0, r1) = (pr.saturating_sub(ring), (pr + ring).min(self.rows - 1));
+            let (c0, c1) = (pc.saturating_sub(ring), (pc + ring).min(self.cols - 1));
+            for r in r0..=r1 {
+                // Only the ring's own cells: the inner square was visited before.
+                let edge_row = r.abs_diff(pr) == ring;
+                let mut visit = |c: usize| {
+                    for &k in &self.cells[r * self.cols + c] {
+                        let k = k as usize;
+                        let (d, t, len) = on_segment(&self.poly, k, p);
+                        if d < best.0 || (d == best.0 && k < best.1) {
+                            best = (d, k, t, len);
+                        }
+                    }
+                };
+                if edge_row {
+                    (c0..=c1).for_each(&mut visit);
+                } else {
+                    if c0.abs_diff(pc) == ring {
+                        visit(c0);
+                    }
+                    if c1 != c0 && c1.abs_diff(pc) == ring {
+                        visit(c1);
+                    }
+                }
+            }
+            // Every unvisited segment is at least this far away; an equally near one could
+            // still win a tie by its lower index, so stop only when clearly farther (the box's
+            // own rounding is far inside the margin).
+            let all = r0 == 0 && c0 == 0 && r1 == self.rows - 1 && c1 == self.cols - 1;
+            if all || inside_m(ring) * (1.0 - 1e-9) - 1e-9 > best.0 {
+                break;
+            }
+        }
+        let (d, k, t, len) = best;
+        (d, self.arc_m[k] + t * len, perimeter)
+    }
 }
 
 /// How the UAVs sit on the front: mean and max distance to it, and the largest gap between
@@ -60,14 +224,23 @@ pub struct FrontFit {
     pub gap_ratio_max: f64,
 }
 
-pub fn front_fit(poly: &[[f64; 2]], points: &[[f64; 2]]) -> Option<FrontFit> {
+/// The UAVs at `points` against the front `poly`; with its `index` (of the same polyline)
+/// each UAV costs the segments near it, with the same result.
+pub fn front_fit(
+    poly: &[[f64; 2]],
+    index: Option<&FrontIndex>,
+    points: &[[f64; 2]],
+) -> Option<FrontFit> {
     if points.is_empty() {
         return None;
     }
     let mut arcs = Vec::with_capacity(points.len());
     let (mut sum, mut max, mut perimeter) = (0.0, 0.0f64, 0.0);
     for p in points {
-        let (d, s, per) = project_on_closed(poly, *p)?;
+        let (d, s, per) = match index {
+            Some(ix) => ix.project(*p),
+            None => project_on_closed(poly, *p)?,
+        };
         sum += d;
         max = max.max(d);
         perimeter = per;
@@ -119,16 +292,78 @@ mod tests {
                 [10.0 * t.cos(), 10.0 * t.sin()]
             })
             .collect();
-        let fit = front_fit(&poly, &pts).unwrap();
+        let fit = front_fit(&poly, None, &pts).unwrap();
         assert!(fit.distance_max_m < 1e-3, "{fit:?}");
         assert!((fit.gap_ratio_max - 1.0).abs() < 1e-3, "{fit:?}");
+    }
+
+    /// Fronts of every kind the world measures (the ellipse, a jagged polygon, a degenerate
+    /// one with repeated vertices) and points near, on, inside and far outside them, on and
+    /// off the grid's cell lines: the index answers exactly as the exhaustive loop.
+    #[test]
+    fn the_indexed_projection_equals_the_exhaustive_one_to_the_bit() {
+        let mut fronts = vec![ellipse_polyline(&circle(), ELLIPSE_SAMPLES)];
+        let jagged: Vec<[f64; 2]> = (0..300)
+            .map(|k| {
+                let t = std::f64::consts::TAU * k as f64 / 300.0;
+                let r = 50.0 + 10.0 * (7.0 * t).sin() + if k % 5 == 0 { 8.0 } else { 0.0 };
+                [500.0 + r * t.cos(), 300.0 + 0.6 * r * t.sin()]
+            })
+            .collect();
+        fronts.push(jagged);
+        fronts.push(vec![
+            [0.0, 0.0],
+            [0.0, 0.0],
+            [4.0, 0.0],
+            [4.0, 0.0],
+            [4.0, 3.0],
+        ]);
+        fronts.push(vec![[1.0, 1.0], [2.0, 1.0]]);
+        let mut rng = firefleet_common::rng::SplitMix64::new(7);
+        for poly in &fronts {
+            let ix = FrontIndex::new(poly).unwrap();
+            let (lo, hi) = (
+                ix.origin_m,
+                [
+                    ix.origin_m[0] + ix.cols as f64 * ix.cell_m,
+                    ix.origin_m[1] + ix.rows as f64 * ix.cell_m,
+                ],
+            );
+            let mut pts: Vec<[f64; 2]> = poly.clone();
+            for _ in 0..4000 {
+                let u = [rng.next_f64(), rng.next_f64()];
+                let spread = [
+                    3.0 * (hi[0] - lo[0]).max(1.0),
+                    3.0 * (hi[1] - lo[1]).max(1.0),
+                ];
+                pts.push([
+                    lo[0] - spread[0] / 3.0 + u[0] * spread[0],
+                    lo[1] - spread[1] / 3.0 + u[1] * spread[1],
+                ]);
+            }
+            for k in 0..=ix.cols {
+                pts.push([lo[0] + k as f64 * ix.cell_m, lo[1] + 0.5 * ix.cell_m]);
+            }
+            pts.push([1e6, -1e6]);
+            for p in pts {
+                let want = project_on_closed(poly, p).unwrap();
+                let got = ix.project(p);
+                assert_eq!(
+                    (want.0.to_bits(), want.1.to_bits(), want.2.to_bits()),
+                    (got.0.to_bits(), got.1.to_bits(), got.2.to_bits()),
+                    "{p:?}: {want:?} vs {got:?}"
+                );
+            }
+        }
+        assert!(FrontIndex::new(&[[0.0, 0.0]]).is_none());
+        assert!(FrontIndex::new(&[[0.0, 0.0], [f64::NAN, 1.0]]).is_none());
     }
 
     #[test]
     fn bunched_points_have_a_large_gap_and_off_front_points_a_distance() {
         let poly = ellipse_polyline(&circle(), ELLIPSE_SAMPLES);
         let pts = [[12.0, 0.0], [0.0, 8.0]];
-        let fit = front_fit(&poly, &pts).unwrap();
+        let fit = front_fit(&poly, None, &pts).unwrap();
         assert!((fit.distance_mean_m - 2.0).abs() < 1e-3, "{fit:?}");
         // Quarter circle apart: the big gap is 3/4 of the perimeter, the even gap 1/2.
         assert!((fit.gap_ratio_max - 1.5).abs() < 1e-3, "{fit:?}");

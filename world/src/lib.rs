@@ -4,6 +4,7 @@
 //! the world process (`firefleet_ipc::world`) alike.
 
 pub mod checkpoint;
+pub mod cost;
 pub mod driver;
 pub mod faults;
 pub mod fire;

@@ -70,6 +70,7 @@ pub fn outcome(w: &World, lockstep: &crate::lockstep::Lockstep, end: EndReason) 
         end,
         latency_us: None,
         checkpoints: None,
+        tick_cost_us: None,
         refills: w.refills(),
         suppressant_used_cells: w.suppressant_used_cells(),
         burnt_area_m2: w.affected_cells() as f64 * w.cell_m() * w.cell_m(),

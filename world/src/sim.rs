@@ -18,6 +18,7 @@
 
 use std::cell::OnceCell;
 
+use firefleet_common::cellgrid::CellGrid;
 use firefleet_common::farfield::{CellTree, FarField};
 use firefleet_common::potential::{R_MIN_M, ln_plus_inverse, psi_parts, task_potential};
 use firefleet_common::rng::SplitMix64;
@@ -26,6 +27,7 @@ use firefleet_common::scenario::{FireModel, Scenario, Task, WindChange};
 use firefleet_common::{CellIndex, Control, FrontEllipse, VehicleState};
 use sha2::{Digest, Sha256};
 
+use crate::cost::{Laps, Stage};
 use crate::fire::envelope::EnvelopeFront;
 use crate::fire::grid::{FireGrid, Lattice};
 use crate::fire::spread::SpreadRates;
@@ -126,6 +128,14 @@ pub struct World {
     /// each change of the fire; derived, never checkpointed).
     #[serde(skip)]
     far: OnceCell<Option<CellTree>>,
+    /// The grid over `front_poly`'s segments (built on first use after each refit; derived,
+    /// never checkpointed).
+    #[serde(skip)]
+    front_index: OnceCell<Option<geometry::FrontIndex>>,
+    /// The burning cells bucketed for sensing (`sensing.range_m` > 0; built on first use
+    /// after each change of the fire; derived, never checkpointed).
+    #[serde(skip)]
+    sensing_grid: OnceCell<CellGrid>,
 }
 
 impl World {
@@ -240,10 +250,12 @@ impl World {
             closest: None,
             treats: (0..sc.agents).map(|id| sc.treats(id)).collect(),
             far: OnceCell::new(),
+            front_index: OnceCell::new(),
+            sensing_grid: OnceCell::new(),
         };
         w.refit_front();
         w.hash_state();
-        w.measure(0, 0.0);
+        w.measure(0, 0.0, &mut ());
         Ok(w)
     }
 
@@ -447,6 +459,16 @@ impl World {
         })
     }
 
+    /// The burning cells bucketed for what each UAV senses within `sensing.range_m` (`None`
+    /// with unlimited sensing): one index shared by every agent of an in-process run.
+    pub fn sensing_grid(&self) -> Option<&CellGrid> {
+        let range_m = self.sc.sensing.range_m;
+        (range_m > 0.0).then(|| {
+            self.sensing_grid
+                .get_or_init(|| CellGrid::build(self.burning(), range_m, self.sc.terrain.cell_m))
+        })
+    }
+
     /// The far-field index of the burning cells now, if the sums use one (more cells burn
     /// than `control.far_field_min_cells` and `control.far_field_theta` > 0). An agent that
     /// builds the index from the broadcast gets the very same tree.
@@ -485,6 +507,12 @@ impl World {
     /// Advances one tick. `commands[i]` is agent i's validated command for this tick, or
     /// `None` (missing, late, rejected, dead): that vehicle gets the failsafe brake.
     pub fn step(&mut self, commands: &[Option<Control>]) -> &TickRow {
+        self.step_laps(commands, &mut ())
+    }
+
+    /// [`World::step`], marking the end of each of its stages on `laps` (the driver's
+    /// clock: `summary.json`'s `tick_cost_us`). The core reads no clock itself.
+    pub fn step_laps(&mut self, commands: &[Option<Control>], laps: &mut dyn Laps) -> &TickRow {
         assert_eq!(
             commands.len(),
             self.vehicles.len(),
@@ -503,10 +531,13 @@ impl World {
         } else {
             self.task_potential_at(&held)
         };
+        laps.lap(Stage::Potential);
         let failsafe = self.integrate(commands);
         self.tick += 1;
+        laps.lap(Stage::Integrate);
         self.suppress(&held);
         self.refill();
+        laps.lap(Stage::Suppress);
         self.advance_fire();
         if self.tick.is_multiple_of(self.fire_step_ticks) {
             self.refit_front();
@@ -518,17 +549,22 @@ impl World {
         if !changes.is_empty() {
             // The same cells in the same order give the same tree: rebuilt only on a change.
             self.far = OnceCell::new();
+            self.sensing_grid = OnceCell::new();
         }
+        laps.lap(Stage::Fire);
         self.hash_state();
+        laps.lap(Stage::Hash);
         let dt = self.sc.dt_s;
         let du_dt = if grouped_before || self.far_field().is_some() {
             self.potential_change(&held, &changes) / dt
         } else {
             (self.task_potential_at(&held) - u_held_before) / dt
         };
-        self.measure(failsafe, u_total_before);
+        laps.lap(Stage::Potential);
+        self.measure(failsafe, u_total_before, laps);
         self.last.du_dt = du_dt;
         self.check_invariants();
+        laps.lap(Stage::Separation);
         &self.last
     }
 
@@ -702,6 +738,7 @@ impl World {
                 self.front = *el;
                 if self.front_poly.is_empty() {
                     self.front_poly = geometry::ellipse_polyline(el, geometry::ELLIPSE_SAMPLES);
+                    self.front_index = OnceCell::new();
                 }
             }
             Fire::Envelope(f) => {
@@ -714,6 +751,7 @@ impl World {
                     .max_by_key(|p| p.len())
                     .cloned()
                     .unwrap_or_default();
+                self.front_index = OnceCell::new();
             }
             Fire::Grid(_) => {}
         }
@@ -765,7 +803,7 @@ impl World {
 
     /// Stage 5: what this tick measured, as its `ticks.csv` row. `u_before` is U at the
     /// start of the tick (for the total derivative).
-    fn measure(&mut self, failsafe: usize, u_before: f64) {
+    fn measure(&mut self, failsafe: usize, u_before: f64, laps: &mut dyn Laps) {
         let mut psi = psi_parts(
             self.sc.task,
             &self.sc.control,
@@ -782,6 +820,7 @@ impl World {
         if self.far_field().is_some() {
             psi.u = self.task_potential_at(&self.vehicles);
         }
+        laps.lap(Stage::Psi);
         let front = if self.sc.task == Task::Track {
             let pts: Vec<[f64; 2]> = self
                 .vehicles
@@ -790,10 +829,14 @@ impl World {
                 .filter(|(_, a)| **a)
                 .map(|(v, _)| v.pos())
                 .collect();
-            geometry::front_fit(&self.front_poly, &pts)
+            let index = self
+                .front_index
+                .get_or_init(|| geometry::FrontIndex::new(&self.front_poly));
+            geometry::front_fit(&self.front_poly, index.as_ref(), &pts)
         } else {
             None
         };
+        laps.lap(Stage::Front);
         let (burning_cells, affected_cells) = match &self.fire {
             Fire::Grid(g) => (g.burning_count(), g.affected_count()),
             _ => (0, 0),

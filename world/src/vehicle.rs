@@ -182,9 +182,9 @@ impl Body {
 /// (det A = L/(MJ), never 0 for L > 0) and `b` the velocity terms of P's acceleration. The
 /// analytic inverse is `A⁻¹ = [[M·cosθ, M·sinθ], [−J·sinθ/L, J·cosθ/L]]`: F is M times the
 /// along-heading part of `u − b`, T is J/L times its across part.
-fn force_torque(b: &Body, u: Control, model: &Vehicle) -> (f64, f64) {
+/// `(s, c)` is the body heading's sine and cosine (taken once per stage by the caller).
+fn force_torque(b: &Body, (s, c): (f64, f64), u: Control, model: &Vehicle) -> (f64, f64) {
     let (m, j, l) = (model.mass_kg, model.inertia_kgm2, model.offset_m);
-    let (s, c) = b.theta_rad.sin_cos();
     let (v, w) = (b.v_mps, b.omega_radps);
     // b of eq. 10: P's acceleration with F = T = 0.
     let bx = -v * s * w - l * c * w * w;
@@ -195,10 +195,12 @@ fn force_torque(b: &Body, u: Control, model: &Vehicle) -> (f64, f64) {
     (force_n, torque_nm)
 }
 
-/// Time derivative of the body state (eqs. 5 and 9) under the eq. 11 force and torque.
+/// Time derivative of the body state (eqs. 5 and 9) under the eq. 11 force and torque. One
+/// `sin_cos` of the heading serves both (the substeps' trigonometry was most of a tick's
+/// integration at 256 UAVs).
 fn body_rate(b: &Body, u: Control, model: &Vehicle) -> Body {
-    let (force_n, torque_nm) = force_torque(b, u, model);
     let (s, c) = b.theta_rad.sin_cos();
+    let (force_n, torque_nm) = force_torque(b, (s, c), u, model);
     Body {
         x_m: b.v_mps * c,
         y_m: b.v_mps * s,

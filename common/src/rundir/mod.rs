@@ -35,8 +35,8 @@ pub use rows::{
 pub use status::{AgentRow, RunStatus};
 pub use summary::{
     CheckpointCost, CommStats, EndReason, FaultRecord, HostOutage, HostRecord, LatticeStats,
-    LinkLatencies, Percentiles, Processes, RefusalCount, Refusals, SafetyStats, Summary,
-    TickLatency, UnplannedExit, WorldOutcome,
+    LinkLatencies, Percentiles, Processes, RefusalCount, Refusals, SafetyStats, StageCost, Summary,
+    TickCost, TickLatency, UnplannedExit, WorldOutcome,
 };
 
 pub const SUMMARY_JSON: &str = "summary.json";

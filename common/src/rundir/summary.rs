@@ -228,6 +228,9 @@ pub struct WorldOutcome {
     /// What checkpointing cost (none when the run took no checkpoint).
     #[serde(default)]
     pub checkpoints: Option<CheckpointCost>,
+    /// Where the ticks' wall time went, by stage (`docs/latency.md` §6).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tick_cost_us: Option<TickCost>,
     /// Tank refills at bases over the run.
     #[serde(default)]
     pub refills: u64,
@@ -309,6 +312,25 @@ pub struct CheckpointCost {
     pub mean_us: f64,
 }
 
+/// Mean wall time per tick by stage, over a run's ticks: what a tick costs and where it
+/// goes (the stages of `world::cost::Stage`, in the order they run).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TickCost {
+    pub ticks: u64,
+    /// Sum over the stages, µs per tick (pacing's sleep not counted).
+    pub total_us: f64,
+    pub stages: Vec<StageCost>,
+}
+
+/// One stage's part of [`TickCost`].
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageCost {
+    pub stage: String,
+    pub mean_us: f64,
+    /// Of the total (0–1).
+    pub share: f64,
+}
+
 /// Communication-fault counts (see the comm model); all zero with a perfect radio.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct CommStats {
@@ -387,6 +409,9 @@ pub struct Summary {
     pub rejected_commands: u64,
     pub late_commands: u64,
     pub latency_us: Option<TickLatency>,
+    /// Where the ticks' wall time went, by stage: mean µs per tick (`docs/latency.md` §6).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tick_cost_us: Option<TickCost>,
     /// True when the run reached its end (duration or fire out).
     pub completed: bool,
     pub end_reason: EndReason,
