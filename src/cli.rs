@@ -64,6 +64,9 @@ pub enum Cmd {
     /// Measure the control loop's tick latency against the iceoryx2 floor, per swarm size
     /// and broadcast size.
     Bench(bench::BenchArgs),
+    /// Measure how the world's per-tick cost grows with the swarm and the terrain, by
+    /// stage, in-process (docs/latency.md §6).
+    Scale(firefleet_supervisor::scale::ScaleArgs),
     /// Fly agents of runs started on another machine: a daemon that waits for a run, spawns
     /// and reaps the agents it places here, and relays their traffic (docs/hosts.md).
     Host(firefleet_ipc::hosts::daemon::HostArgs),
@@ -331,6 +334,12 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         Cmd::Bench(b) => {
             let exe = std::env::current_exe().context("locating the firefleet executable")?;
             bench::run(&b, &exe)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Scale(a) => {
+            let report = firefleet_supervisor::scale::run(&a)?;
+            out!("{}", firefleet_supervisor::scale::table(&report));
+            out!("results: {}", a.out.display());
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Host(h) => {

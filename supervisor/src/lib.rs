@@ -10,5 +10,6 @@ pub mod flight;
 pub mod inproc;
 pub mod machine;
 pub mod plan;
+pub mod scale;
 pub mod signals;
 pub mod summary;
