@@ -89,9 +89,9 @@ fn impossible_values_say_what_is_allowed() {
         .unwrap();
     assert!(!out.status.success());
     assert!(text(&out).contains("--agents"), "{}", text(&out));
-    let out = ff().args(["run", "--agents", "300"]).output().unwrap();
+    let out = ff().args(["run", "--agents", "1025"]).output().unwrap();
     assert!(!out.status.success());
-    assert!(text(&out).contains("256"), "{}", text(&out));
+    assert!(text(&out).contains("1024"), "{}", text(&out));
 }
 
 #[test]

@@ -333,7 +333,7 @@ fn a_program_that_never_attaches_does_not_hang_the_run() {
 #[test]
 fn a_program_of_another_protocol_version_is_refused_with_the_reason() {
     let dir = TempDir::new("py-version");
-    let script = dir.join("version3.py");
+    let script = dir.join("version4.py");
     std::fs::write(
         &script,
         format!(
@@ -341,7 +341,7 @@ fn a_program_of_another_protocol_version_is_refused_with_the_reason() {
              sys.path.insert(0, {examples:?})\n\
              import firefleet_agent as ff\n\
              agent = ff.Agent(ff.load_config())\n\
-             agent.msg.protocol_version = 3  # every message says version 3\n\
+             agent.msg.protocol_version = 4  # every message says version 4\n\
              sys.exit(agent.loop(lambda obs: (0.0, 0.0)))\n",
             examples = examples().to_str().unwrap()
         ),
@@ -379,7 +379,7 @@ fn a_program_of_another_protocol_version_is_refused_with_the_reason() {
             reason: firefleet_common::agent_to_world::Refusal::ProtocolVersion,
             why,
             ..
-        } if why.contains("version 3"))),
+        } if why.contains("version 4"))),
         "{rejected:#?}"
     );
     assert_eq!(

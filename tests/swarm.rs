@@ -263,6 +263,74 @@ fn too_low_a_file_descriptor_limit_is_refused_with_a_clear_message() {
 }
 
 #[test]
+fn too_low_a_process_limit_is_refused_with_a_clear_message() {
+    // 300 agents need about 664 processes and threads of this user; a limit of 100 is
+    // refused before anything starts (root is not held to RLIMIT_NPROC by the kernel, so
+    // the check is firefleet's own).
+    let mut cmd = std::process::Command::new("bash");
+    cmd.arg("-c").arg(format!(
+        "ulimit -u 100 && exec {} run --agents 300 --quiet --no-plots --out /dev/null/x",
+        env!("CARGO_BIN_EXE_firefleet")
+    ));
+    let out = Guarded::spawn(cmd).wait(T);
+    assert!(!out.status.success());
+    let msg = text(&out);
+    assert!(
+        msg.contains("process limit is 100") && msg.contains("ulimit -u"),
+        "{msg}"
+    );
+}
+
+/// Past the broadcast's old 256-agent layout (protocol 3 makes room for 1024): 300 agent
+/// processes fly a few ticks with no deadline missed, every process spawned and ended, and
+/// the in-process run's trajectory.
+#[test]
+fn a_swarm_of_300_processes_flies_the_in_process_trajectory() {
+    let dir = TempDir::new("s300");
+    let sc = dir.join("s300.toml");
+    std::fs::write(
+        &sc,
+        "preset = \"paper-track-static\"\nagents = 300\nduration_s = 0.5\n\
+         [terrain]\nwidth_m = 200.0\nheight_m = 200.0\n\
+         [start]\nregion_m = [0.0, 0.0, 150.0, 150.0]\n",
+    )
+    .unwrap();
+    let sc = sc.to_str().unwrap();
+    let mut outs = Vec::new();
+    for transport in ["ipc", "inproc"] {
+        let out = run_with_watchdog(
+            &[
+                "run",
+                "--scenario",
+                sc,
+                "--transport",
+                transport,
+                "--quiet",
+                "--no-plots",
+                "--out",
+                &out_arg(&dir, transport),
+            ],
+            Duration::from_secs(240),
+        );
+        assert!(out.status.success(), "{transport}: {}", text(&out));
+        outs.push(summary(&dir.join(transport)));
+    }
+    let ipc = &outs[0];
+    assert_eq!(ipc["agents"], 300);
+    assert_eq!(ipc["deadline_misses"], 0);
+    assert_eq!(ipc["processes"]["spawned"], 301, "{}", ipc["processes"]);
+    assert_eq!(
+        ipc["processes"]["exited_clean"], 301,
+        "{}",
+        ipc["processes"]
+    );
+    assert_eq!(ipc["trajectory_sha256"], outs[1]["trajectory_sha256"]);
+    assert_eq!(ipc["ticks"], 5);
+    let run_id = ipc["run_id"].as_str().unwrap();
+    assert!(shm_files_of_run(run_id).is_empty(), "shared memory left");
+}
+
+#[test]
 fn ctrl_c_stops_an_ipc_run_cleanly_and_keeps_what_was_measured() {
     let dir = TempDir::new("sigint");
     let mut cmd = ff();

@@ -64,8 +64,9 @@ pub use state::{CellIndex, Control, FrontEllipse, VehicleState};
 /// Version of the world ↔ agent protocol (`docs/protocol.md`). Both sides check it: the
 /// world refuses a hello of another version, and an agent refuses a config or broadcast of
 /// another version. Version 2 added the tanks to the broadcast (`tank_capacity_cells`,
-/// `tank_left_cells`) and the harder-world keys to the scenario.
-pub const PROTOCOL_VERSION: u32 = 2;
+/// `tank_left_cells`) and the harder-world keys to the scenario; version 3 lays the
+/// broadcast out for 1024 agents (`MAX_AGENTS`).
+pub const PROTOCOL_VERSION: u32 = 3;
 
 #[cfg(test)]
 mod tests {
@@ -86,7 +87,7 @@ mod tests {
         );
         assert_eq!(
             name(<w::WorldToAgentHeader as ZeroCopySend>::type_name),
-            "firefleet.WorldToAgentHeader.v2"
+            "firefleet.WorldToAgentHeader.v3"
         );
         assert_eq!(
             name(<w::HeardVehicle as ZeroCopySend>::type_name),

@@ -1,9 +1,11 @@
 //! Limits on everything: the IPC services are sized for these, and scenarios are checked
 //! against them before any process starts.
 
-/// Largest swarm the iceoryx2 services are sized for. Above it a run is refused up front:
-/// the services cannot be resized once created.
-pub const MAX_AGENTS: usize = 256;
+/// Largest swarm the broadcast is laid out for (and the iceoryx2 services sized to). Above
+/// it a run is refused up front: the services cannot be resized once created. 1024 since
+/// protocol 3 (a thousand agent processes, `docs/latency.md` §6); the header is then 61 KB,
+/// of which a run writes only its N vehicles.
+pub const MAX_AGENTS: usize = 1024;
 
 /// Words in the alive bit mask (one bit per agent).
 pub const ALIVE_MASK_WORDS: usize = MAX_AGENTS.div_ceil(64);

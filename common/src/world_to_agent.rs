@@ -11,7 +11,7 @@ use crate::state::{CellIndex, FrontEllipse, VehicleState};
 pub type BroadcastCell = CellIndex;
 
 /// The broadcast's fixed part (its iceoryx2 type name is versioned with its layout: v2 since
-/// protocol 2 added the tanks).
+/// protocol 2 added the tanks, v3 since protocol 3 made room for 1024 agents).
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
 pub struct WorldToAgentHeader {
@@ -45,7 +45,7 @@ pub struct WorldToAgentHeader {
 }
 crate::zero_copy_send!(
     WorldToAgentHeader,
-    "firefleet.WorldToAgentHeader.v2",
+    "firefleet.WorldToAgentHeader.v3",
     [
         protocol_version,
         agents,
@@ -169,13 +169,13 @@ mod tests {
         assert_eq!(off(&h.published_ns as *const _ as *const u8), 24);
         assert_eq!(off(&h.done as *const _ as *const u8), 32);
         assert_eq!(off(&h.alive as *const _ as *const u8), 40);
-        assert_eq!(off(&h.front as *const _ as *const u8), 72);
-        assert_eq!(off(&h.cells_truncated as *const _ as *const u8), 120);
-        assert_eq!(off(&h.vehicles as *const _ as *const u8), 128);
-        assert_eq!(off(&h.tank_capacity_cells as *const _ as *const u8), 14464);
-        assert_eq!(off(&h.tank_left_cells as *const _ as *const u8), 14472);
-        assert_eq!(size_of::<WorldToAgentHeader>(), 14472 + 4 * MAX_AGENTS);
-        assert_eq!(size_of::<WorldToAgentHeader>(), 15496);
+        assert_eq!(off(&h.front as *const _ as *const u8), 168);
+        assert_eq!(off(&h.cells_truncated as *const _ as *const u8), 216);
+        assert_eq!(off(&h.vehicles as *const _ as *const u8), 224);
+        assert_eq!(off(&h.tank_capacity_cells as *const _ as *const u8), 57568);
+        assert_eq!(off(&h.tank_left_cells as *const _ as *const u8), 57576);
+        assert_eq!(size_of::<WorldToAgentHeader>(), 57576 + 4 * MAX_AGENTS);
+        assert_eq!(size_of::<WorldToAgentHeader>(), 61672);
         assert_eq!(align_of::<WorldToAgentHeader>(), 8);
     }
 }

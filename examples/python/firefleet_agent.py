@@ -33,9 +33,9 @@ import numpy as np
 
 import iceoryx2 as iox2
 
-PROTOCOL_VERSION = 2
-MAX_AGENTS = 256
-ALIVE_MASK_WORDS = 4
+PROTOCOL_VERSION = 3
+MAX_AGENTS = 1024
+ALIVE_MASK_WORDS = 16
 CONFIG_ENV = "FIREFLEET_AGENT_CONFIG"
 #: Longest sleep between two checks of SIGTERM and of the supervisor (the protocol's bound).
 LIVENESS_PERIOD_S = 0.5
@@ -104,7 +104,7 @@ class WorldToAgentHeader(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "firefleet.WorldToAgentHeader.v2"
+        return "firefleet.WorldToAgentHeader.v3"
 
 
 class HeardVehicle(ctypes.Structure):
@@ -146,11 +146,11 @@ class AgentToWorld(ctypes.Structure):
 
 assert ctypes.sizeof(CellIndex) == 8 and ctypes.alignment(CellIndex) == 4
 assert ctypes.sizeof(VehicleState) == 56
-assert ctypes.sizeof(WorldToAgentHeader) == 15496
+assert ctypes.sizeof(WorldToAgentHeader) == 61672
 assert ctypes.alignment(WorldToAgentHeader) == 8
-assert WorldToAgentHeader.vehicles.offset == 128
-assert WorldToAgentHeader.tank_capacity_cells.offset == 14464
-assert WorldToAgentHeader.tank_left_cells.offset == 14472
+assert WorldToAgentHeader.vehicles.offset == 224
+assert WorldToAgentHeader.tank_capacity_cells.offset == 57568
+assert WorldToAgentHeader.tank_left_cells.offset == 57576
 assert ctypes.sizeof(AgentToWorld) == 64 and ctypes.alignment(AgentToWorld) == 8
 assert ctypes.sizeof(HeardVehicle) == 64 and ctypes.sizeof(ViewsHeader) == 16
 

@@ -33,7 +33,7 @@ use anyhow::{Context, bail};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
-use firefleet_common::rundir::{LinkLatencies, Percentiles};
+use firefleet_common::rundir::{LinkLatencies, Percentiles, TickCost};
 use firefleet_common::{MAX_AGENTS, Scenario};
 
 use firefleet_common::wake::Wake;
@@ -130,6 +130,9 @@ pub struct SwarmColumn {
     /// Every link and the world's phases (`world_publish`, `world_fanout`,
     /// `between_ticks`): where the tick and the period between ticks go.
     pub links_us: LinkLatencies,
+    /// The world process's tick by stage (`summary.json` `tick_cost_us`): the exchange is
+    /// the wait for the agents, the rest the world's own work.
+    pub world_stages_us: TickCost,
 }
 
 /// One floor column of a measurement.
@@ -557,7 +560,7 @@ fn measure_all(
             floor_half(k.div_ceil(2), "1st half", false)?;
             progress.show(i, &format!("{label}: firefleet"));
             let t0 = Instant::now();
-            let (lat, misses) =
+            let (lat, misses, stages) =
                 swarm(args, exe, scratch, n, cells, Wake::Datagram, None)?.latency();
             let wall_s = t0.elapsed().as_secs_f64();
             stop_check()?;
@@ -566,8 +569,8 @@ fn measure_all(
             for &w in &swarm_wakes {
                 progress.show(i, &format!("{label}: firefleet ({w})"));
                 let t0 = Instant::now();
-                let (l, m) = swarm(args, exe, scratch, n, cells, w, None)?.latency();
-                other_swarms.push((w, l, m, t0.elapsed().as_secs_f64()));
+                let (l, m, st) = swarm(args, exe, scratch, n, cells, w, None)?.latency();
+                other_swarms.push((w, l, m, st, t0.elapsed().as_secs_f64()));
                 stop_check()?;
             }
             floor_half(k / 2, "2nd half", true)?;
@@ -609,9 +612,10 @@ fn measure_all(
             let tick_us: Percentiles = lat.tick;
             let baseline_us = hist_us(&sums[base_idx].hist);
             let mut swarms = BTreeMap::new();
-            let swarm_col = |l: LinkLatencies, m: u64, wall: f64| SwarmColumn {
+            let swarm_col = |l: LinkLatencies, m: u64, st: TickCost, wall: f64| SwarmColumn {
                 tick_us: l.tick,
                 links_us: l,
+                world_stages_us: st,
                 deadline_misses: m,
                 wall_s: round2(wall),
                 over_raw_p50: ratio(l.tick.p50, raw.p50),
@@ -622,16 +626,16 @@ fn measure_all(
                 Wake::Datagram.name().to_string(),
                 SwarmColumn {
                     over_floor_p50: ratio(tick_us.p50, baseline_us.p50),
-                    ..swarm_col(lat, misses, wall_s)
+                    ..swarm_col(lat, misses, stages.clone(), wall_s)
                 },
             );
-            for (w, l, m, wall) in other_swarms {
+            for (w, l, m, st, wall) in other_swarms {
                 let floor_p50 = floors.get(w.name()).map_or(0.0, |f| f.tick_us.p50);
                 swarms.insert(
                     w.name().to_string(),
                     SwarmColumn {
                         over_floor_p50: ratio(l.tick.p50, floor_p50),
-                        ..swarm_col(l, m, wall)
+                        ..swarm_col(l, m, st, wall)
                     },
                 );
             }
@@ -684,13 +688,14 @@ pub(crate) fn stop_check() -> anyhow::Result<()> {
 pub(crate) struct SwarmRun {
     pub links_us: LinkLatencies,
     pub deadline_misses: u64,
+    pub tick_cost: TickCost,
     /// Its other hosts' links (empty: every agent local).
     pub hosts: Vec<firefleet_common::rundir::HostRecord>,
 }
 
 impl SwarmRun {
-    fn latency(self) -> (LinkLatencies, u64) {
-        (self.links_us, self.deadline_misses)
+    fn latency(self) -> (LinkLatencies, u64, TickCost) {
+        (self.links_us, self.deadline_misses, self.tick_cost)
     }
 }
 
@@ -779,6 +784,7 @@ pub(crate) fn swarm(
     Ok(SwarmRun {
         links_us: lat,
         deadline_misses: outcome.deadline_misses,
+        tick_cost: outcome.tick_cost_us.unwrap_or_default(),
         hosts: r.hosts,
     })
 }
@@ -812,6 +818,12 @@ pub fn table(r: &BenchReport) -> String {
             s += &format!(
                 "       (deadline misses: firefleet {}, floor {})\n",
                 x.deadline_misses, x.baseline_misses
+            );
+        }
+        if let Some(sw) = x.swarms.get(Wake::Datagram.name()) {
+            s += &format!(
+                "       world's tick by stage (us): {}\n",
+                sw.world_stages_us.costliest(4)
             );
         }
     }
@@ -966,6 +978,7 @@ mod tests {
                         over_raw_p99: 1.0,
                         over_floor_p50: 1.0,
                         links_us,
+                        world_stages_us: TickCost::default(),
                     };
                     (w.to_string(), c)
                 })

@@ -58,6 +58,7 @@ pub struct Ipc;
 impl ProcessLayer for Ipc {
     fn preflight(&self, agents: usize) -> anyhow::Result<()> {
         ensure_fd_limit(agents)?;
+        ensure_process_limit(agents)?;
         ffipc::run_root()?;
         Ok(())
     }
@@ -98,6 +99,49 @@ pub fn ensure_fd_limit(agents: usize) -> anyhow::Result<()> {
     bail!(
         "the open-file limit is {} (hard {}), but {agents} agents need about {need} file descriptors \
          in the world process; raise it with `ulimit -n {need}`",
+        lim.rlim_cur,
+        lim.rlim_max
+    )
+}
+
+/// Checks that this user may start the run's processes: the per-user task limit
+/// (`RLIMIT_NPROC`, which counts threads; raised to the hard limit when that is enough) and
+/// the kernel's `pid_max`, for one process per agent with its threads plus the world and the
+/// supervisor. A thousand agents need about 2 100 tasks.
+pub fn ensure_process_limit(agents: usize) -> anyhow::Result<()> {
+    let need = (2 * agents + 64) as libc::rlim_t;
+    let pid_max: Option<u64> = std::fs::read_to_string("/proc/sys/kernel/pid_max")
+        .ok()
+        .and_then(|s| s.trim().parse().ok());
+    if let Some(max) = pid_max.filter(|m| *m < need) {
+        bail!(
+            "{agents} agents need about {need} processes and threads, but the kernel's pid_max is {max}"
+        );
+    }
+    let mut lim = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: valid pointer to an rlimit.
+    if unsafe { libc::getrlimit(libc::RLIMIT_NPROC, &mut lim) } != 0
+        || lim.rlim_cur == libc::RLIM_INFINITY
+        || lim.rlim_cur >= need
+    {
+        return Ok(());
+    }
+    if lim.rlim_max == libc::RLIM_INFINITY || lim.rlim_max >= need {
+        let raised = libc::rlimit {
+            rlim_cur: need,
+            rlim_max: lim.rlim_max,
+        };
+        // SAFETY: valid pointer to an rlimit.
+        if unsafe { libc::setrlimit(libc::RLIMIT_NPROC, &raised) } == 0 {
+            return Ok(());
+        }
+    }
+    bail!(
+        "the process limit is {} (hard {}), but {agents} agents need about {need} processes and \
+         threads of this user; raise it with `ulimit -u {need}`",
         lim.rlim_cur,
         lim.rlim_max
     )
@@ -593,6 +637,7 @@ pub fn run(
         );
     }
     ensure_fd_limit(sc.agents)?;
+    ensure_process_limit(sc.agents)?;
     let root = ffipc::run_root()?;
     let swept = ffipc::sweep_dead_runs(&root);
     if !swept.is_empty() {

@@ -37,7 +37,7 @@ pub struct ScaleArgs {
         long,
         value_name = "LIST",
         value_delimiter = ',',
-        default_value = "10,32,100,256"
+        default_value = "10,32,100,256,1000"
     )]
     pub agents: Vec<usize>,
     /// Terrain sizes in cells, comma-separated (the cell size kept, both sides scaled; a
@@ -144,6 +144,9 @@ pub struct ScaleRow {
     /// Burning cells at the end of the run.
     pub burning_cells: usize,
     pub ticks: u64,
+    /// The run ended before the ticks asked (its fire out): its fixed costs (the first
+    /// snapshot and checkpoint) weigh on few ticks, so it is left out of the fits.
+    pub ended_early: bool,
     /// Sim seconds per wall second over the ticks (the set-up and pre-burn not counted).
     pub realtime_x: f64,
     /// Wall time of the whole run with its set-up (the pre-burn), s.
@@ -255,6 +258,7 @@ pub fn fly_row(sc: Scenario, law: Option<&str>, work: &Path) -> anyhow::Result<S
         cells: cells_of(&sc),
         burning_cells: r.outcome.burning_cells_final,
         ticks: r.outcome.ticks,
+        ended_early: r.outcome.ticks < sc.ticks(),
         realtime_x: if cost.total_us > 0.0 {
             (sc.dt_s * 1e6 / cost.total_us * 10.0).round() / 10.0
         } else {
@@ -277,7 +281,10 @@ pub fn fits(rows: &[ScaleRow]) -> Vec<Fit> {
     let mut presets: Vec<&str> = rows.iter().map(|r| r.preset.as_str()).collect();
     presets.dedup();
     for p in presets {
-        let mine: Vec<&ScaleRow> = rows.iter().filter(|r| r.preset == p).collect();
+        let mine: Vec<&ScaleRow> = rows
+            .iter()
+            .filter(|r| r.preset == p && !r.ended_early)
+            .collect();
         for (over, key, x) in [
             (
                 "agents",
@@ -344,22 +351,20 @@ pub fn table(r: &ScaleReport) -> String {
         "preset", "N", "cells", "burning", "tick µs", "× real"
     );
     for row in &r.rows {
-        let mut st: Vec<_> = row.cost.stages.iter().collect();
-        st.sort_by(|a, b| b.mean_us.total_cmp(&a.mean_us));
-        let top: Vec<String> = st
-            .iter()
-            .take(3)
-            .map(|s| format!("{} {:.0}", s.stage, s.mean_us))
-            .collect();
         s += &format!(
-            "{:<22} {:>5} {:>9} {:>8} {:>10.0} {:>8.1}  {}\n",
+            "{:<22} {:>5} {:>9} {:>8} {:>10.0} {:>8.1}  {}{}\n",
             row.preset,
             row.agents,
             row.cells,
             row.burning_cells,
             row.cost.total_us,
             row.realtime_x,
-            top.join(", ")
+            row.cost.costliest(3),
+            if row.ended_early {
+                format!("  [ended at tick {}: not fitted]", row.ticks)
+            } else {
+                String::new()
+            }
         );
     }
     for k in &r.skipped {

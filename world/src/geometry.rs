@@ -151,28 +151,41 @@ impl FrontIndex {
     pub fn project(&self, p: [f64; 2]) -> (f64, f64, f64) {
         let perimeter = self.arc_m[self.arc_m.len() - 1];
         let (pc, pr) = self.cell_of(p);
-        // The square of cells within `ring` of p's cell, as a box in metres: a segment in no
-        // cell of it is farther from p than p is from the box's outside.
-        let inside_m = |ring: usize| {
-            let x0 = self.origin_m[0] + pc.saturating_sub(ring) as f64 * self.cell_m;
-            let y0 = self.origin_m[1] + pr.saturating_sub(ring) as f64 * self.cell_m;
-            let x1 = self.origin_m[0] + ((pc + ring + 1).min(self.cols)) as f64 * self.cell_m;
-            let y1 = self.origin_m[1] + ((pr + ring + 1).min(self.rows)) as f64 * self.cell_m;
-            // Cells at the grid's edge reach to infinity (they hold everything beyond).
-            let x0 = if pc < ring + 1 { f64::NEG_INFINITY } else { x0 };
-            let y0 = if pr < ring + 1 { f64::NEG_INFINITY } else { y0 };
-            let x1 = if pc + ring + 1 >= self.cols {
-                f64::INFINITY
-            } else {
-                x1
-            };
-            let y1 = if pr + ring + 1 >= self.rows {
-                f64::INFINITY
-            } else {
-                y1
-            };
-            let d = (p[0] - x0).min(x1 - p[0]).min(p[1] - y0).min(y1 - p[1]);
-            d.max(0.0)
+        let grid_m = [
+            self.origin_m[0],
+            self.origin_m[1],
+            self.origin_m[0] + self.cols as f64 * self.cell_m,
+            self.origin_m[1] + self.rows as f64 * self.cell_m,
+        ];
+        // Distance from p to a rectangle (0 inside it).
+        let to_rect = |x0: f64, y0: f64, x1: f64, y1: f64| {
+            let dx = (x0 - p[0]).max(p[0] - x1).max(0.0);
+            let dy = (y0 - p[1]).max(p[1] - y1).max(0.0);
+            (dx * dx + dy * dy).sqrt()
+        };
+        // Every segment lies inside the grid; after the cells c0..=c1 × r0..=r1 are visited,
+        // one not yet measured lies wholly in the strips of the grid around them, so it is
+        // at least as far from p as the nearest strip (p may be outside the grid).
+        let unvisited_m = |c0: usize, r0: usize, c1: usize, r1: usize| {
+            let bx0 = self.origin_m[0] + c0 as f64 * self.cell_m;
+            let by0 = self.origin_m[1] + r0 as f64 * self.cell_m;
+            let bx1 = self.origin_m[0] + (c1 + 1) as f64 * self.cell_m;
+            let by1 = self.origin_m[1] + (r1 + 1) as f64 * self.cell_m;
+            let [gx0, gy0, gx1, gy1] = grid_m;
+            let mut d = f64::INFINITY;
+            if c0 > 0 {
+                d = d.min(to_rect(gx0, gy0, bx0, gy1));
+            }
+            if c1 + 1 < self.cols {
+                d = d.min(to_rect(bx1, gy0, gx1, gy1));
+            }
+            if r0 > 0 {
+                d = d.min(to_rect(bx0, gy0, bx1, by0));
+            }
+            if r1 + 1 < self.rows {
+                d = d.min(to_rect(bx0, by1, bx1, gy1));
+            }
+            d
         };
         let mut best = (f64::INFINITY, usize::MAX, 0.0, 0.0);
         let max_ring = self.cols.max(self.rows);
@@ -206,7 +219,7 @@ impl FrontIndex {
             // still win a tie by its lower index, so stop only when clearly farther (the box's
             // own rounding is far inside the margin).
             let all = r0 == 0 && c0 == 0 && r1 == self.rows - 1 && c1 == self.cols - 1;
-            if all || inside_m(ring) * (1.0 - 1e-9) - 1e-9 > best.0 {
+            if all || unvisited_m(c0, r0, c1, r1) * (1.0 - 1e-9) - 1e-9 > best.0 {
                 break;
             }
         }

@@ -322,6 +322,20 @@ pub struct TickCost {
     pub stages: Vec<StageCost>,
 }
 
+impl TickCost {
+    /// The `k` costliest stages, as `name µs` (µs per tick), costliest first: what a table
+    /// row says of where its ticks went.
+    pub fn costliest(&self, k: usize) -> String {
+        let mut st: Vec<&StageCost> = self.stages.iter().collect();
+        st.sort_by(|a, b| b.mean_us.total_cmp(&a.mean_us));
+        st.iter()
+            .take(k)
+            .map(|s| format!("{} {:.0}", s.stage, s.mean_us))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
 /// One stage's part of [`TickCost`].
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StageCost {
