@@ -24,8 +24,9 @@ use firefleet_supervisor::plan::AgentProgram;
 
 use crate::agent::AgentConfig;
 
-/// Version of the run ↔ host link; both sides refuse another.
-pub const HOST_PROTOCOL_VERSION: u32 = 1;
+/// Version of the run ↔ host link; both sides refuse another. 2: the alive mask has
+/// `ALIVE_MASK_WORDS` = 16 words (agent protocol 3, 1024 agents).
+pub const HOST_PROTOCOL_VERSION: u32 = 2;
 
 /// Where a run says hello (a host's daemon answers on the run's own keys).
 pub const HELLO_KEY: &str = "firefleet/hello";
@@ -587,7 +588,18 @@ mod tests {
         }
         let mut huge = b.clone();
         // The cell count (after the fixed part and three vehicles and tanks).
-        let at = 4 * 2 + 8 * 2 + 4 * 2 + 8 * 3 + 4 * 2 + 8 * 4 + 8 * 5 + 4 + 8 + 4 + 3 * 56 + 3 * 4;
+        let at = 4 * 2
+            + 8 * 2
+            + 4 * 2
+            + 8 * 3
+            + 4 * 2
+            + 8 * ALIVE_MASK_WORDS
+            + 8 * 5
+            + 4
+            + 8
+            + 4
+            + 3 * 56
+            + 3 * 4;
         huge[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
         assert!(DownFrame::decode(&huge).unwrap_err().contains("cells"));
         assert!(UpFrame::decode(&b).is_err(), "a down frame is no up frame");
