@@ -387,7 +387,9 @@ impl World {
     /// This tick's part of [`World::safety_stats`], given its smallest separation: the pairs
     /// are looked for only on a tick that has a near miss or a new closest approach, so a
     /// safe swarm pays one comparison a tick.
-    fn measure_safety(&mut self, separation: f64) {
+    /// `close`, when given, holds every pair within the near-miss distance and the closest
+    /// ones ([`close_pairs`]): then only those are looked at.
+    fn measure_safety(&mut self, separation: f64, close: Option<&ClosePairs>) {
         if !separation.is_finite() {
             return;
         }
@@ -400,6 +402,19 @@ impl World {
             self.near_miss_ticks += 1;
         }
         let v = &self.vehicles;
+        if let Some(close) = close {
+            for &(i, j) in &close.pairs {
+                let (i, j) = (i as usize, j as usize);
+                let d = (v[i].x_m - v[j].x_m).hypot(v[i].y_m - v[j].y_m);
+                if d < limit && self.near_miss_pairs.len() < MAX_NEAR_MISS_PAIRS {
+                    self.near_miss_pairs.insert((i as u32, j as u32));
+                }
+                if closer && d == separation && self.closest.is_none_or(|c| d < c.0) {
+                    self.closest = Some((d, self.sim_time_s(), [i, j]));
+                }
+            }
+            return;
+        }
         for i in 0..v.len() {
             for j in i + 1..v.len() {
                 let d = (v[i].x_m - v[j].x_m).hypot(v[i].y_m - v[j].y_m);
@@ -854,9 +869,13 @@ impl World {
                 _ => fire_at_edge.then(|| self.sim_time_s()),
             };
         }
-        let separation = separation_min_m(&self.vehicles);
+        let close = close_pairs(&self.vehicles, self.sc.safety.min_separation_m);
+        let separation = match &close {
+            Some(c) => c.separation_m,
+            None => separation_min_m(&self.vehicles),
+        };
         self.separation_min_m = self.separation_min_m.min(separation);
-        self.measure_safety(separation);
+        self.measure_safety(separation, close.as_ref());
         let dt = self.sc.dt_s;
         self.last = TickRow {
             tick: self.tick,
@@ -992,6 +1011,111 @@ pub fn separation_min_m(vehicles: &[VehicleState]) -> f64 {
     best
 }
 
+/// Below this many vehicles the all-pairs measures are cheaper than a grid.
+const CLOSE_PAIRS_MIN_VEHICLES: usize = 64;
+
+/// The pairs near enough to matter this tick, found on a grid instead of among all N²/2:
+/// the smallest separation (bit for bit [`separation_min_m`]) and, in (i, j) order, every
+/// pair within `max(limit_m, separation)` (a relative 1e-9 wider), which holds every near
+/// miss and every pair at the smallest separation.
+#[derive(Clone, Debug)]
+pub struct ClosePairs {
+    pub separation_m: f64,
+    pub pairs: Vec<(u32, u32)>,
+}
+
+/// [`ClosePairs`] of `vehicles`; `None` when the grid cannot answer exactly (fewer than
+/// [`CLOSE_PAIRS_MIN_VEHICLES`], coordinates whose squares could under- or overflow, or no
+/// pair within the grid's reach): then the all-pairs measures are the answer.
+///
+/// Cells of side r = max(limit, 2·√(area/N)) over the swarm's bounding box: every pair
+/// closer than r lies in the same or adjacent cells, so if the smallest squared distance
+/// found there is ≤ r² (a relative 1e-9 inside it), it is the smallest of all pairs.
+pub fn close_pairs(vehicles: &[VehicleState], limit_m: f64) -> Option<ClosePairs> {
+    let n = vehicles.len();
+    if n < CLOSE_PAIRS_MIN_VEHICLES {
+        return None;
+    }
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for v in vehicles {
+        lo = [lo[0].min(v.x_m), lo[1].min(v.y_m)];
+        hi = [hi[0].max(v.x_m), hi[1].max(v.y_m)];
+    }
+    let span = (hi[0] - lo[0]).max(hi[1] - lo[1]);
+    if !(span.is_finite() && span < 1e100 && limit_m.is_finite()) {
+        return None;
+    }
+    let area = ((hi[0] - lo[0]) * (hi[1] - lo[1])).max(span * span / n as f64);
+    // A little over the limit, so that a pair just under it is inside the reach below.
+    let r = (limit_m * 1.001).max(2.0 * (area / n as f64).sqrt());
+    if r.is_nan() || r <= 1e-100 {
+        return None;
+    }
+    // Cells per side capped: r grows instead (a line of UAVs has a huge box of few cells).
+    let r = r.max(span / 4096.0);
+    let cell = |x: f64, o: f64| ((x - o) / r).floor() as i64;
+    let mut by_cell: std::collections::HashMap<(i64, i64), Vec<u32>> =
+        std::collections::HashMap::with_capacity(n);
+    for (k, v) in vehicles.iter().enumerate() {
+        by_cell
+            .entry((cell(v.x_m, lo[0]), cell(v.y_m, lo[1])))
+            .or_default()
+            .push(k as u32);
+    }
+    let sq = |a: &VehicleState, b: &VehicleState| {
+        let (dx, dy) = (a.x_m - b.x_m, a.y_m - b.y_m);
+        dx * dx + dy * dy
+    };
+    let reach_sq = r * r * (1.0 - 1e-9);
+    let mut near: Vec<(u32, u32, f64)> = Vec::new();
+    for (i, a) in vehicles.iter().enumerate() {
+        let (cx, cy) = (cell(a.x_m, lo[0]), cell(a.y_m, lo[1]));
+        for dy in -1..=1 {
+            for dx in -1..=1 {
+                let Some(list) = by_cell.get(&(cx + dx, cy + dy)) else {
+                    continue;
+                };
+                for &j in list {
+                    if j as usize > i {
+                        let d2 = sq(a, &vehicles[j as usize]);
+                        if d2 <= reach_sq {
+                            near.push((i as u32, j, d2));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let best_sq = near.iter().map(|p| p.2).fold(f64::INFINITY, f64::min);
+    if !(1e-280..=1e280).contains(&best_sq) {
+        return None;
+    }
+    let within = best_sq * (1.0 + 1e-9);
+    if within > reach_sq {
+        return None;
+    }
+    let mut separation_m = f64::INFINITY;
+    for &(i, j, d2) in &near {
+        if d2 <= within {
+            let (a, b) = (&vehicles[i as usize], &vehicles[j as usize]);
+            separation_m = separation_m.min((a.x_m - b.x_m).hypot(a.y_m - b.y_m));
+        }
+    }
+    // Near misses are below `limit_m`, the closest pairs at `separation_m`: keep the pairs
+    // that could be either (squares a relative 1e-9 wide of their hypot).
+    let keep_sq = limit_m.max(separation_m).powi(2) * (1.0 + 1e-9);
+    let mut pairs: Vec<(u32, u32)> = near
+        .iter()
+        .filter(|p| p.2 <= keep_sq)
+        .map(|p| (p.0, p.1))
+        .collect();
+    pairs.sort_unstable();
+    Some(ClosePairs {
+        separation_m,
+        pairs,
+    })
+}
+
 /// The minimum of `hypot` over every pair: the definition [`separation_min_m`] equals.
 pub fn separation_min_m_exhaustive(vehicles: &[VehicleState]) -> f64 {
     let mut best = f64::INFINITY;
@@ -1118,6 +1242,79 @@ pub(crate) mod tests {
 
     use super::*;
     use crate::fire::grid::CellState;
+
+    /// The grid's pairs answer as all pairs do: the smallest separation to the bit, and
+    /// every near miss and every pair at the smallest separation among them, in (i, j)
+    /// order; swarms spread, clumped, on a line, coincident, of every size from the grid's
+    /// threshold up.
+    #[test]
+    fn the_grid_finds_every_close_pair_and_the_exact_smallest_separation() {
+        let at = |x: f64, y: f64| VehicleState {
+            x_m: x,
+            y_m: y,
+            ..VehicleState::default()
+        };
+        let mut rng = firefleet_common::rng::SplitMix64::new(11);
+        let mut cases: Vec<(Vec<VehicleState>, f64)> = Vec::new();
+        for n in [64usize, 65, 200, 700] {
+            for scale in [5.0, 60.0, 1000.0, 1e5] {
+                for limit in [0.0, 1.0, 7.5] {
+                    cases.push((
+                        (0..n)
+                            .map(|_| at(rng.uniform(0.0, scale), rng.uniform(0.0, scale)))
+                            .collect(),
+                        limit,
+                    ));
+                }
+            }
+            // Clumps far apart, a line, a grid of equal spacings (ties), coincident pairs.
+            let clumps = (0..n)
+                .map(|k| {
+                    let c = (k % 3) as f64 * 5000.0;
+                    at(c + rng.uniform(0.0, 3.0), c + rng.uniform(0.0, 3.0))
+                })
+                .collect();
+            cases.push((clumps, 1.0));
+            cases.push(((0..n).map(|k| at(k as f64 * 2.5, 7.0)).collect(), 1.0));
+            cases.push((
+                (0..n).map(|k| at((k % 8) as f64, (k / 8) as f64)).collect(),
+                1.0,
+            ));
+            let mut dup: Vec<VehicleState> = (0..n).map(|k| at(k as f64 * 3.0, 0.0)).collect();
+            dup[n - 1] = dup[0];
+            cases.push((dup, 1.0));
+        }
+        let mut answered = 0;
+        for (k, (v, limit)) in cases.iter().enumerate() {
+            let Some(c) = close_pairs(v, *limit) else {
+                continue;
+            };
+            answered += 1;
+            let want = separation_min_m_exhaustive(v);
+            assert_eq!(c.separation_m.to_bits(), want.to_bits(), "case {k}");
+            assert!(c.pairs.windows(2).all(|w| w[0] < w[1]), "case {k}: ordered");
+            for i in 0..v.len() {
+                for j in i + 1..v.len() {
+                    let d = (v[i].x_m - v[j].x_m).hypot(v[i].y_m - v[j].y_m);
+                    if d < *limit || d == want {
+                        assert!(
+                            c.pairs.binary_search(&(i as u32, j as u32)).is_ok(),
+                            "case {k}: pair ({i}, {j}) at {d} missing"
+                        );
+                    }
+                }
+            }
+        }
+        assert!(
+            answered >= cases.len() * 3 / 4,
+            "{answered} of {}",
+            cases.len()
+        );
+        assert!(
+            close_pairs(&vec![at(0.0, 0.0); 10], 1.0).is_none(),
+            "too few"
+        );
+    }
 
     fn preset(name: &str, seed: u64) -> Scenario {
         let mut sc = Scenario::preset(name).unwrap();
