@@ -245,6 +245,10 @@ pub fn fly_row(sc: Scenario, law: Option<&str>, work: &Path) -> anyhow::Result<S
     let dir = work.join(format!("{name}-n{}-c{}", sc.agents, cells_of(&sc)));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let law = law.unwrap_or(&sc.control.controller).to_string();
+    // The world reads from the scenario which law treats nothing (`Scenario::treats`), as
+    // `run --controller` records it.
+    let mut sc = sc;
+    sc.control.controller = law.clone();
     let plan = SwarmPlan::new(sc.clone(), "firefleet".into(), &law);
     let t0 = Instant::now();
     let r = inproc::run(&plan, &dir, &mut |_| {}, &crate::signals::stop_requested);

@@ -152,8 +152,8 @@ fn path_cells(dx: i32, dy: i32) -> Vec<(i32, i32, f64)> {
 /// Memory per cell: 1 byte of state, 4 bytes of ignition time (f32: ~10 ms resolution over a
 /// day, only reported, never used to decide anything) and 4 bytes of burning-list position,
 /// i.e. 36 MB for 2000×2000 cells.
-#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
-#[serde(into = "GridState", try_from = "GridState")]
+#[derive(Clone, Debug, serde::Deserialize)]
+#[serde(try_from = "GridState")]
 pub struct FireGrid {
     cols: usize,
     rows: usize,
@@ -683,7 +683,7 @@ impl FireGrid {
 /// burning list in its order (the control laws sum over it in that order), the event queues
 /// and the counters. The neighbour table and the burning-list positions are derived, rebuilt
 /// on load; a checkpoint of a 4096² grid costs what its fire does, not 16 M cells.
-#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, serde::Deserialize)]
 pub struct GridState {
     cols: usize,
     rows: usize,
@@ -708,8 +708,34 @@ pub struct GridState {
     lattice: Option<Box<Lattice>>,
 }
 
-impl From<FireGrid> for GridState {
-    fn from(g: FireGrid) -> Self {
+/// [`GridState`] borrowed from a live grid: the same fields in the same order, so it
+/// serialises to the same bytes, without copying the grid first (the copy was most of a
+/// checkpoint's cost on a 4-million-cell grid: tens of MB allocated and freed each time).
+#[derive(serde::Serialize)]
+struct GridStateRef<'a> {
+    cols: usize,
+    rows: usize,
+    cell_m: f64,
+    rates: &'a SpreadRates,
+    residence_s: f64,
+    neighbourhood_cells: u32,
+    touched: Vec<(u32, u8, f32)>,
+    burning: &'a [CellIndex],
+    pending: &'a [Ignition],
+    burnouts: &'a VecDeque<(f64, u32)>,
+    time_s: f64,
+    affected: usize,
+    burnt: usize,
+    suppressed: usize,
+    edge_burning: usize,
+    edge_first_ignition_s: Option<f64>,
+    fuel_runs: Option<Vec<(u32, f32)>>,
+    lattice: &'a Option<Box<Lattice>>,
+}
+
+impl serde::Serialize for FireGrid {
+    fn serialize<S: serde::Serializer>(&self, ser: S) -> Result<S::Ok, S::Error> {
+        let g = self;
         let touched = g
             .state
             .iter()
@@ -727,17 +753,17 @@ impl From<FireGrid> for GridState {
             }
             runs
         });
-        GridState {
+        GridStateRef {
             cols: g.cols,
             rows: g.rows,
             cell_m: g.cell_m,
-            rates: g.rates,
+            rates: &g.rates,
             residence_s: g.residence_s,
             neighbourhood_cells: g.neighbourhood_cells,
             touched,
-            burning: g.burning,
-            pending: g.pending.into_vec(),
-            burnouts: g.burnouts.into(),
+            burning: &g.burning,
+            pending: g.pending.as_slice(),
+            burnouts: &g.burnouts,
             time_s: g.time_s,
             affected: g.affected,
             burnt: g.burnt,
@@ -745,8 +771,9 @@ impl From<FireGrid> for GridState {
             edge_burning: g.edge_burning,
             edge_first_ignition_s: g.edge_first_ignition_s,
             fuel_runs,
-            lattice: g.lattice,
+            lattice: &g.lattice,
         }
+        .serialize(ser)
     }
 }
 

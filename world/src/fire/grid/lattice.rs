@@ -337,8 +337,9 @@ mod tests {
                 g.treat_at([15.5, 15.5], 1);
                 g.advance_to(t);
                 if restore_at == Some(t) {
-                    let state = crate::fire::grid::GridState::from(g.clone());
-                    g = FireGrid::try_from(state).unwrap();
+                    // Through the checkpoint's own serialisation.
+                    let bytes = postcard::to_allocvec(&g).unwrap();
+                    g = postcard::from_bytes(&bytes).unwrap();
                 }
             }
             (g.affected_count(), g.burning_count(), g.burning().to_vec())
