@@ -112,12 +112,11 @@ impl Senses {
         };
         self.kept.clear();
         match grid {
-            Some(g) => {
-                g.near(q, range, cell_m, &mut self.near);
+            Some(g) if g.near(q, range, cell_m, &mut self.near) => {
                 let near = self.near.iter().map(|&k| cells[k as usize]);
                 self.kept.extend(near.filter(within));
             }
-            None => self.kept.extend(cells.iter().copied().filter(within)),
+            _ => self.kept.extend(cells.iter().copied().filter(within)),
         }
         if applies(self.kept.len()) {
             let kept = std::mem::take(&mut self.kept);

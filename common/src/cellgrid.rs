@@ -21,6 +21,8 @@ pub struct CellGrid {
     cols: u32,
     rows: u32,
     buckets: Vec<Vec<u32>>,
+    /// Cells indexed.
+    cells: usize,
 }
 
 impl CellGrid {
@@ -63,16 +65,22 @@ impl CellGrid {
             cols,
             rows,
             buckets,
+            cells: cells.len(),
         }
     }
 
     /// Into `out` (cleared first): the positions, ascending, of every indexed cell whose
     /// centre may lie within `range_m` of `q` (a superset of those that do: the caller's
-    /// exact test decides).
-    pub fn near(&self, q: [f64; 2], range_m: f64, cell_m: f64, out: &mut Vec<u32>) {
+    /// exact test decides). Returns false, with `out` empty, when the candidates would be
+    /// most of the cells (the range spans the fire): then testing the whole list in order is
+    /// cheaper than gathering and sorting them.
+    pub fn near(&self, q: [f64; 2], range_m: f64, cell_m: f64, out: &mut Vec<u32>) -> bool {
         out.clear();
-        if self.buckets.is_empty() || !(q[0].is_finite() && q[1].is_finite()) {
-            return;
+        if self.buckets.is_empty() {
+            return true;
+        }
+        if !(q[0].is_finite() && q[1].is_finite()) {
+            return false;
         }
         // Cells whose centre is within range lie within one cell of the square around q.
         let span = |v: f64| {
@@ -93,14 +101,23 @@ impl CellGrid {
             block_range(span(q[0]), self.bx0, self.cols),
             block_range(span(q[1]), self.by0, self.rows),
         ) else {
-            return;
+            return true;
         };
+        let blocks = ((c1 - c0 + 1) * (r1 - r0 + 1)) as usize;
+        if 2 * blocks > self.buckets.len() {
+            return false;
+        }
         for r in r0..=r1 {
             for c in c0..=c1 {
                 out.extend_from_slice(&self.buckets[(r * self.cols + c) as usize]);
             }
         }
+        if 2 * out.len() > self.cells {
+            out.clear();
+            return false;
+        }
         out.sort_unstable();
+        true
     }
 }
 
@@ -142,7 +159,11 @@ mod tests {
                     rng.uniform(900.0, 1100.0 + spread as f64) * cell_m,
                     rng.uniform(-100.0, 100.0 + spread as f64) * cell_m,
                 ];
-                g.near(q, range_m, cell_m, &mut near);
+                if !g.near(q, range_m, cell_m, &mut near) {
+                    // Not narrowed: the whole list is to be tested.
+                    assert!(near.is_empty());
+                    near = (0..cells.len() as u32).collect();
+                }
                 assert!(
                     near.windows(2).all(|w| w[0] < w[1]),
                     "ascending, no repeats"
@@ -162,7 +183,7 @@ mod tests {
             }
         }
         let mut near = vec![1];
-        CellGrid::build(&[], 10.0, 1.0).near([0.0, 0.0], 10.0, 1.0, &mut near);
+        assert!(CellGrid::build(&[], 10.0, 1.0).near([0.0, 0.0], 10.0, 1.0, &mut near));
         assert!(near.is_empty());
     }
 }

@@ -360,14 +360,18 @@ pub(crate) fn observe<'s>(
 ) -> Observation<'s> {
     let tick = world.tick();
     let n = world.vehicles().len();
-    if radio.is_perfect() {
-        heard.clear();
-        heard.extend_from_slice(world.vehicles());
-        ages.clear();
-        ages.resize(n, 0);
+    // A perfect radio hears every state as it is: the law reads the world's own (as an
+    // agent process reads the broadcast in place), not a copy of N states per agent.
+    let perfect = radio.is_perfect();
+    if perfect {
+        if ages.len() != n || ages.iter().any(|&a| a != 0) {
+            ages.clear();
+            ages.resize(n, 0);
+        }
     } else {
         heard_into(radio.row(id), tick, heard, ages);
     }
+    let heard: &[VehicleState] = if perfect { world.vehicles() } else { heard };
     let q = world.vehicles()[id].pos();
     // Without a sensing range every agent sees the same cells: the world's own far-field
     // index of them is the one each agent process builds.
