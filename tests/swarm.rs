@@ -245,17 +245,23 @@ fn misbehaving_agents_cannot_stall_or_corrupt_the_world() {
     );
 }
 
-#[test]
-fn too_low_a_file_descriptor_limit_is_refused_with_a_clear_message() {
-    // A hard limit of 64 open files cannot serve 100 agents' connections in the world.
-    let mut cmd = std::process::Command::new("sh");
+/// `firefleet run --agents N` under a shell's `ulimit` setting: it must fail before
+/// anything starts, and what it said.
+fn refused_under(limit: &str, agents: usize) -> String {
+    let mut cmd = std::process::Command::new("bash");
     cmd.arg("-c").arg(format!(
-        "ulimit -n 64 && exec {} run --agents 100 --quiet --no-plots --out /dev/null/x",
+        "ulimit {limit} && exec {} run --agents {agents} --quiet --no-plots --out /dev/null/x",
         env!("CARGO_BIN_EXE_firefleet")
     ));
     let out = Guarded::spawn(cmd).wait(T);
     assert!(!out.status.success());
-    let msg = text(&out);
+    text(&out)
+}
+
+#[test]
+fn too_low_a_file_descriptor_limit_is_refused_with_a_clear_message() {
+    // A hard limit of 64 open files cannot serve 100 agents' connections in the world.
+    let msg = refused_under("-n 64", 100);
     assert!(
         msg.contains("open-file limit") && msg.contains("ulimit -n"),
         "{msg}"
@@ -267,14 +273,7 @@ fn too_low_a_process_limit_is_refused_with_a_clear_message() {
     // 300 agents need about 664 processes and threads of this user; a limit of 100 is
     // refused before anything starts (root is not held to RLIMIT_NPROC by the kernel, so
     // the check is firefleet's own).
-    let mut cmd = std::process::Command::new("bash");
-    cmd.arg("-c").arg(format!(
-        "ulimit -u 100 && exec {} run --agents 300 --quiet --no-plots --out /dev/null/x",
-        env!("CARGO_BIN_EXE_firefleet")
-    ));
-    let out = Guarded::spawn(cmd).wait(T);
-    assert!(!out.status.success());
-    let msg = text(&out);
+    let msg = refused_under("-u 100", 300);
     assert!(
         msg.contains("process limit is 100") && msg.contains("ulimit -u"),
         "{msg}"

@@ -401,29 +401,22 @@ impl World {
         if separation < limit {
             self.near_miss_ticks += 1;
         }
+        // The pairs to look at, in (i, j) order: the close ones, or all of them.
+        let n = self.vehicles.len();
+        let all = || (0..n).flat_map(move |i| (i + 1..n).map(move |j| (i, j)));
+        let pairs: Box<dyn Iterator<Item = (usize, usize)>> = match close {
+            Some(c) => Box::new(c.pairs.iter().map(|&(i, j)| (i as usize, j as usize))),
+            None => Box::new(all()),
+        };
+        let t = self.sim_time_s();
         let v = &self.vehicles;
-        if let Some(close) = close {
-            for &(i, j) in &close.pairs {
-                let (i, j) = (i as usize, j as usize);
-                let d = (v[i].x_m - v[j].x_m).hypot(v[i].y_m - v[j].y_m);
-                if d < limit && self.near_miss_pairs.len() < MAX_NEAR_MISS_PAIRS {
-                    self.near_miss_pairs.insert((i as u32, j as u32));
-                }
-                if closer && d == separation && self.closest.is_none_or(|c| d < c.0) {
-                    self.closest = Some((d, self.sim_time_s(), [i, j]));
-                }
+        for (i, j) in pairs {
+            let d = (v[i].x_m - v[j].x_m).hypot(v[i].y_m - v[j].y_m);
+            if d < limit && self.near_miss_pairs.len() < MAX_NEAR_MISS_PAIRS {
+                self.near_miss_pairs.insert((i as u32, j as u32));
             }
-            return;
-        }
-        for i in 0..v.len() {
-            for j in i + 1..v.len() {
-                let d = (v[i].x_m - v[j].x_m).hypot(v[i].y_m - v[j].y_m);
-                if d < limit && self.near_miss_pairs.len() < MAX_NEAR_MISS_PAIRS {
-                    self.near_miss_pairs.insert((i as u32, j as u32));
-                }
-                if closer && d == separation && self.closest.is_none_or(|c| d < c.0) {
-                    self.closest = Some((d, self.sim_time_s(), [i, j]));
-                }
+            if closer && d == separation && self.closest.is_none_or(|c| d < c.0) {
+                self.closest = Some((d, t, [i, j]));
             }
         }
     }
