@@ -607,7 +607,8 @@ pub fn run(plan: &EvalPlan, layer: &dyn ProcessLayer) -> anyhow::Result<EvalOutc
     }
     let interrupted = missing > 0 || rows.iter().any(|r| !r.completed);
     write_results(&dir.join(EVAL_RESULTS_CSV), &rows)?;
-    let summary = summarize(plan, &rows);
+    let mut summary = summarize(plan, &rows);
+    summary.throughput = Throughput::new(rows.len(), plan.jobs, t0.elapsed().as_secs_f64());
     let text = serde_json::to_string_pretty(&summary)? + "\n";
     rundir::write_new_file(&dir.join(EVAL_SUMMARY_JSON), text.as_bytes())
         .context("writing summary.json")?;
@@ -672,9 +673,10 @@ pub fn ending(o: &EvalOutcome) -> String {
     } else {
         ""
     };
+    let per_min = Throughput::new(o.rows.len(), 1, o.wall_time_s).runs_per_minute;
     s += &format!(
-        "firefleet: eval: {} runs in {:.1} s -> {} (results.csv, summary.json, report.md, \
-         eval.png{faults_png})",
+        "firefleet: eval: {} runs in {:.1} s ({per_min:.0} runs a minute) -> {} (results.csv, \
+         summary.json, report.md, eval.png{faults_png})",
         o.rows.len(),
         o.wall_time_s,
         o.dir.display()
@@ -887,7 +889,35 @@ pub struct EvalSummary {
     pub faults: Vec<String>,
     /// How the numbers below were computed.
     pub method: Method,
+    /// How fast this machine flew the eval (wall clock: not part of any result).
+    pub throughput: Throughput,
     pub groups: Vec<Group>,
+}
+
+/// The eval's own speed, so a user can size the next one (issue 29 asks for it).
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct Throughput {
+    /// Runs that ended (completed or not) over the eval's wall time.
+    pub runs: usize,
+    pub jobs: usize,
+    pub wall_time_s: f64,
+    pub runs_per_minute: f64,
+}
+
+impl Throughput {
+    pub fn new(runs: usize, jobs: usize, wall_time_s: f64) -> Self {
+        let runs_per_minute = if wall_time_s > 0.0 {
+            runs as f64 * 60.0 / wall_time_s
+        } else {
+            0.0
+        };
+        Self {
+            runs,
+            jobs,
+            wall_time_s,
+            runs_per_minute,
+        }
+    }
 }
 
 #[derive(Clone, Debug, serde::Serialize)]
@@ -1043,6 +1073,7 @@ pub fn summarize(plan: &EvalPlan, rows: &[EvalRow]) -> EvalSummary {
             .map(|p| p.name.clone())
             .collect(),
         method: METHOD,
+        throughput: Throughput::default(),
         groups,
     }
 }
@@ -1201,7 +1232,8 @@ pub fn report_md(plan: &EvalPlan, s: &EvalSummary) -> String {
 Medians over the completed runs with a distribution-free order-statistic interval for the median \
 (the shortest whose coverage is at least 95 %{coverage}); `× {first}` is the \
 ratio of medians against `{first}` over the same seeds, with a paired-bootstrap 95 % interval. \
-A fire that is not out counts as out at the scenario's duration.\n\n![eval](eval.png)\n",
+A fire that is not out counts as out at the scenario's duration. \
+{} runs in {:.1} s on {} worker threads ({:.0} runs a minute on this machine).\n\n![eval](eval.png)\n",
         plan.command,
         plan.scenarios.len(),
         if named {
@@ -1217,6 +1249,10 @@ A fire that is not out counts as out at the scenario's duration.\n\n![eval](eval
         plan.seeds.len(),
         seed_text(&plan.seeds),
         plan.transport.as_str(),
+        s.throughput.runs,
+        s.throughput.wall_time_s,
+        s.throughput.jobs,
+        s.throughput.runs_per_minute,
     );
     // With fault plans, a column for the plan and one for the messages lost.
     let (fh, fl) = if named {
