@@ -673,7 +673,7 @@ pub fn ending(o: &EvalOutcome) -> String {
     } else {
         ""
     };
-    let per_min = Throughput::new(o.rows.len(), 1, o.wall_time_s).runs_per_minute;
+    let per_min = o.summary.throughput.runs_per_minute;
     s += &format!(
         "firefleet: eval: {} runs in {:.1} s ({per_min:.0} runs a minute) -> {} (results.csv, \
          summary.json, report.md, eval.png{faults_png})",
