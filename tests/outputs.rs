@@ -54,7 +54,14 @@ fn run_then_replot(preset: &str, duration_s: &str, dir: &Path, want_png: &[&str]
         - 1;
     assert_eq!(rows, ticks + 1, "ticks.csv: one row per tick plus t = 0");
     let traj = std::fs::read_to_string(dir.join("trajectories.csv")).unwrap();
-    assert!(traj.starts_with("tick,sim_time_s,id,x_m,y_m,heading_rad,speed_mps,alive\n"));
+    assert!(
+        traj.starts_with("tick,sim_time_s,id,x_m,y_m,heading_rad,speed_mps,alive,tank_cells\n")
+    );
+    // Unlimited tanks (these presets): the tank column is there and empty.
+    assert!(
+        traj.lines().skip(1).all(|l| l.ends_with(',')),
+        "tank_cells empty"
+    );
     assert_eq!(traj.lines().count() as u64 - 1, (ticks + 1) * 6);
 
     let index = std::fs::read_to_string(dir.join("snapshots/index.csv")).unwrap();

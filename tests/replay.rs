@@ -194,6 +194,7 @@ fn the_replay_page_draws_the_fire_and_the_uavs_offline_with_the_kill_marked() {
             r.y_m
         );
         assert_eq!(u["alive"], r.alive, "UAV {id}");
+        assert!(u["tank"].is_null(), "unlimited tanks draw no level: {u}");
     }
     assert_eq!(
         s["failsafe_drawn"],
@@ -238,6 +239,52 @@ fn the_replay_page_draws_the_fire_and_the_uavs_offline_with_the_kill_marked() {
     let out = run_with_watchdog(&["plot", run.to_str().unwrap()], T);
     assert!(out.status.success(), "{}", text(&out));
     assert_eq!(std::fs::read_to_string(&page).unwrap(), html);
+}
+
+/// With finite tanks each fix carries the UAV's tank (`trajectories.csv` `tank_cells`) and
+/// the page draws it: at a time when some tanks are part used, each UAV's level on the page
+/// is the table's to the page's 1/250 steps.
+#[test]
+fn the_replay_page_draws_each_uavs_tank_from_the_trajectories() {
+    let dir = TempDir::new("replay-tanks");
+    let run = dir.join("r");
+    let out = run_with_watchdog(
+        &[
+            "run",
+            "--quiet",
+            "--preset",
+            "hard-tanks-small",
+            "--controller",
+            "sweep",
+            "--transport",
+            "inproc",
+            "--duration",
+            "60",
+            "--out",
+            run.to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let traj: Vec<TrajectoryRow> = read_rows(&run.join(rundir::TRAJECTORIES_CSV)).unwrap();
+    let full = traj[0].tank_cells.expect("finite tanks are in the table");
+    assert!(traj.iter().all(|r| r.tank_cells.is_some_and(|t| t <= full)));
+    // The first tick at which some tank is part used and none is full.
+    let used = traj
+        .iter()
+        .find(|r| r.tank_cells.is_some_and(|t| 0 < t && t < full))
+        .expect("a tank part used within 60 s");
+    let at: Vec<&TrajectoryRow> = traj.iter().filter(|r| r.tick == used.tick).collect();
+    let Some(browser) = chromium() else { return };
+    let page = run.join("replay.html");
+    let s = page_state(&browser, &page, &format!("t={}", used.sim_time_s), &dir);
+    let uavs = s["uavs"].as_array().expect("uavs");
+    assert_eq!(uavs.len(), at.len(), "{s}");
+    for u in uavs {
+        let r = at.iter().find(|r| r.id as u64 == u["id"]).unwrap();
+        let want = (250.0 * r.tank_cells.unwrap() as f64 / full as f64).round() / 250.0;
+        assert!((num(&u["tank"]) - want).abs() < 1e-3, "{u} vs {r:?}");
+    }
 }
 
 #[test]

@@ -356,7 +356,7 @@ fn a_crafted_run_directory_cannot_make_plot_read_outside_it_or_blow_up() {
     for (file, content, needle) in [
         (
             "trajectories.csv",
-            format!("{traj}0,0.0,100000000000000000,1.0,1.0,0.0,0.0,1\n"),
+            format!("{traj}0,0.0,100000000000000000,1.0,1.0,0.0,0.0,1,\n"),
             "id",
         ),
         (

@@ -175,6 +175,8 @@ struct Fix {
     y: f64,
     heading_rad: f64,
     alive: bool,
+    /// Cells left in its tank (finite tanks only).
+    tank: Option<u32>,
 }
 
 struct Snap {
@@ -203,6 +205,8 @@ struct Run {
     /// Where tanks are refilled (`[[bases]]`) and within what distance.
     bases: Vec<[f64; 2]>,
     base_reach_m: f64,
+    /// A full tank, cells (`vehicle.tank_cells`; `None`: unlimited or no scenario).
+    tank_capacity_cells: Option<u32>,
     /// The wind (speed m/s, direction ° clockwise from north) from each sim time on, the
     /// first from the start (`fire.wind_*` and its schedule; empty without a scenario).
     wind: Vec<(f64, f64, f64)>,
@@ -273,6 +277,7 @@ impl Run {
                 y: r.y_m,
                 heading_rad: r.heading_rad,
                 alive: r.alive,
+                tank: r.tank_cells,
             });
         }
         let index = dir
@@ -316,6 +321,10 @@ impl Run {
                 .map(|s| s.bases.iter().map(|b| [b.x_m, b.y_m]).collect())
                 .unwrap_or_default(),
             base_reach_m: sc.as_ref().map_or(0.0, |s| s.vehicle.suppress_radius_m),
+            tank_capacity_cells: sc
+                .as_ref()
+                .filter(|s| s.vehicle.tank_cells > 0)
+                .map(|s| s.vehicle.tank_cells as u32),
             suppress_radius_m: sc
                 .as_ref()
                 .filter(|s| s.fire.model == FireModel::Grid && s.vehicle.suppress_radius_m > 0.0)

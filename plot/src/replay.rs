@@ -546,6 +546,17 @@ fn uav_data(run: &Run, q: &Quant) -> Value {
     let mut xs = Vec::with_capacity(frames.len() * n * 2);
     let mut ys = Vec::with_capacity(frames.len() * n * 2);
     let mut hb = Vec::with_capacity(frames.len() * n);
+    // Tanks: a full one (the scenario's, else the most any UAV held) and per fix the
+    // fraction left in 1/250ths, NO_TANK where a fix has none.
+    let full = run.tank_capacity_cells.or_else(|| {
+        run.tracks
+            .iter()
+            .flatten()
+            .filter_map(|f| f.tank)
+            .max()
+            .filter(|&m| m > 0)
+    });
+    let mut tanks = Vec::with_capacity(if full.is_some() { frames.len() * n } else { 0 });
     // Per UAV, the index of its next fix not after the frame time (tracks are in time order).
     let mut at = vec![0usize; n];
     for &t in &frames {
@@ -553,13 +564,17 @@ fn uav_data(run: &Run, q: &Quant) -> Value {
             while at[i] + 1 < track.len() && track[at[i] + 1].t <= t {
                 at[i] += 1;
             }
-            let (x, y, h) = match track.get(at[i]).filter(|f| f.t <= t) {
+            let fix = track.get(at[i]).filter(|f| f.t <= t);
+            let (x, y, h) = match fix {
                 Some(f) => (q.x(f.x), q.y(f.y), heading_byte(f.heading_rad, f.alive)),
                 None => (ABSENT, ABSENT, 0),
             };
             xs.extend_from_slice(&x.to_le_bytes());
             ys.extend_from_slice(&y.to_le_bytes());
             hb.push(h);
+            if let Some(full) = full {
+                tanks.push(tank_byte(fix.and_then(|f| f.tank), full));
+            }
         }
     }
     let dt_s = times.windows(2).next().map_or(0.0, |w| w[1] - w[0]);
@@ -571,7 +586,21 @@ fn uav_data(run: &Run, q: &Quant) -> Value {
         "x": base64(&xs),
         "y": base64(&ys),
         "h": base64(&hb),
+        "tank": full.map(|_| base64(&tanks)),
+        "tank_cells": full,
     })
+}
+
+/// A fix's tank byte: 0–250 for empty to full, [`NO_TANK`] without a level.
+const NO_TANK: u8 = 255;
+
+pub(crate) fn tank_byte(left_cells: Option<u32>, full_cells: u32) -> u8 {
+    match left_cells {
+        Some(left) if full_cells > 0 => {
+            (250.0 * (left.min(full_cells) as f64 / full_cells as f64)).round() as u8
+        }
+        _ => NO_TANK,
+    }
 }
 
 /// Snapshot codes: 0 unburnt, 1 burning, 2 burnt, 3 suppressed, 4 unburnable (anything else,
@@ -1023,6 +1052,16 @@ mod tests {
         let big = Quant::of(&Bounds::of_terrain(4096.0, 100.0));
         assert!(big.step_m > 0.06 && big.step_m < 0.07, "{big:?}");
         assert!(big.x(4096.0) < i16::MAX && big.x(0.0) > ABSENT);
+    }
+
+    #[test]
+    fn tank_byte_spans_empty_to_full_and_marks_no_level() {
+        assert_eq!(tank_byte(Some(0), 40), 0);
+        assert_eq!(tank_byte(Some(40), 40), 250);
+        assert_eq!(tank_byte(Some(10), 40), 63);
+        assert_eq!(tank_byte(Some(99), 40), 250, "more than full draws as full");
+        assert_eq!(tank_byte(None, 40), NO_TANK);
+        assert_eq!(tank_byte(Some(3), 0), NO_TANK);
     }
 
     #[test]

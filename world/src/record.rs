@@ -334,6 +334,7 @@ impl Recorder {
                 heading_rad: v.heading_rad,
                 speed_mps: v.speed_mps,
                 alive: *a,
+                tank_cells: w.tank_capacity().map(|_| w.tank_left()[id]),
             };
             self.line.clear();
             t.write(&mut self.line);

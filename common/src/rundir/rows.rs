@@ -231,10 +231,14 @@ pub struct TrajectoryRow {
     pub speed_mps: f64,
     /// Flown by its agent (true) or by the failsafe.
     pub alive: bool,
+    /// Cells of suppressant left in its tank (`None`, an empty column: unlimited tanks, and
+    /// files written before the column existed). The replay page draws it under the UAV.
+    pub tank_cells: Option<u32>,
 }
 
 impl Row for TrajectoryRow {
-    const HEADER: &'static str = "tick,sim_time_s,id,x_m,y_m,heading_rad,speed_mps,alive";
+    const HEADER: &'static str =
+        "tick,sim_time_s,id,x_m,y_m,heading_rad,speed_mps,alive,tank_cells";
 
     fn write(&self, out: &mut String) {
         let _ = write!(
@@ -249,6 +253,10 @@ impl Row for TrajectoryRow {
             self.speed_mps,
             self.alive as u8
         );
+        out.push(',');
+        if let Some(t) = self.tank_cells {
+            let _ = write!(out, "{t}");
+        }
     }
 
     fn parse(c: &Columns, f: &[&str]) -> Result<Self, String> {
@@ -265,6 +273,13 @@ impl Row for TrajectoryRow {
             heading_rad: c.num(f, "heading_rad")?,
             speed_mps: c.num(f, "speed_mps")?,
             alive: c.req(f, "alive")? == "1",
+            tank_cells: match c.get(f, "tank_cells") {
+                None | Some("") => None,
+                Some(s) => Some(
+                    s.parse()
+                        .map_err(|_| format!("`tank_cells`: `{s}` is not a whole number"))?,
+                ),
+            },
         };
         if ![r.sim_time_s, r.x_m, r.y_m, r.heading_rad, r.speed_mps]
             .iter()
@@ -534,8 +549,14 @@ mod tests {
             heading_rad: 0.5,
             speed_mps: 4.0,
             alive: true,
+            tank_cells: Some(7),
         };
         assert_eq!(round_trip(&r), r);
+        let unlimited = TrajectoryRow {
+            tank_cells: None,
+            ..r
+        };
+        assert_eq!(round_trip(&unlimited), unlimited);
         let s = SnapshotRow {
             tick: 10,
             sim_time_s: 1.0,
@@ -591,13 +612,28 @@ mod tests {
         std::fs::write(
             &p,
             format!(
-                "{}\n0,0.0,100000000000000000,1,2,0,0,1\n",
+                "{}\n0,0.0,100000000000000000,1,2,0,0,1,\n",
                 TrajectoryRow::HEADER
             ),
         )
         .unwrap();
         let e = read_rows::<TrajectoryRow>(&p).unwrap_err().to_string();
         assert!(e.contains("line 2") && e.contains("id"), "{e}");
+        std::fs::write(
+            &p,
+            format!("{}\n0,0.0,1,1,2,0,0,1,-3\n", TrajectoryRow::HEADER),
+        )
+        .unwrap();
+        let e = read_rows::<TrajectoryRow>(&p).unwrap_err().to_string();
+        assert!(e.contains("line 2") && e.contains("tank_cells"), "{e}");
+        // A file from before the tank column reads with no tank level.
+        std::fs::write(
+            &p,
+            "tick,sim_time_s,id,x_m,y_m,heading_rad,speed_mps,alive\n0,0.0,1,1,2,0,0,1\n",
+        )
+        .unwrap();
+        let rows = read_rows::<TrajectoryRow>(&p).unwrap();
+        assert_eq!(rows[0].tank_cells, None);
         std::fs::write(
             &p,
             format!(
@@ -612,7 +648,7 @@ mod tests {
         std::fs::write(
             &p,
             format!(
-                "{}\n0,0.0,1,1.0,2.0,0.0,0.0,1\n1,0.1,1,1.",
+                "{}\n0,0.0,1,1.0,2.0,0.0,0.0,1,\n1,0.1,1,1.",
                 TrajectoryRow::HEADER
             ),
         )
