@@ -6,6 +6,7 @@
 //! cell schedules its neighbours' ignitions on a priority queue, burnouts wait in a FIFO, so
 //! the cost of a step scales with the burning cells, never with the (up to 2000×2000) grid.
 
+use std::borrow::Cow;
 use std::cmp::Ordering;
 use std::collections::{BinaryHeap, VecDeque};
 
@@ -153,7 +154,7 @@ fn path_cells(dx: i32, dy: i32) -> Vec<(i32, i32, f64)> {
 /// day, only reported, never used to decide anything) and 4 bytes of burning-list position,
 /// i.e. 36 MB for 2000×2000 cells.
 #[derive(Clone, Debug, serde::Deserialize)]
-#[serde(try_from = "GridState")]
+#[serde(try_from = "GridState<'static>")]
 pub struct FireGrid {
     cols: usize,
     rows: usize,
@@ -683,19 +684,24 @@ impl FireGrid {
 /// burning list in its order (the control laws sum over it in that order), the event queues
 /// and the counters. The neighbour table and the burning-list positions are derived, rebuilt
 /// on load; a checkpoint of a 4096² grid costs what its fire does, not 16 M cells.
-#[derive(Clone, Debug, serde::Deserialize)]
-pub struct GridState {
+///
+/// The large parts are borrowed from the live grid when it is written (a copy of the grid
+/// was most of a checkpoint's cost on a 4-million-cell grid: tens of MB allocated and freed
+/// each time) and owned when one is read back: one layout for both, so both directions
+/// cannot drift apart.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+pub struct GridState<'a> {
     cols: usize,
     rows: usize,
     cell_m: f64,
-    rates: SpreadRates,
+    rates: Cow<'a, SpreadRates>,
     residence_s: f64,
     neighbourhood_cells: u32,
     /// (cell index, state, ignition time) of every cell that is not unburnt.
     touched: Vec<(u32, u8, f32)>,
-    burning: Vec<CellIndex>,
-    pending: Vec<Ignition>,
-    burnouts: Vec<(f64, u32)>,
+    burning: Cow<'a, [CellIndex]>,
+    pending: Cow<'a, [Ignition]>,
+    burnouts: Cow<'a, VecDeque<(f64, u32)>>,
     time_s: f64,
     affected: usize,
     burnt: usize,
@@ -705,32 +711,7 @@ pub struct GridState {
     /// The fuel map's slowness per cell, run-length encoded (runs of equal values, in cell
     /// order): maps are patches, so this costs what their boundaries do.
     fuel_runs: Option<Vec<(u32, f32)>>,
-    lattice: Option<Box<Lattice>>,
-}
-
-/// [`GridState`] borrowed from a live grid: the same fields in the same order, so it
-/// serialises to the same bytes, without copying the grid first (the copy was most of a
-/// checkpoint's cost on a 4-million-cell grid: tens of MB allocated and freed each time).
-#[derive(serde::Serialize)]
-struct GridStateRef<'a> {
-    cols: usize,
-    rows: usize,
-    cell_m: f64,
-    rates: &'a SpreadRates,
-    residence_s: f64,
-    neighbourhood_cells: u32,
-    touched: Vec<(u32, u8, f32)>,
-    burning: &'a [CellIndex],
-    pending: &'a [Ignition],
-    burnouts: &'a VecDeque<(f64, u32)>,
-    time_s: f64,
-    affected: usize,
-    burnt: usize,
-    suppressed: usize,
-    edge_burning: usize,
-    edge_first_ignition_s: Option<f64>,
-    fuel_runs: Option<Vec<(u32, f32)>>,
-    lattice: &'a Option<Box<Lattice>>,
+    lattice: Cow<'a, Option<Box<Lattice>>>,
 }
 
 impl serde::Serialize for FireGrid {
@@ -753,17 +734,17 @@ impl serde::Serialize for FireGrid {
             }
             runs
         });
-        GridStateRef {
+        GridState {
             cols: g.cols,
             rows: g.rows,
             cell_m: g.cell_m,
-            rates: &g.rates,
+            rates: Cow::Borrowed(&g.rates),
             residence_s: g.residence_s,
             neighbourhood_cells: g.neighbourhood_cells,
             touched,
-            burning: &g.burning,
-            pending: g.pending.as_slice(),
-            burnouts: &g.burnouts,
+            burning: Cow::Borrowed(&g.burning),
+            pending: Cow::Borrowed(g.pending.as_slice()),
+            burnouts: Cow::Borrowed(&g.burnouts),
             time_s: g.time_s,
             affected: g.affected,
             burnt: g.burnt,
@@ -771,15 +752,15 @@ impl serde::Serialize for FireGrid {
             edge_burning: g.edge_burning,
             edge_first_ignition_s: g.edge_first_ignition_s,
             fuel_runs,
-            lattice: &g.lattice,
+            lattice: Cow::Borrowed(&g.lattice),
         }
         .serialize(ser)
     }
 }
 
-impl TryFrom<GridState> for FireGrid {
+impl TryFrom<GridState<'static>> for FireGrid {
     type Error = String;
-    fn try_from(s: GridState) -> Result<Self, String> {
+    fn try_from(s: GridState<'static>) -> Result<Self, String> {
         if s.cols == 0
             || s.rows == 0
             || s.cols > firefleet_common::limits::MAX_GRID_SIDE_CELLS
@@ -795,7 +776,7 @@ impl TryFrom<GridState> for FireGrid {
             s.cols,
             s.rows,
             s.cell_m,
-            s.rates,
+            s.rates.into_owned(),
             s.residence_s,
             s.neighbourhood_cells,
         );
@@ -853,16 +834,16 @@ impl TryFrom<GridState> for FireGrid {
         if s.pending.iter().any(|e| e.target >= n) || s.burnouts.iter().any(|(_, i)| *i >= n) {
             return Err("an event names a cell off the grid".into());
         }
-        g.burning = s.burning;
-        g.pending = s.pending.into();
-        g.burnouts = s.burnouts.into();
+        g.burning = s.burning.into_owned();
+        g.pending = s.pending.into_owned().into();
+        g.burnouts = s.burnouts.into_owned();
         g.time_s = s.time_s;
         g.affected = s.affected;
         g.burnt = s.burnt;
         g.suppressed = s.suppressed;
         g.edge_burning = s.edge_burning;
         g.edge_first_ignition_s = s.edge_first_ignition_s;
-        if let Some(l) = s.lattice {
+        if let Some(l) = s.lattice.into_owned() {
             if !((0.0..=1.0).contains(&l.alpha)
                 && (0.0..=l.beta).contains(&l.delta_beta)
                 && l.beta <= 1.0
