@@ -99,31 +99,27 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<ScaleReport> {
     crate::signals::install_stop_flag();
     let work = std::env::temp_dir().join(format!("firefleet-scale-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&work);
-    let mut rows = Vec::new();
     let total = todo.len();
-    for (k, sc) in todo.into_iter().enumerate() {
-        if crate::signals::stop_requested() {
-            let _ = std::fs::remove_dir_all(&work);
-            bail!("interrupted after {k} of {total} runs (nothing written)");
-        }
-        eprintln!(
-            "firefleet scale: [{}/{total}] {} N = {} cells = {}",
-            k + 1,
-            sc.preset.as_deref().unwrap_or(""),
-            sc.agents,
-            cells_of(&sc)
-        );
-        let row = fly_row(sc, args.controller.as_deref(), &work);
-        let row = match row {
-            Ok(r) => r,
-            Err(e) => {
-                let _ = std::fs::remove_dir_all(&work);
-                return Err(e);
+    let flown = (|| {
+        let mut rows = Vec::new();
+        for (k, sc) in todo.into_iter().enumerate() {
+            if crate::signals::stop_requested() {
+                bail!("interrupted after {k} of {total} runs (nothing written)");
             }
-        };
-        rows.push(row);
-    }
+            eprintln!(
+                "firefleet scale: [{}/{total}] {} N = {} cells = {}",
+                k + 1,
+                sc.preset.as_deref().unwrap_or(""),
+                sc.agents,
+                cells_of(&sc)
+            );
+            rows.push(fly_row(sc, args.controller.as_deref(), &work)?);
+        }
+        Ok(rows)
+    })();
+    // The work directory goes however the table ended.
     let _ = std::fs::remove_dir_all(&work);
+    let rows = flown?;
     let report = ScaleReport {
         fits: fits(&rows),
         rows,
