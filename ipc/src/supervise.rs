@@ -78,30 +78,43 @@ impl ProcessLayer for Ipc {
 /// 527 at N = 100, 1307 at N = 256).
 pub fn ensure_fd_limit(agents: usize) -> anyhow::Result<()> {
     let need = (40 + 8 * agents) as libc::rlim_t;
+    raise_soft_limit(libc::RLIMIT_NOFILE, need).map_err(|lim| {
+        anyhow::anyhow!(
+            "the open-file limit is {} (hard {}), but {agents} agents need about {need} file \
+             descriptors in the world process; raise it with `ulimit -n {need}`",
+            lim.rlim_cur,
+            lim.rlim_max
+        )
+    })
+}
+
+/// Makes `resource`'s soft limit at least `need`, raising it up to the hard limit; `Err`
+/// with the limit as it is when the hard limit is lower (or the raise is refused). An
+/// unlimited limit is `RLIM_INFINITY`, above any need; a limit that cannot be read is not
+/// in the way.
+fn raise_soft_limit(
+    resource: libc::__rlimit_resource_t,
+    need: libc::rlim_t,
+) -> Result<(), libc::rlimit> {
     let mut lim = libc::rlimit {
         rlim_cur: 0,
         rlim_max: 0,
     };
     // SAFETY: valid pointer to an rlimit.
-    if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) } != 0 || lim.rlim_cur >= need {
+    if unsafe { libc::getrlimit(resource, &mut lim) } != 0 || lim.rlim_cur >= need {
         return Ok(());
     }
     if lim.rlim_max >= need {
         let raised = libc::rlimit {
-            rlim_cur: need.max(lim.rlim_cur),
+            rlim_cur: need,
             rlim_max: lim.rlim_max,
         };
         // SAFETY: valid pointer to an rlimit.
-        if unsafe { libc::setrlimit(libc::RLIMIT_NOFILE, &raised) } == 0 {
+        if unsafe { libc::setrlimit(resource, &raised) } == 0 {
             return Ok(());
         }
     }
-    bail!(
-        "the open-file limit is {} (hard {}), but {agents} agents need about {need} file descriptors \
-         in the world process; raise it with `ulimit -n {need}`",
-        lim.rlim_cur,
-        lim.rlim_max
-    )
+    Err(lim)
 }
 
 /// Checks that this user may start the run's processes: the per-user task limit
@@ -118,33 +131,14 @@ pub fn ensure_process_limit(agents: usize) -> anyhow::Result<()> {
             "{agents} agents need about {need} processes and threads, but the kernel's pid_max is {max}"
         );
     }
-    let mut lim = libc::rlimit {
-        rlim_cur: 0,
-        rlim_max: 0,
-    };
-    // SAFETY: valid pointer to an rlimit.
-    if unsafe { libc::getrlimit(libc::RLIMIT_NPROC, &mut lim) } != 0
-        || lim.rlim_cur == libc::RLIM_INFINITY
-        || lim.rlim_cur >= need
-    {
-        return Ok(());
-    }
-    if lim.rlim_max == libc::RLIM_INFINITY || lim.rlim_max >= need {
-        let raised = libc::rlimit {
-            rlim_cur: need,
-            rlim_max: lim.rlim_max,
-        };
-        // SAFETY: valid pointer to an rlimit.
-        if unsafe { libc::setrlimit(libc::RLIMIT_NPROC, &raised) } == 0 {
-            return Ok(());
-        }
-    }
-    bail!(
-        "the process limit is {} (hard {}), but {agents} agents need about {need} processes and \
-         threads of this user; raise it with `ulimit -u {need}`",
-        lim.rlim_cur,
-        lim.rlim_max
-    )
+    raise_soft_limit(libc::RLIMIT_NPROC, need).map_err(|lim| {
+        anyhow::anyhow!(
+            "the process limit is {} (hard {}), but {agents} agents need about {need} processes \
+             and threads of this user; raise it with `ulimit -u {need}`",
+            lim.rlim_cur,
+            lim.rlim_max
+        )
+    })
 }
 
 /// The supervisor's two services: its messages to the world and their wake-up.
