@@ -493,7 +493,7 @@ pub struct EvalOutcome {
     pub failed: Vec<String>,
     /// Runs not started or cut short by a stop signal.
     pub interrupted: bool,
-    pub wall_time_s: f64,
+    /// Its `throughput` is the eval's wall time and runs a minute.
     pub summary: EvalSummary,
 }
 
@@ -622,7 +622,6 @@ pub fn run(plan: &EvalPlan, layer: &dyn ProcessLayer) -> anyhow::Result<EvalOutc
         rows,
         failed,
         interrupted,
-        wall_time_s: t0.elapsed().as_secs_f64(),
         summary,
     })
 }
@@ -673,12 +672,13 @@ pub fn ending(o: &EvalOutcome) -> String {
     } else {
         ""
     };
-    let per_min = o.summary.throughput.runs_per_minute;
+    let tp = &o.summary.throughput;
     s += &format!(
-        "firefleet: eval: {} runs in {:.1} s ({per_min:.0} runs a minute) -> {} (results.csv, \
+        "firefleet: eval: {} runs in {:.1} s ({:.0} runs a minute) -> {} (results.csv, \
          summary.json, report.md, eval.png{faults_png})",
-        o.rows.len(),
-        o.wall_time_s,
+        tp.runs,
+        tp.wall_time_s,
+        tp.runs_per_minute,
         o.dir.display()
     );
     s
