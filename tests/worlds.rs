@@ -257,7 +257,8 @@ fn bad_harder_world_inputs_are_refused_naming_the_key() {
     }
 }
 
-/// Near misses are counted, not enforced (`[safety] min_separation_m`): the closest approach
+/// Near misses are counted, not enforced (`[safety] min_separation_m`; the paper's law, which
+/// does not read the limit, so a wider one is crossed): the closest approach
 /// is the run's minimum separation, with its pair and time; a larger limit counts more ticks
 /// and pairs, a tiny one none; the ipc run counts what the in-process one does; an
 /// impossible limit is refused by its key.
@@ -274,7 +275,7 @@ fn near_misses_are_counted_with_the_closest_approach_and_its_pair() {
         std::fs::write(
             &sc,
             format!(
-                "preset = \"hard-tanks-small\"\nduration_s = 120.0\n[control]\ncontroller = \"sweep\"\n\
+                "preset = \"hard-tanks-small\"\nduration_s = 120.0\n[control]\ncontroller = \"paper\"\n\
                  [safety]\nmin_separation_m = {limit}\n"
             ),
         )
@@ -321,4 +322,54 @@ fn near_misses_are_counted_with_the_closest_approach_and_its_pair() {
         "{}",
         text(&out)
     );
+}
+
+/// `sweep` keeps its distance (docs/eval.md §2, step 5) where it used to come within a metre:
+/// on `hard-tanks-small` every seed had 10–42 near-miss ticks (0.06–0.48 m) before the
+/// predicted-approach push and the parking slots at the bases; now none of seeds 1–6 has
+/// one, and each fire is still out. A wider `[safety]` limit is kept too: the law reads it.
+#[test]
+fn sweep_flies_hard_tanks_small_without_a_near_miss() {
+    let dir = TempDir::new("sweep-safe");
+    let wide = dir.join("wide.toml");
+    std::fs::write(
+        &wide,
+        "preset = \"hard-tanks-small\"\n[safety]\nmin_separation_m = 1.5\n",
+    )
+    .unwrap();
+    let out_dir = dir.join("e");
+    let scenarios = format!("hard-tanks-small,{}", wide.display());
+    let out = run_with_watchdog(
+        &[
+            "eval",
+            "--quiet",
+            "--scenarios",
+            &scenarios,
+            "--controllers",
+            "sweep",
+            "--seeds",
+            "1-6",
+            "--out",
+            out_dir.to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let csv = std::fs::read_to_string(out_dir.join("results.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (nm, out_s, sep) = (
+        col("near_miss_ticks"),
+        col("fire_out_time_s"),
+        col("separation_min_m"),
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 12);
+    for r in &rows {
+        assert_eq!(r[nm], "0", "a near miss: {r:?}");
+        assert!(!r[out_s].is_empty(), "the fire is not out: {r:?}");
+        let limit = if r[0] == "wide" { 1.5 } else { 1.0 };
+        assert!(r[sep].parse::<f64>().unwrap() >= limit, "{r:?}");
+    }
 }

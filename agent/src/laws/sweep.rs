@@ -15,8 +15,13 @@
 //!    there (a Voronoi split), and a UAV flies at full speed to the nearest tile of its own;
 //!    with none of its own, to the tile where it is least outdone.
 //!
-//! The command tracks the velocity toward the target with time constant `TAU_S`, plus a
-//! short-range push away from any vehicle closer than the safety distance.
+//! The command tracks the velocity toward the target with time constant `TAU_S`, plus a push
+//! away from every vehicle it would pass too close to (`docs/eval.md` §2, step 5): each
+//! pair's closest approach over the next `HORIZON_S` is predicted from the velocity wanted
+//! and the other's heard velocity, and a predicted miss inside the clearance pushes both
+//! apart, the harder the closer and the sooner. Empty UAVs park on
+//! slots of their own around a base instead of on the base's point, and a UAV that follows
+//! another while searching stops short of it.
 //!
 //! Deterministic and stateless: the output is a pure function of the observation (every
 //! loop in index order, ties by index, no hash maps); the law's fields are scratch buffers
@@ -133,6 +138,20 @@ const STALE_S: f64 = 20.0;
 const COAST_S: f64 = 3.0;
 /// An empty UAV brakes onto its base within this many tiles of it.
 const BRAKE_TILES: f64 = 1.0;
+/// How far ahead a pair's closest approach is predicted: about three times the velocity's
+/// time constant, the time a push needs to take effect.
+const HORIZON_S: f64 = 2.0;
+/// A predicted conflict this close in time (or now) outranks the goal: for that tick the UAV
+/// flies the push alone (without it, a UAV whose target lies behind another flew into it).
+const IMMINENT_S: f64 = 0.5;
+/// The push's strength, in units of the top speed, is at most this.
+const PUSH_MAX: f64 = 4.0;
+/// The clearance the law keeps, in units of `safety.min_separation_m` (at least the old
+/// safety distance `safe_m`).
+const CLEAR_PER_MIN_SEP: f64 = 2.5;
+/// Parking slots around a base: on a ring at this fraction of the suppression radius (the
+/// refill radius), one clearance apart.
+const SLOT_REACH: f64 = 0.7;
 
 /// The law's choices (one set per registered variant while they are compared).
 #[derive(Clone, Copy, Debug)]
@@ -223,7 +242,13 @@ pub struct SweepLaw {
     tile_m: f64,
     cols: usize,
     rows: usize,
-    safe_m: f64,
+    /// The clearance kept from every other vehicle (`CLEAR_PER_MIN_SEP`).
+    clear_m: f64,
+    /// Inside this the push is at its strongest: half the near-miss distance.
+    hard_m: f64,
+    /// Offsets of the parking slots from a base's point; UAV `id` takes slot
+    /// `id % len` (distinct for every UAV while there are slots enough).
+    slots: Vec<[f64; 2]>,
     // Scratch, rebuilt every tick.
     slot: Vec<u32>,
     tiles: Vec<Tile>,
@@ -249,6 +274,8 @@ impl SweepLaw {
         let tile_m = (0.7 * r).max(cell);
         let cols = (sc.terrain.width_m / tile_m).ceil().max(1.0) as usize;
         let rows = (sc.terrain.height_m / tile_m).ceil().max(1.0) as usize;
+        let safe_m = (r / 3.0).clamp(1.5, 4.0);
+        let min_sep = sc.safety.min_separation_m;
         let v_max = if sc.vehicle.max_speed_mps > 0.0 {
             sc.vehicle.max_speed_mps
         } else {
@@ -265,7 +292,9 @@ impl SweepLaw {
             tile_m,
             cols,
             rows,
-            safe_m: (r / 3.0).clamp(1.5, 4.0),
+            clear_m: safe_m.max(CLEAR_PER_MIN_SEP * min_sep),
+            hard_m: 0.5 * min_sep,
+            slots: parking_slots(safe_m.max(CLEAR_PER_MIN_SEP * min_sep), SLOT_REACH * r),
             slot: vec![NONE; cols * rows],
             tiles: Vec::new(),
             live: Vec::new(),
@@ -483,20 +512,27 @@ impl SweepLaw {
             t.left_cells == 0 || (target.is_none() && t.left_cells < t.capacity_cells)
         });
         if refill && let Some(base) = self.base_for(obs, q) {
-            let mut want = self.to_base(q, base);
+            let s = self.slots[obs.id % self.slots.len()];
+            let mut want = self.to_base(q, [base[0] + s[0], base[1] + s[1]]);
             self.avoid(obs, &mut want);
             return Control {
                 ux_mps2: (want[0] - me.vx_mps) / TAU_S,
                 uy_mps2: (want[1] - me.vy_mps) / TAU_S,
             };
         }
-        let goal = target.or_else(|| self.search(obs));
+        let goal = match target {
+            Some(p) => Some((p, 0.0)),
+            None => self.search(obs),
+        };
         let mut want = match goal {
-            Some([tx, ty]) => {
+            Some(([tx, ty], short_m)) => {
                 let (dx, dy) = (tx - q[0], ty - q[1]);
                 let d = dx.hypot(dy);
-                if d > 1e-9 {
-                    [self.v_max * dx / d, self.v_max * dy / d]
+                // Full speed, braking over the last tile before `short_m` off the goal.
+                let v = self.v_max * ((d - short_m) / self.tile_m).clamp(0.0, 1.0);
+                if d > 1e-9 && (short_m == 0.0 || v > 0.0) {
+                    let v = if short_m == 0.0 { self.v_max } else { v };
+                    [v * dx / d, v * dy / d]
                 } else {
                     [0.0, 0.0]
                 }
@@ -512,9 +548,10 @@ impl SweepLaw {
 
     /// With a sensing range and nothing in view: toward the nearest other UAV that is away
     /// from the bases and more than half the sensing range off (it is likely at a fire, or on
-    /// its way to one); with none, to the terrain's centre; there it waits. Stateless, like
-    /// the rest: what the UAV does is a function of what it observes now.
-    fn search(&self, obs: &Observation) -> Option<[f64; 2]> {
+    /// its way to one), stopping two clearances short of it; with none, to the terrain's
+    /// centre; there it waits. Stateless, like the rest: what the UAV does is a function of
+    /// what it observes now. Returns the goal and how far short of it to stop.
+    fn search(&self, obs: &Observation) -> Option<([f64; 2], f64)> {
         if self.sensing_m <= 0.0 {
             return None;
         }
@@ -538,10 +575,10 @@ impl SweepLaw {
             }
         }
         if let Some((_, p)) = best {
-            return Some(p);
+            return Some((p, 2.0 * self.clear_m));
         }
         let c = self.centre;
-        ((c[0] - q[0]).hypot(c[1] - q[1]) > self.tile_m).then_some(c)
+        ((c[0] - q[0]).hypot(c[1] - q[1]) > self.tile_m).then_some((c, 0.0))
     }
 
     /// Where this UAV reckons UAV `j` is: its own position; another's as last heard, carried on
@@ -563,20 +600,69 @@ impl SweepLaw {
         Some([v.x_m + v.vx_mps * t, v.y_m + v.vy_mps * t])
     }
 
-    /// Pushes the wanted velocity away from vehicles closer than the safety distance.
+    /// Pushes the wanted velocity away from every vehicle this UAV would pass closer to than
+    /// the clearance within `HORIZON_S` (docs/eval.md §2, step 5). The other is where it was
+    /// heard, carried on at its velocity for at most `COAST_S`; every vehicle counts, a dead
+    /// agent's too (its airframe is still there). The pair's relative
+    /// motion is this UAV's wanted velocity against the other's heard one; at the closest
+    /// approach t* (0 when they are parting) the predicted offset m gives the direction, and
+    /// the push is v_max·min((C − |m|)/(|m| − h), PUSH_MAX)/(1 + t*/τ): a barrier at h, half
+    /// the near-miss distance, softened for a conflict that is still seconds away; within
+    /// `IMMINENT_S` of a conflict the goal is dropped and the push alone is flown. Both UAVs
+    /// of a pair see opposite offsets, so they give way to opposite sides; a head-on course
+    /// (m ≈ 0) turns each to the left of its velocity relative to the other.
     fn avoid(&self, obs: &Observation, want: &mut [f64; 2]) {
         let q = obs.me().pos();
+        let w0 = *want;
+        let reach_m = self.clear_m + 2.0 * self.v_max * HORIZON_S;
+        let mut push = [0.0, 0.0];
+        let mut imminent = false;
         for (j, v) in obs.vehicles.iter().enumerate() {
             if j == obs.id {
                 continue;
             }
-            let (e, r) = firefleet_common::potential::away_from(obs.id, q, j, v.pos());
-            if r < self.safe_m {
-                let k = self.v_max * (self.safe_m - r) / self.safe_m * 2.0;
-                want[0] += k * e[0];
-                want[1] += k * e[1];
+            let age_s = obs.age_ticks.get(j).copied().unwrap_or(0) as f64 * self.dt_s;
+            let t = age_s.min(COAST_S);
+            let qj = [v.x_m + v.vx_mps * t, v.y_m + v.vy_mps * t];
+            let (e0, r) = firefleet_common::potential::away_from(obs.id, q, j, qj);
+            if r > reach_m {
+                continue;
+            }
+            let p = [q[0] - qj[0], q[1] - qj[1]];
+            let w = [w0[0] - v.vx_mps, w0[1] - v.vy_mps];
+            let ww = w[0] * w[0] + w[1] * w[1];
+            let t_star = if ww > 1e-12 {
+                (-(p[0] * w[0] + p[1] * w[1]) / ww).clamp(0.0, HORIZON_S)
+            } else {
+                0.0
+            };
+            let m = [p[0] + w[0] * t_star, p[1] + w[1] * t_star];
+            let dm = m[0].hypot(m[1]);
+            if dm >= self.clear_m {
+                continue;
+            }
+            let e = if t_star == 0.0 || r < 1e-9 {
+                e0
+            } else if dm > 1e-6 {
+                [m[0] / dm, m[1] / dm]
+            } else {
+                let n = ww.sqrt();
+                [-w[1] / n, w[0] / n]
+            };
+            let barrier = ((self.clear_m - dm) / (dm - self.hard_m).max(1e-9)).min(PUSH_MAX);
+            let k = self.v_max * barrier / (1.0 + t_star / TAU_S);
+            push[0] += k * e[0];
+            push[1] += k * e[1];
+            if t_star <= IMMINENT_S {
+                imminent = true;
             }
         }
+        // Safety first: with a conflict this close in time the goal is dropped for the tick.
+        if imminent {
+            *want = [0.0, 0.0];
+        }
+        want[0] += push[0];
+        want[1] += push[1];
     }
 
     /// Where this UAV flies: its share of its fire.
@@ -721,6 +807,27 @@ impl SweepLaw {
             .min_by(|a, b| a.0.total_cmp(&b.0))
             .map(|b| b.1)
     }
+}
+
+/// Parking slots on a ring of radius `radius_m` about the origin, at least `spacing_m` apart
+/// along it, counter-clockwise from +x; just the origin when the ring has room for fewer than
+/// two. On a ring, a UAV flying in to its slot or out of it passes between parked ones, never
+/// over one.
+fn parking_slots(spacing_m: f64, radius_m: f64) -> Vec<[f64; 2]> {
+    let k = if spacing_m > 0.0 && radius_m.is_finite() && radius_m > 0.0 {
+        (std::f64::consts::TAU * radius_m / spacing_m).floor() as usize
+    } else {
+        0
+    };
+    if k < 2 {
+        return vec![[0.0, 0.0]];
+    }
+    (0..k.min(1024))
+        .map(|i| {
+            let a = std::f64::consts::TAU * i as f64 / k as f64;
+            [radius_m * a.cos(), radius_m * a.sin()]
+        })
+        .collect()
 }
 
 impl Controller for SweepLaw {
@@ -935,6 +1042,102 @@ mod tests {
         assert!(alone[0].is_finite());
     }
 
+    /// Two UAVs on one line, each with its goal behind the other (the course that flew one
+    /// into another before the predicted-approach push), flown as double integrators with the
+    /// law's velocity tracking: they pass each other, never closer than the near-miss
+    /// distance, to opposite sides. Without the push they would meet head on.
+    #[test]
+    fn two_uavs_on_a_head_on_course_pass_without_a_near_miss() {
+        let sc = scenario(2);
+        let law = SweepLaw::new(&sc);
+        let (dt, v_max) = (0.1, sc.vehicle.max_speed_mps);
+        let goals = [[140.0, 100.0], [60.0, 100.0]];
+        let mut w = World::new(vec![at(80.0, 100.0), at(120.0, 100.0)], Vec::new());
+        let mut closest = f64::INFINITY;
+        let mut sides = [0.0f64; 2];
+        for _ in 0..400 {
+            let mut next = w.vs.clone();
+            for id in 0..2 {
+                let me = w.vs[id];
+                let (dx, dy) = (goals[id][0] - me.x_m, goals[id][1] - me.y_m);
+                let d = dx.hypot(dy).max(1e-9);
+                let v = v_max.min(d / dt);
+                let mut want = [v * dx / d, v * dy / d];
+                law.avoid(&w.obs(id), &mut want);
+                let n = &mut next[id];
+                n.vx_mps += (want[0] - me.vx_mps) / TAU_S * dt;
+                n.vy_mps += (want[1] - me.vy_mps) / TAU_S * dt;
+                let s = n.vx_mps.hypot(n.vy_mps);
+                if s > v_max {
+                    n.vx_mps *= v_max / s;
+                    n.vy_mps *= v_max / s;
+                }
+                n.x_m += n.vx_mps * dt;
+                n.y_m += n.vy_mps * dt;
+            }
+            w.vs = next;
+            let r = dist(w.vs[0].pos(), w.vs[1].pos());
+            if r < closest {
+                closest = r;
+                sides = [w.vs[0].y_m - 100.0, w.vs[1].y_m - 100.0];
+            }
+        }
+        assert!(closest >= sc.safety.min_separation_m, "closest {closest} m");
+        assert!(
+            sides[0] * sides[1] < 0.0,
+            "they give way to opposite sides: {sides:?}"
+        );
+        assert!(dist(w.vs[0].pos(), goals[0]) < 2.0 && dist(w.vs[1].pos(), goals[1]) < 2.0);
+    }
+
+    /// A conflict half a second off or less outranks the goal (the push alone is flown); one
+    /// seconds away only bends the course; a vehicle parting or far off changes nothing.
+    #[test]
+    fn an_imminent_conflict_outranks_the_goal_and_a_far_one_only_bends_the_course() {
+        let sc = scenario(2);
+        let law = SweepLaw::new(&sc);
+        let mut other = at(101.5, 100.0);
+        other.vx_mps = -4.0;
+        let w = World::new(vec![at(100.0, 100.0), other], Vec::new());
+        let mut want = [4.0, 0.0];
+        law.avoid(&w.obs(0), &mut want);
+        assert!(
+            want[0] <= 0.0 && want[1] != 0.0,
+            "nothing left of the goal's pull, a push aside: {want:?}"
+        );
+        let mut far = at(112.0, 100.5);
+        far.vx_mps = -4.0;
+        let w = World::new(vec![at(100.0, 100.0), far], Vec::new());
+        let mut want = [4.0, 0.0];
+        law.avoid(&w.obs(0), &mut want);
+        assert!(
+            want[0] > 3.0 && want[1] < 0.0,
+            "bent away, still going: {want:?}"
+        );
+        let mut parting = at(97.0, 100.0);
+        parting.vx_mps = -4.0;
+        let w = World::new(vec![at(100.0, 100.0), parting], Vec::new());
+        let mut want = [4.0, 0.0];
+        law.avoid(&w.obs(0), &mut want);
+        assert_eq!(want, [4.0, 0.0]);
+    }
+
+    /// The parking slots: on the ring at 0.7 R, one clearance apart, each UAV its own while
+    /// there are slots enough; a ring too small for two is the base's point.
+    #[test]
+    fn parking_slots_are_apart_on_a_ring_inside_the_refill_radius() {
+        let s = parking_slots(2.5, 4.2);
+        assert_eq!(s.len(), 10);
+        for (i, p) in s.iter().enumerate() {
+            assert!((p[0].hypot(p[1]) - 4.2).abs() < 1e-9);
+            for q in &s[i + 1..] {
+                assert!(dist(*p, *q) >= 2.5, "{p:?} {q:?}");
+            }
+        }
+        assert_eq!(parking_slots(2.5, 0.3), vec![[0.0, 0.0]]);
+        assert_eq!(parking_slots(0.0, 4.2), vec![[0.0, 0.0]]);
+    }
+
     #[test]
     fn nothing_burning_brakes() {
         let sc = scenario(1);
@@ -976,12 +1179,13 @@ mod tests {
             capacity_cells: 100,
         });
         let u = SweepLaw::new(&sc).control(&w.obs(0));
-        // Toward (120, 125): north-east, at 20:25.
-        let cos = (u.ux_mps2 * 20.0 + u.uy_mps2 * 25.0)
-            / (u.ux_mps2.hypot(u.uy_mps2) * 20.0f64.hypot(25.0));
+        // Toward its parking slot at (120, 125): north-east.
+        let slot = SweepLaw::new(&sc).slots[0];
+        let (sx, sy) = (20.0 + slot[0], 25.0 + slot[1]);
+        let cos = (u.ux_mps2 * sx + u.uy_mps2 * sy) / (u.ux_mps2.hypot(u.uy_mps2) * sx.hypot(sy));
         assert!(cos > 0.999, "{u:?}");
-        // On the base it holds still (brakes).
-        w.vs[0] = at(120.0, 125.0);
+        // On its slot it holds still (brakes).
+        w.vs[0] = at(120.0 + slot[0], 125.0 + slot[1]);
         w.vs[0].vx_mps = 1.0;
         let u = SweepLaw::new(&sc).control(&w.obs(0));
         assert!(u.ux_mps2 < 0.0 && u.uy_mps2.abs() < 1e-12, "{u:?}");
