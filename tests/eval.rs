@@ -1,28 +1,11 @@
 //! `firefleet eval`: the table of many runs, each row the single run it stands for, and bad
 //! input refused before anything runs.
 
-use std::path::Path;
 use std::time::Duration;
 
-use crate::util::{TempDir, run_with_watchdog, summary, text};
+use crate::util::{TempDir, eval_rows, run_with_watchdog, summary, text};
 
 const T: Duration = Duration::from_secs(300);
-
-/// `results.csv` as (header → value) maps, one per row.
-fn rows(dir: &Path) -> Vec<std::collections::BTreeMap<String, String>> {
-    let csv = std::fs::read_to_string(dir.join("results.csv")).unwrap();
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    lines
-        .map(|l| {
-            header
-                .iter()
-                .zip(l.split(','))
-                .map(|(h, v)| (h.to_string(), v.to_string()))
-                .collect()
-        })
-        .collect()
-}
 
 fn eval(args: &[&str]) -> std::process::Output {
     let mut all = vec!["eval", "--quiet"];
@@ -55,7 +38,7 @@ fn every_row_is_the_single_run_it_stands_for() {
         d.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", text(&out));
-    let r = rows(&d);
+    let r = eval_rows(&d);
     assert_eq!(r.len(), 2 * 2 * 2, "scenarios × controllers × seeds");
     for col in [
         "scenario",
@@ -180,7 +163,7 @@ fn every_row_is_the_single_run_it_stands_for() {
             .map(|x| x["trajectory_sha256"].clone())
             .collect()
     };
-    assert_eq!(hashes(&rows(&d1)), hashes(&r));
+    assert_eq!(hashes(&eval_rows(&d1)), hashes(&r));
 
     // The directory now holds an eval: refused, then replaced with --force.
     let again = [
@@ -204,7 +187,7 @@ fn every_row_is_the_single_run_it_stands_for() {
     forced.push("--force");
     let out = eval(&forced);
     assert!(out.status.success(), "{}", text(&out));
-    assert_eq!(rows(&d).len(), 1);
+    assert_eq!(eval_rows(&d).len(), 1);
 }
 
 #[test]
@@ -303,7 +286,7 @@ fn fault_plans_are_an_axis_and_each_row_is_its_single_run_under_the_plan() {
         d.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", text(&out));
-    let r = rows(&d);
+    let r = eval_rows(&d);
     assert_eq!(
         r.len(),
         2 * 2 * 2 * 2,

@@ -9,7 +9,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use crate::util::{
-    Guarded, RunEvent, TempDir, count, events, on_path, run_with_watchdog, summary, text,
+    Guarded, RunEvent, TempDir, count, eval_rows, events, on_path, run_with_watchdog, summary, text,
 };
 
 const T: Duration = Duration::from_secs(300);
@@ -60,15 +60,11 @@ fn ours(dir: &TempDir, preset: &str, law: &str, seeds: usize) -> (Vec<f64>, Vec<
         T,
     );
     assert!(o.status.success(), "{}", text(&o));
-    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
-    let (h, s) = (col("healthy_fraction"), col("lattice_steps"));
-    lines
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (f[h].parse::<f64>().unwrap(), f[s].parse::<f64>().unwrap())
+    eval_rows(&out)
+        .iter()
+        .map(|r| {
+            let f = |k: &str| r[k].parse::<f64>().unwrap();
+            (f("healthy_fraction"), f("lattice_steps"))
         })
         .unzip()
 }

@@ -336,3 +336,19 @@ pub fn checked_step(what: &str, cmd: Command, timeout: Duration) -> Result<Strin
         false => Err(format!("{what} failed:\n{}", text(&out))),
     }
 }
+
+/// An eval directory's `results.csv` as (header → value) maps, one per row.
+pub fn eval_rows(dir: &Path) -> Vec<std::collections::BTreeMap<String, String>> {
+    let csv = std::fs::read_to_string(dir.join("results.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    lines
+        .map(|l| {
+            header
+                .iter()
+                .zip(l.split(','))
+                .map(|(h, v)| (h.to_string(), v.to_string()))
+                .collect()
+        })
+        .collect()
+}

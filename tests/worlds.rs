@@ -5,7 +5,9 @@
 use std::path::Path;
 use std::time::Duration;
 
-use crate::util::{RunEvent, TempDir, count, events, ff, run_with_watchdog, summary, text};
+use crate::util::{
+    RunEvent, TempDir, count, eval_rows, events, ff, run_with_watchdog, summary, text,
+};
 
 const T: Duration = Duration::from_secs(180);
 
@@ -355,21 +357,18 @@ fn sweep_flies_hard_tanks_small_without_a_near_miss() {
         T,
     );
     assert!(out.status.success(), "{}", text(&out));
-    let csv = std::fs::read_to_string(out_dir.join("results.csv")).unwrap();
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
-    let (nm, out_s, sep) = (
-        col("near_miss_ticks"),
-        col("fire_out_time_s"),
-        col("separation_min_m"),
-    );
-    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let rows = eval_rows(&out_dir);
     assert_eq!(rows.len(), 12);
     for r in &rows {
-        assert_eq!(r[nm], "0", "a near miss: {r:?}");
-        assert!(!r[out_s].is_empty(), "the fire is not out: {r:?}");
-        let limit = if r[0] == "wide" { 1.5 } else { 1.0 };
-        assert!(r[sep].parse::<f64>().unwrap() >= limit, "{r:?}");
+        assert_eq!(r["near_miss_ticks"], "0", "a near miss: {r:?}");
+        assert!(
+            !r["fire_out_time_s"].is_empty(),
+            "the fire is not out: {r:?}"
+        );
+        let limit = if r["scenario"] == "wide" { 1.5 } else { 1.0 };
+        assert!(
+            r["separation_min_m"].parse::<f64>().unwrap() >= limit,
+            "{r:?}"
+        );
     }
 }
