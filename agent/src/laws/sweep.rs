@@ -276,6 +276,7 @@ impl SweepLaw {
         let rows = (sc.terrain.height_m / tile_m).ceil().max(1.0) as usize;
         let safe_m = (r / 3.0).clamp(1.5, 4.0);
         let min_sep = sc.safety.min_separation_m;
+        let clear_m = safe_m.max(CLEAR_PER_MIN_SEP * min_sep);
         let v_max = if sc.vehicle.max_speed_mps > 0.0 {
             sc.vehicle.max_speed_mps
         } else {
@@ -292,9 +293,9 @@ impl SweepLaw {
             tile_m,
             cols,
             rows,
-            clear_m: safe_m.max(CLEAR_PER_MIN_SEP * min_sep),
+            clear_m,
             hard_m: 0.5 * min_sep,
-            slots: parking_slots(safe_m.max(CLEAR_PER_MIN_SEP * min_sep), SLOT_REACH * r),
+            slots: parking_slots(clear_m, SLOT_REACH * r),
             slot: vec![NONE; cols * rows],
             tiles: Vec::new(),
             live: Vec::new(),
@@ -528,10 +529,13 @@ impl SweepLaw {
             Some(([tx, ty], short_m)) => {
                 let (dx, dy) = (tx - q[0], ty - q[1]);
                 let d = dx.hypot(dy);
-                // Full speed, braking over the last tile before `short_m` off the goal.
-                let v = self.v_max * ((d - short_m) / self.tile_m).clamp(0.0, 1.0);
-                if d > 1e-9 && (short_m == 0.0 || v > 0.0) {
-                    let v = if short_m == 0.0 { self.v_max } else { v };
+                // Full speed; to stop `short_m` off the goal, braking over the tile before.
+                let v = if short_m == 0.0 {
+                    self.v_max
+                } else {
+                    self.v_max * ((d - short_m) / self.tile_m).clamp(0.0, 1.0)
+                };
+                if d > 1e-9 && v > 0.0 {
                     [v * dx / d, v * dy / d]
                 } else {
                     [0.0, 0.0]
@@ -603,8 +607,8 @@ impl SweepLaw {
     /// Pushes the wanted velocity away from every vehicle this UAV would pass closer to than
     /// the clearance within `HORIZON_S` (docs/eval.md §2, step 5). The other is where it was
     /// heard, carried on at its velocity for at most `COAST_S`; every vehicle counts, a dead
-    /// agent's too (its airframe is still there). The pair's relative
-    /// motion is this UAV's wanted velocity against the other's heard one; at the closest
+    /// agent's too (its airframe is still there). The pair's relative motion is this UAV's
+    /// wanted velocity against the other's heard one; at the closest
     /// approach t* (0 when they are parting) the predicted offset m gives the direction, and
     /// the push is v_max·min((C − |m|)/(|m| − h), PUSH_MAX)/(1 + t*/τ): a barrier at h, half
     /// the near-miss distance, softened for a conflict that is still seconds away; within
