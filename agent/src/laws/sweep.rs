@@ -19,9 +19,9 @@
 //! away from every vehicle it would pass too close to (`docs/eval.md` §2, step 5): each
 //! pair's closest approach over the next `HORIZON_S` is predicted from the velocity wanted
 //! and the other's heard velocity, and a predicted miss inside the clearance pushes both
-//! apart, the harder the closer and the sooner. Empty UAVs park on
-//! slots of their own around a base instead of on the base's point, and a UAV that follows
-//! another while searching stops short of it.
+//! apart, the harder the closer and the sooner. Empty UAVs park on slots of their own around a
+//! base instead of on the base's point, and a UAV that follows another while searching stops
+//! short of it.
 //!
 //! Deterministic and stateless: the output is a pure function of the observation (every
 //! loop in index order, ties by index, no hash maps); the law's fields are scratch buffers
@@ -596,12 +596,19 @@ impl SweepLaw {
         if obs.alive.get(j) != Some(&true) {
             return None;
         }
-        let age_s = obs.age_ticks.get(j).copied().unwrap_or(0) as f64 * self.dt_s;
-        if age_s > STALE_S {
-            return None;
-        }
-        let t = age_s.min(COAST_S);
-        Some([v.x_m + v.vx_mps * t, v.y_m + v.vy_mps * t])
+        (self.age_s(obs, j) <= STALE_S).then(|| self.coasted(obs, j))
+    }
+
+    /// How long ago UAV `j`'s state was heard.
+    fn age_s(&self, obs: &Observation, j: usize) -> f64 {
+        obs.age_ticks.get(j).copied().unwrap_or(0) as f64 * self.dt_s
+    }
+
+    /// UAV `j`'s position as heard, carried on at its heard velocity for at most `COAST_S`.
+    fn coasted(&self, obs: &Observation, j: usize) -> [f64; 2] {
+        let v = &obs.vehicles[j];
+        let t = self.age_s(obs, j).min(COAST_S);
+        [v.x_m + v.vx_mps * t, v.y_m + v.vy_mps * t]
     }
 
     /// Pushes the wanted velocity away from every vehicle this UAV would pass closer to than
@@ -625,9 +632,7 @@ impl SweepLaw {
             if j == obs.id {
                 continue;
             }
-            let age_s = obs.age_ticks.get(j).copied().unwrap_or(0) as f64 * self.dt_s;
-            let t = age_s.min(COAST_S);
-            let qj = [v.x_m + v.vx_mps * t, v.y_m + v.vy_mps * t];
+            let qj = self.coasted(obs, j);
             let (e0, r) = firefleet_common::potential::away_from(obs.id, q, j, qj);
             if r > reach_m {
                 continue;
