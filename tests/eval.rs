@@ -3,14 +3,12 @@
 
 use std::time::Duration;
 
-use crate::util::{TempDir, eval_rows, run_with_watchdog, summary, text};
+use crate::util::{TempDir, eval_rows, quiet_eval, run_with_watchdog, summary, text};
 
 const T: Duration = Duration::from_secs(300);
 
 fn eval(args: &[&str]) -> std::process::Output {
-    let mut all = vec!["eval", "--quiet"];
-    all.extend_from_slice(args);
-    run_with_watchdog(&all, T)
+    quiet_eval(args, T)
 }
 
 #[test]

@@ -9,7 +9,8 @@ use std::process::Command;
 use std::time::Duration;
 
 use crate::util::{
-    Guarded, RunEvent, TempDir, count, eval_rows, events, on_path, run_with_watchdog, summary, text,
+    Guarded, RunEvent, TempDir, count, eval_rows, events, on_path, quiet_eval, run_with_watchdog,
+    summary, text,
 };
 
 const T: Duration = Duration::from_secs(300);
@@ -44,16 +45,14 @@ fn reference(seeds: usize, uavs: usize) -> (Vec<f64>, Vec<f64>) {
 /// firefleet's healthy fractions and fire steps: `eval` of `preset` with `law` over seeds 1..=n.
 fn ours(dir: &TempDir, preset: &str, law: &str, seeds: usize) -> (Vec<f64>, Vec<f64>) {
     let out = dir.join(&format!("eval-{law}"));
-    let o = run_with_watchdog(
+    let o = quiet_eval(
         &[
-            "eval",
             "--scenarios",
             preset,
             "--controllers",
             law,
             "--seeds",
             &format!("1-{seeds}"),
-            "--quiet",
             "--out",
             out.to_str().unwrap(),
         ],

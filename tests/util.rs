@@ -337,6 +337,13 @@ pub fn checked_step(what: &str, cmd: Command, timeout: Duration) -> Result<Strin
     }
 }
 
+/// `firefleet eval --quiet ARGS…` under a watchdog.
+pub fn quiet_eval(args: &[&str], timeout: Duration) -> Output {
+    let mut all = vec!["eval", "--quiet"];
+    all.extend_from_slice(args);
+    run_with_watchdog(&all, timeout)
+}
+
 /// An eval directory's `results.csv` as (header → value) maps, one per row.
 pub fn eval_rows(dir: &Path) -> Vec<std::collections::BTreeMap<String, String>> {
     let csv = std::fs::read_to_string(dir.join("results.csv")).unwrap();

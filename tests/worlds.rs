@@ -6,7 +6,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use crate::util::{
-    RunEvent, TempDir, count, eval_rows, events, ff, run_with_watchdog, summary, text,
+    RunEvent, TempDir, count, eval_rows, events, ff, quiet_eval, run_with_watchdog, summary, text,
 };
 
 const T: Duration = Duration::from_secs(180);
@@ -341,10 +341,8 @@ fn sweep_flies_hard_tanks_small_without_a_near_miss() {
     .unwrap();
     let out_dir = dir.join("e");
     let scenarios = format!("hard-tanks-small,{}", wide.display());
-    let out = run_with_watchdog(
+    let out = quiet_eval(
         &[
-            "eval",
-            "--quiet",
             "--scenarios",
             &scenarios,
             "--controllers",
