@@ -218,3 +218,48 @@ fn the_none_law_treats_nothing_and_holds_still() {
     assert_eq!(first.len(), 50);
     assert_eq!(first, last);
 }
+
+/// The lattice's traffic rules (`agent/src/laws/lattice_traffic.rs`, `docs/benchmarks.md` §4)
+/// keep `frontier` and `sweep` apart where they used to meet: on every lattice preset both
+/// laws had near misses before (`sweep` on every seed, a median of 6–120 ticks a run;
+/// `frontier` stacked its UAVs on the base's point, 28–641 a run capped). Now no UAV ends a
+/// tick within a parking slot's spacing (2.5 m at the 1 m default limit) of another, and
+/// the refilling swarm does not jam at the base: the capped runs put the fire out, most
+/// saving most of the forest.
+#[test]
+fn frontier_and_sweep_fly_the_lattice_without_a_near_miss() {
+    let dir = TempDir::new("lattice-safe");
+    let out_dir = dir.join("e");
+    let out = quiet_eval(
+        &[
+            "--scenarios",
+            "lattice-10,lattice-100,lattice-50-capped,lattice-100-capped",
+            "--controllers",
+            "frontier,sweep",
+            "--seeds",
+            "1-4",
+            "--out",
+            out_dir.to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let rows = eval_rows(&out_dir);
+    assert_eq!(rows.len(), 32);
+    let mut saved_capped = 0;
+    for r in &rows {
+        assert_eq!(r["near_miss_ticks"], "0", "a near miss: {r:?}");
+        assert!(
+            r["separation_min_m"].parse::<f64>().unwrap() >= 2.5 - 1e-9,
+            "{r:?}"
+        );
+        assert!(!r["fire_out_time_s"].is_empty(), "still burning: {r:?}");
+        if r["scenario"].ends_with("-capped") && r["healthy_fraction"].parse::<f64>().unwrap() > 0.8
+        {
+            saved_capped += 1;
+        }
+    }
+    // Over seeds 1-4 the capped runs of both laws keep more than 80 % healthy in 13 of 16
+    // (before the traffic rules `frontier` did in 3 of 4 at 100 UAVs, 1 of 4 at 50).
+    assert!(saved_capped >= 12, "{saved_capped} of 16 capped runs saved");
+}

@@ -14,13 +14,17 @@
 //!   most valuable untreated cell of its own, looking one move further (the best cell next to
 //!   it, weighted 0.9), ties by move order. With nothing of its own within two moves it heads
 //!   for its nearest untreated frontier cell, or else its nearest frontier cell, or else the
-//!   frontier cell where it is least outdone (its distance minus the owner's): straight at
-//!   full speed while more than two cells away, then by its own cells. Where every owner is
-//!   more than two moves nearer, it holds its position instead.
-//! - **Apart.** Near the fire it moves only onto cells of its own Voronoi split, so two UAVs
-//!   do not land on one cell; of UAVs that end up over one cell anyway (from a flight) the
-//!   lowest id stays a tick and the others leave it, each for another free neighbour.
-//! - **Tanks.** Empty, it flies to the nearest base and waits there to be refilled.
+//!   frontier cell where it is least outdone (its distance minus the owner's): by king's
+//!   moves while more than two cells away, then by its own cells. Where every owner is more
+//!   than two moves nearer, it waits three cells off that cell to take over (near a base it
+//!   moves out of the way instead).
+//! - **Apart.** Every move is a king's move onto a cell centre under the lattice's traffic
+//!   rules (`lattice_traffic.rs`: one UAV a cell, turns for the right of way, no crossing
+//!   diagonals); near the fire it moves only onto cells of its own Voronoi split as well. Of
+//!   UAVs over one cell anyway (a start or a restore that put them there) the lowest id stays
+//!   a tick and the others leave it, each for another free neighbour.
+//! - **Tanks.** Empty, it flies to the nearest base and parks on a free slot of it
+//!   (`lattice_traffic.rs`) to be refilled.
 //!
 //! Its memory (what burnt, who treated what) is keyed by tick, so a world restored from a
 //! checkpoint is seen as it was.
@@ -28,7 +32,8 @@
 use firefleet_common::{Control, Scenario};
 
 use crate::controller::{Controller, LawInfo, Observation};
-use crate::laws::lattice_view::{BURNING, LatticeView, MOVES, fly_to, hold, nearest_base};
+use crate::laws::lattice_traffic::Traffic;
+use crate::laws::lattice_view::{BURNING, LatticeView, MOVES, fly_to, nearest_base};
 
 pub const INFO: LawInfo = LawInfo {
     name: "frontier",
@@ -46,6 +51,7 @@ const LOOKAHEAD_WEIGHT: f64 = 0.9;
 
 pub struct Frontier {
     view: LatticeView,
+    traffic: Traffic,
     dt_s: f64,
     fire_step_ticks: u64,
     /// (cell, tick) of each burning cell a live UAV stood on in the current fire step.
@@ -64,6 +70,7 @@ impl Frontier {
     pub fn new(sc: &Scenario) -> Self {
         Frontier {
             view: LatticeView::new(sc),
+            traffic: Traffic::new(sc),
             dt_s: sc.dt_s,
             fire_step_ticks: sc.fire_step_ticks(),
             treated: Vec::new(),
@@ -120,12 +127,13 @@ impl Controller for Frontier {
             }
         }
         let me = obs.me();
+        self.traffic.update(obs);
         if let Some(tank) = obs.tank
             && tank.left_cells == 0
         {
             return match nearest_base(obs, me.pos()) {
-                Some(b) => fly_to(obs, b, self.dt_s),
-                None => hold(obs, self.dt_s),
+                Some(b) => self.traffic.refill_at(obs, b, self.dt_s),
+                None => self.traffic.stay(obs, self.dt_s),
             };
         }
         let at = self.view.cell_of(me.pos());
@@ -141,6 +149,22 @@ impl Controller for Frontier {
             if self.view.healthy_neighbours(p.0, p.1) > 0 {
                 self.frontier.push(p);
             }
+        }
+        let nearest = self
+            .frontier
+            .iter()
+            .copied()
+            .min_by_key(|&c| ((c.0 - at.0).pow(2) + (c.1 - at.1).pow(2), c));
+        if self.traffic.is_base_cell(at)
+            || (self.traffic.near_base(at) && nearest.is_none_or(|c| !self.traffic.near_base(c)))
+        {
+            // Near a base and not refilling: out of its way, toward the nearest frontier cell
+            // (a fire that reached the base is fought there). Parked in a base's cell, where
+            // others park too, always by the traffic rules.
+            let goal = nearest.unwrap_or((self.view.cols / 2, self.view.rows / 2));
+            return self
+                .traffic
+                .toward(obs, self.view.centre_of(goal.0, goal.1), self.dt_s);
         }
         // UAVs over one cell: all but the lowest id (which stays) leave it (every cell around
         // is as near to each of them, so the split gives the others nothing), the k-th lowest
@@ -197,9 +221,10 @@ impl Controller for Frontier {
         let mut best: Option<(f64, (i32, i32))> = None;
         for step in std::iter::once((0, 0)).chain(MOVES) {
             let n = (at.0 + step.0, at.1 + step.1);
-            if step != (0, 0) && !self.mine(n, at, obs.id) {
-                // Only onto cells nearer to it than to any other UAV (ties by id): two UAVs
-                // never land on one cell, nor on a cell another is over.
+            if step != (0, 0) && !(self.mine(n, at, obs.id) && self.traffic.may_enter(obs, n)) {
+                // Only onto cells nearer to it than to any other UAV (ties by id) that the
+                // traffic rules let it take: two UAVs never land on one cell, nor on a cell
+                // another is over, nor cross.
                 continue;
             }
             let now = self.gain(n, at, obs.id);
@@ -247,20 +272,26 @@ impl Controller for Frontier {
                 .min_by_key(|&c| (outdone(c), (c.0 - at.0).pow(2) + (c.1 - at.1).pow(2), c))
         });
         let Some(t) = target else {
-            return hold(obs, self.dt_s);
+            return self.traffic.idle(obs, self.dt_s);
         };
-        if !self.mine(t, at, obs.id) && outdone(t) > IDLE_OUTDONE_CELLS {
-            // Others are much nearer everywhere: keep out of their way (a crowd around a
-            // small fire is where near misses happen).
-            return hold(obs, self.dt_s);
+        if !self.mine(t, at, obs.id)
+            && outdone(t) > IDLE_OUTDONE_CELLS
+            && cheb(t, at) <= IDLE_OUTDONE_CELLS + 1
+        {
+            // Others are much nearer everywhere: wait here, near the fire, to take over (by
+            // the traffic rules a crowd is safe; one waiting far off, say at a base, stood in
+            // the way of the UAVs coming in to refill).
+            return self.traffic.idle(obs, self.dt_s);
         }
         if cheb(t, at) > 2 {
-            return fly_to(obs, self.view.centre_of(t.0, t.1), self.dt_s);
+            return self
+                .traffic
+                .toward(obs, self.view.centre_of(t.0, t.1), self.dt_s);
         }
         let d2 = |c: (i32, i32)| (c.0 - t.0).pow(2) + (c.1 - t.1).pow(2);
         let step = std::iter::once(at)
             .chain(MOVES.iter().map(|(dx, dy)| (at.0 + dx, at.1 + dy)))
-            .filter(|&n| n == at || self.mine(n, at, obs.id))
+            .filter(|&n| n == at || (self.mine(n, at, obs.id) && self.traffic.may_enter(obs, n)))
             .min_by_key(|&n| d2(n))
             .unwrap_or(at);
         fly_to(obs, self.view.centre_of(step.0, step.1), self.dt_s)

@@ -3,6 +3,7 @@
 
 pub mod frontier;
 pub mod haksar;
+pub mod lattice_traffic;
 pub mod lattice_view;
 pub mod none;
 pub mod paper;

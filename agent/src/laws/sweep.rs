@@ -36,10 +36,11 @@
 //!
 //! Track task: the paper's law (the growing front's spacing is its own problem).
 
-use firefleet_common::scenario::{Gains, Task, WindChange};
+use firefleet_common::scenario::{FireModel, Gains, Task, WindChange};
 use firefleet_common::{Control, Scenario};
 
 use crate::controller::{Controller, LawInfo, Observation};
+use crate::laws::lattice_traffic::Traffic;
 use crate::laws::paper;
 
 pub const INFO: LawInfo = LawInfo {
@@ -152,6 +153,9 @@ const CLEAR_PER_MIN_SEP: f64 = 2.5;
 /// Parking slots around a base: on a ring at this fraction of the suppression radius (the
 /// refill radius), one clearance apart.
 const SLOT_REACH: f64 = 0.7;
+/// On the lattice, a UAV whose goal a mate is this many cells nearer waits this many cells
+/// off it (`frontier`'s rule as well).
+const LATTICE_WAIT_CELLS: f64 = 2.0;
 
 /// The law's choices (one set per registered variant while they are compared).
 #[derive(Clone, Copy, Debug)]
@@ -261,6 +265,11 @@ pub struct SweepLaw {
     sensing_m: f64,
     suppress_m: f64,
     centre: [f64; 2],
+    /// On the lattice (`fire.model = "lattice"`): king's moves by its traffic rules instead of
+    /// free flight with the push (`docs/eval.md` §2 step 9).
+    lattice: Option<Traffic>,
+    /// This tick's [`SweepLaw::target`] margin: how much nearer a mate is to its goal.
+    outdone_m: f64,
 }
 
 impl SweepLaw {
@@ -304,6 +313,8 @@ impl SweepLaw {
             sensing_m: sc.sensing.range_m,
             suppress_m: r,
             centre: [0.5 * sc.terrain.width_m, 0.5 * sc.terrain.height_m],
+            lattice: (sc.fire.model == FireModel::Lattice).then(|| Traffic::new(sc)),
+            outdone_m: 0.0,
         }
     }
 
@@ -458,6 +469,7 @@ impl SweepLaw {
             let (u, dir) = self.wind_at(obs.sim_time_s);
             self.spread = Spread::new(u, dir);
         }
+        self.outdone_m = 0.0;
         let fires = self.build_tiles(obs);
         if fires == 0 {
             return None;
@@ -470,7 +482,9 @@ impl SweepLaw {
                 self.seen.push(p);
             }
         }
-        self.target(obs, fires)
+        let (p, outdone_m) = self.target(obs, fires)?;
+        self.outdone_m = outdone_m;
+        Some(p)
     }
 
     /// The base an empty UAV at `q` goes to: the one with the least distance to it plus its
@@ -512,7 +526,13 @@ impl SweepLaw {
         let refill = obs.tank.is_some_and(|t| {
             t.left_cells == 0 || (target.is_none() && t.left_cells < t.capacity_cells)
         });
+        if let Some(traffic) = self.lattice.as_mut() {
+            traffic.update(obs);
+        }
         if refill && let Some(base) = self.base_for(obs, q) {
+            if let Some(traffic) = &self.lattice {
+                return traffic.refill_at(obs, base, self.dt_s);
+            }
             let s = self.slots[obs.id % self.slots.len()];
             let mut want = self.to_base(q, [base[0] + s[0], base[1] + s[1]]);
             self.avoid(obs, &mut want);
@@ -525,6 +545,22 @@ impl SweepLaw {
             Some(p) => Some((p, 0.0)),
             None => self.search(obs),
         };
+        if let Some(traffic) = &self.lattice {
+            // A UAV whose goal is a mate's by more than `LATTICE_WAIT_CELLS` waits that far
+            // off it: a swarm packed around a small fire would wall in those of it that must
+            // fly out to refill.
+            let wait_m = LATTICE_WAIT_CELLS * self.tile_m;
+            return match goal {
+                Some((p, _))
+                    if self.outdone_m > wait_m
+                        && (p[0] - q[0]).abs().max((p[1] - q[1]).abs()) <= wait_m + 1e-9 =>
+                {
+                    traffic.idle(obs, self.dt_s)
+                }
+                Some((p, _)) => traffic.toward(obs, p, self.dt_s),
+                None => traffic.idle(obs, self.dt_s),
+            };
+        }
         let mut want = match goal {
             Some(([tx, ty], short_m)) => {
                 let (dx, dy) = (tx - q[0], ty - q[1]);
@@ -674,8 +710,9 @@ impl SweepLaw {
         want[1] += push[1];
     }
 
-    /// Where this UAV flies: its share of its fire.
-    fn target(&self, obs: &Observation, fires: usize) -> Option<[f64; 2]> {
+    /// Where this UAV flies: its share of its fire; and by how much a mate is nearer that
+    /// point (0 when it is this UAV's own).
+    fn target(&self, obs: &Observation, fires: usize) -> Option<([f64; 2], f64)> {
         let live = &self.live;
         let n = live.len();
         let seen = &self.seen;
@@ -755,7 +792,9 @@ impl SweepLaw {
             // More fires than UAVs and none left for me: the nearest fire.
             let f = (0..fires)
                 .min_by(|&x, &y| near[me_a * fires + x].total_cmp(&near[me_a * fires + y]))?;
-            return self.nearest_tile_of(obs.me().pos(), f as u32);
+            return self
+                .nearest_tile_of(obs.me().pos(), f as u32)
+                .map(|p| (p, 0.0));
         }
         // Voronoi split of my fire among the UAVs sent there.
         let split = self.params.split;
@@ -764,8 +803,8 @@ impl SweepLaw {
             .collect();
         let mine = |t: &Tile| !split || t.fire == my_fire;
         let q = seen[me_a];
-        let mut best_own: Option<(f64, [f64; 2])> = None;
-        let mut best_other: Option<(f64, [f64; 2])> = None;
+        let mut best_own: Option<(f64, [f64; 2], f64)> = None;
+        let mut best_other: Option<(f64, [f64; 2], f64)> = None;
         let rim_only = self.params.rim_first && self.tiles.iter().any(|t| mine(t) && t.rim);
         for t in self
             .tiles
@@ -796,16 +835,16 @@ impl SweepLaw {
             }
             if d_me < d_rival {
                 if best_own.is_none_or(|b| d_me * w < b.0) {
-                    best_own = Some((d_me * w, [t.x, t.y]));
+                    best_own = Some((d_me * w, [t.x, t.y], 0.0));
                 }
             } else {
                 let c = d_me - d_rival;
                 if best_other.is_none_or(|b| c < b.0) {
-                    best_other = Some((c, [t.x, t.y]));
+                    best_other = Some((c, [t.x, t.y], c));
                 }
             }
         }
-        best_own.or(best_other).map(|b| b.1)
+        best_own.or(best_other).map(|b| (b.1, b.2))
     }
 
     fn nearest_tile_of(&self, q: [f64; 2], fire: u32) -> Option<[f64; 2]> {
