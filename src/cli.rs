@@ -121,6 +121,10 @@ pub struct RunArgs {
     /// Pace the run at F sim-seconds per wall-second (default: as fast as lockstep allows).
     #[arg(long, value_name = "F")]
     pub realtime_factor: Option<f64>,
+    /// In-process: compute the agents' laws and step the vehicles on N threads each tick
+    /// (default: every core, at most 8). The run is the same on any number (same hash).
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
     /// Per-tick deadline for the agents' commands (ipc). A late agent that is still running is
     /// waited for longer (up to 20 deadlines), so a busy machine does not change a fault-free
     /// run; a stopped or hung one misses the tick and is flown by the failsafe.

@@ -165,6 +165,9 @@ fn resolve_resume(args: &RunArgs, dir: &Path) -> anyhow::Result<RunPlan> {
     swarm.rejoin_timeout_s = rf.rejoin_timeout_s;
     swarm.realtime_factor = rf.realtime_factor;
     swarm.checkpoint_every_s = rf.checkpoint_every_s;
+    if let Some(n) = check_threads(args.threads, transport == Transport::Ipc)? {
+        swarm.inproc_threads = n;
+    }
     swarm.faults = faults;
     swarm.schedule = schedule;
     swarm.programs = rf.programs;
@@ -284,6 +287,23 @@ fn ids_text(ids: &[usize]) -> String {
     out.join(", ")
 }
 
+/// Most threads `--threads` takes.
+const MAX_THREADS: usize = 64;
+
+/// `--threads`: 1..=64, and only in-process (an ipc run's agents are processes of their own).
+fn check_threads(threads: Option<usize>, ipc: bool) -> anyhow::Result<Option<usize>> {
+    match threads {
+        None => Ok(None),
+        Some(_) if ipc => anyhow::bail!(
+            "--threads: only with --transport inproc (over ipc every agent is a process of its own)"
+        ),
+        Some(n) if !(1..=MAX_THREADS).contains(&n) => {
+            anyhow::bail!("--threads: must be 1..={MAX_THREADS}, found {n}")
+        }
+        Some(n) => Ok(Some(n)),
+    }
+}
+
 /// Every flag, checked and resolved. Creates nothing.
 pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
     if let Some(dir) = &args.resume {
@@ -298,6 +318,7 @@ pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
         .map_err(|m| anyhow::anyhow!("--realtime-factor: {m}"))?;
     let tick_deadline_ms = check_tick_deadline_ms(args.tick_deadline_ms)
         .map_err(|m| anyhow::anyhow!("--tick-deadline-ms: {m}"))?;
+    let threads = check_threads(args.threads, ipc)?;
     let checkpoint_every_s = check_checkpoint_every_s(args.checkpoint_every_s)
         .map_err(|m| anyhow::anyhow!("--checkpoint-every-s: {m}"))?;
     check_rejoin_timeout_s(args.rejoin_timeout_s)
@@ -393,6 +414,9 @@ pub fn resolve(args: &RunArgs) -> anyhow::Result<RunPlan> {
     swarm.tick_deadline_ms = tick_deadline_ms;
     swarm.rejoin_timeout_s = args.rejoin_timeout_s;
     swarm.realtime_factor = realtime_factor;
+    if let Some(n) = threads {
+        swarm.inproc_threads = n;
+    }
     swarm.faults = faults;
     swarm.schedule = schedule;
     swarm.programs = programs;

@@ -381,3 +381,74 @@ fn ctrl_c_stops_an_ipc_run_cleanly_and_keeps_what_was_measured() {
         Vec::<String>::new()
     );
 }
+
+/// An in-process run computes its agents' laws and steps its vehicles on `--threads`
+/// threads (default: every core); the run is the same on any number: with faults (kills,
+/// restarts, a hang, a lossy radio) on 120 UAVs, and on a 100-UAV lattice with tanks, the
+/// hash and every per-tick file match those of the run on one thread and of the ipc run, whose
+/// world steps on one. `--threads` over ipc is refused.
+#[test]
+fn an_in_process_run_is_the_same_on_any_number_of_threads() {
+    let dir = TempDir::new("threads");
+    let plan = dir.join("plan.toml");
+    std::fs::write(
+        &plan,
+        "restart = \"on-failure\"\n\
+         [[fault]]\nat_s = 2.0\naction = \"kill\"\ntarget = \"agent:random\"\ncount = 5\nevery_s = 1.0\n\
+         [[fault]]\nat_s = 4.0\naction = \"hang\"\ntarget = \"agent:7\"\nduration_s = 3.0\n\
+         [[fault]]\nat_s = 3.0\naction = \"drop\"\ntarget = \"all\"\nprobability = 0.3\nduration_s = 5.0\n",
+    )
+    .unwrap();
+    let plan = plan.to_str().unwrap();
+    let cases: [(&str, &[&str]); 2] = [
+        (
+            "faults",
+            &[
+                "--preset",
+                "paper-suppress-double",
+                "--agents",
+                "120",
+                "--duration",
+                "20",
+                "--faults",
+                plan,
+            ],
+        ),
+        ("lattice", &["--preset", "lattice-100-capped", "--duration", "120"]),
+    ];
+    for (name, args) in cases {
+        let mut files = Vec::new();
+        for threads in ["1", "2", "3", "ipc"] {
+            let out_dir = dir.join(&format!("{name}-{threads}"));
+            let mut a: Vec<&str> = vec!["run", "--quiet", "--no-plots"];
+            a.extend_from_slice(args);
+            if threads == "ipc" {
+                a.extend(["--transport", "ipc"]);
+            } else {
+                a.extend(["--transport", "inproc", "--threads", threads]);
+            }
+            a.extend(["--out", out_dir.to_str().unwrap()]);
+            let out = run_with_watchdog(&a, T);
+            assert!(out.status.success(), "{name} {threads}: {}", text(&out));
+            let read = |f: &str| std::fs::read(out_dir.join(f)).unwrap();
+            files.push((
+                threads,
+                summary(&out_dir)["trajectory_sha256"].clone(),
+                read("ticks.csv"),
+                read("trajectories.csv"),
+            ));
+        }
+        let (_, hash, ticks, trajectories) = &files[0];
+        for (threads, h, t, tr) in &files[1..] {
+            assert_eq!(h, hash, "{name}: the hash on {threads} threads");
+            assert!(t == ticks, "{name}: ticks.csv on {threads} threads");
+            assert!(tr == trajectories, "{name}: trajectories.csv on {threads}");
+        }
+    }
+    let out = run_with_watchdog(
+        &["run", "--preset", "paper-track-static", "--threads", "2"],
+        T,
+    );
+    assert!(!out.status.success());
+    assert!(text(&out).contains("--threads: only with --transport inproc"), "{}", text(&out));
+}

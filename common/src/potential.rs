@@ -56,27 +56,98 @@ pub fn psi_parts(
     burning: &[CellIndex],
     cell_m: f64,
 ) -> PsiParts {
+    psi_parts_on(1, task, gains, vehicles, alive, front, burning, cell_m)
+}
+
+/// Below this many UAVs Ψ's pairs are summed on one thread.
+const MIN_UAVS_FOR_THREADS: usize = 64;
+
+/// [`psi_parts`], its pair values computed on up to `threads` threads and summed on this one
+/// in the order [`psi_parts`] takes them: the same bits on any number of threads.
+#[allow(clippy::too_many_arguments)]
+pub fn psi_parts_on(
+    threads: usize,
+    task: Task,
+    gains: &Gains,
+    vehicles: &[VehicleState],
+    alive: &[bool],
+    front: FrontEllipse,
+    burning: &[CellIndex],
+    cell_m: f64,
+) -> PsiParts {
     let mut parts = PsiParts {
         u: task_potential(task, gains, vehicles, alive, front, burning, cell_m),
         ..PsiParts::default()
     };
-    for (i, (vi, &alive_i)) in vehicles.iter().zip(alive).enumerate() {
-        if !alive_i {
-            continue;
+    for (vi, &alive_i) in vehicles.iter().zip(alive) {
+        if alive_i {
+            parts.kinetic += 0.5 * (vi.vx_mps * vi.vx_mps + vi.vy_mps * vi.vy_mps);
         }
-        let q = vi.pos();
-        parts.kinetic += 0.5 * (vi.vx_mps * vi.vx_mps + vi.vy_mps * vi.vy_mps);
+    }
+    let n = vehicles.len();
+    // Row i's pair values, in order, to `f`: alive pairs once (j > i), alive–dead pairs from
+    // the alive side.
+    let row = |i: usize, f: &mut dyn FnMut(f64)| {
+        if !alive[i] {
+            return;
+        }
+        let q = vehicles[i].pos();
         for (j, (vj, &alive_j)) in vehicles.iter().zip(alive).enumerate() {
-            // Alive pairs once (j > i); alive–dead pairs from the alive side.
             if j == i || (alive_j && j < i) {
                 continue;
             }
             // `away_from`'s distance, without the direction Ψ does not need.
             let r = (q[0] - vj.x_m).hypot(q[1] - vj.y_m);
             if let Some(v) = pair_value(task, gains, alive_j, r) {
-                parts.v += v;
+                f(v);
             }
         }
+    };
+    let threads = if n < MIN_UAVS_FOR_THREADS {
+        1
+    } else {
+        threads.clamp(1, n)
+    };
+    if threads == 1 {
+        for i in 0..n {
+            row(i, &mut |v| parts.v += v);
+        }
+        return parts;
+    }
+    // Contiguous row ranges of about equal pair counts (row i has about n − i).
+    let total = n * (n + 1) / 2;
+    let mut cuts = vec![0];
+    let mut acc = 0;
+    for i in 0..n {
+        acc += n - i;
+        if acc * threads >= total * cuts.len() && cuts.len() < threads {
+            cuts.push(i + 1);
+        }
+    }
+    cuts.push(n);
+    cuts.dedup();
+    let values = |lo: usize, hi: usize| {
+        let mut out = Vec::with_capacity((lo..hi).map(|i| n - i).sum());
+        for i in lo..hi {
+            row(i, &mut |v| out.push(v));
+        }
+        out
+    };
+    let chunks: Vec<Vec<f64>> = std::thread::scope(|s| {
+        let others: Vec<_> = cuts
+            .windows(2)
+            .skip(1)
+            .map(|w| {
+                let (lo, hi) = (w[0], w[1]);
+                s.spawn(move || values(lo, hi))
+            })
+            .collect();
+        let mut all = vec![values(cuts[0], cuts[1])];
+        all.extend(others.into_iter().map(|h| h.join().expect("a Ψ share panicked")));
+        all
+    });
+    for v in chunks.iter().flatten() {
+        parts.v += v;
     }
     parts
 }
@@ -288,6 +359,38 @@ mod tests {
             x_m,
             y_m,
             ..Default::default()
+        }
+    }
+
+    /// Ψ summed from pair values computed on several threads has the bits of the one-thread
+    /// sum (the order of the additions is kept), with dead UAVs among 200 and both tasks.
+    #[test]
+    fn psi_on_threads_is_the_one_thread_sum_bit_for_bit() {
+        let mut rng = crate::rng::SplitMix64::new(7);
+        let vs: Vec<VehicleState> = (0..200)
+            .map(|_| VehicleState {
+                vx_mps: rng.uniform(-3.0, 3.0),
+                vy_mps: rng.uniform(-3.0, 3.0),
+                ..at(rng.uniform(0.0, 100.0), rng.uniform(0.0, 100.0))
+            })
+            .collect();
+        let alive: Vec<bool> = (0..200).map(|i| i % 7 != 3).collect();
+        let burning = [CellIndex { ix: 40, iy: 50 }, CellIndex { ix: 41, iy: 50 }];
+        for task in [Task::Track, Task::Suppress] {
+            let f = FrontEllipse {
+                xc_m: 50.0,
+                yc_m: 50.0,
+                e_m: 20.0,
+                f_m: 10.0,
+                valid: 1,
+                ..Default::default()
+            };
+            let one = psi_parts_on(1, task, &gains(), &vs, &alive, f, &burning, 1.0);
+            for threads in [2, 3, 8] {
+                let p = psi_parts_on(threads, task, &gains(), &vs, &alive, f, &burning, 1.0);
+                assert_eq!(p.v.to_bits(), one.v.to_bits(), "{task:?} on {threads}");
+                assert_eq!(p.psi().to_bits(), one.psi().to_bits());
+            }
         }
     }
 

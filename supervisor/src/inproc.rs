@@ -296,26 +296,16 @@ impl AgentLink for InprocControllers<'_> {
         let n = world.vehicles().len();
         self.senses.resize_with(n, Senses::default);
         let mut closed = Closed::default();
-        for id in 0..n {
-            let Proc::Running(fc) = &mut self.procs[id] else {
-                continue;
-            };
-            if lockstep.state(id) == SlotState::Down {
-                continue;
-            }
-            let control: Control = match &self.given {
-                Some(given) => given[id],
-                None => {
-                    let obs = observe(
-                        &self.plan.scenario,
-                        world,
-                        radio,
-                        id,
-                        (&mut self.heard, &mut self.ages, &mut self.senses[id]),
-                    );
-                    fc.command(&obs)
-                }
-            };
+        let answering: Vec<usize> = (0..n)
+            .filter(|&id| {
+                matches!(self.procs[id], Proc::Running(_)) && lockstep.state(id) != SlotState::Down
+            })
+            .collect();
+        let controls = match &self.given {
+            Some(given) => answering.iter().map(|&id| (id, given[id])).collect(),
+            None => self.commands(world, radio, &answering),
+        };
+        for (id, control) in controls {
             let incarnation = lockstep.incarnation(id);
             let h = lockstep.heard(&AgentToWorld {
                 agent_id: id as u32,
@@ -345,6 +335,71 @@ impl AgentLink for InprocControllers<'_> {
             }
         }
         Ok(closed)
+    }
+}
+
+/// Below this many agents per thread the laws are computed in turn: a thread's start costs
+/// tens of microseconds, a small swarm's laws less.
+const MIN_AGENTS_PER_THREAD: usize = 32;
+
+impl InprocControllers<'_> {
+    /// The commands of agents `ids` (each running), in id order: each law on its own
+    /// observation, on up to `plan.inproc_threads` threads (contiguous shares of the ids).
+    fn commands(&mut self, world: &World, radio: &Radio, ids: &[usize]) -> Vec<(usize, Control)> {
+        let sc = &self.plan.scenario;
+        let threads = self
+            .plan
+            .inproc_threads
+            .min(ids.len() / MIN_AGENTS_PER_THREAD)
+            .max(1);
+        if threads == 1 {
+            return ids
+                .iter()
+                .map(|&id| {
+                    let Proc::Running(fc) = &mut self.procs[id] else {
+                        unreachable!("only running agents answer")
+                    };
+                    let obs = observe(
+                        sc,
+                        world,
+                        radio,
+                        id,
+                        (&mut self.heard, &mut self.ages, &mut self.senses[id]),
+                    );
+                    (id, fc.command(&obs))
+                })
+                .collect();
+        }
+        let mut work: Vec<(usize, &mut FlightComputer, &mut Senses)> = self
+            .procs
+            .iter_mut()
+            .zip(self.senses.iter_mut())
+            .enumerate()
+            .filter_map(|(id, (p, senses))| match p {
+                Proc::Running(fc) if ids.binary_search(&id).is_ok() => Some((id, fc, senses)),
+                _ => None,
+            })
+            .collect();
+        let share = work.len().div_ceil(threads);
+        let answer = move |part: &mut [(usize, &mut FlightComputer, &mut Senses)]| {
+            let (mut heard, mut ages) = (Vec::new(), Vec::new());
+            part.iter_mut()
+                .map(|(id, fc, senses)| {
+                    let obs = observe(sc, world, radio, *id, (&mut heard, &mut ages, senses));
+                    (*id, fc.command(&obs))
+                })
+                .collect::<Vec<_>>()
+        };
+        std::thread::scope(|s| {
+            let mut parts = work.chunks_mut(share);
+            let mine = parts.next().expect("at least one agent");
+            let others: Vec<_> = parts.map(|part| s.spawn(move || answer(part))).collect();
+            let mut all = answer(mine);
+            for h in others {
+                all.extend(h.join().expect("a law panicked on its thread"));
+            }
+            all
+        })
     }
 }
 
@@ -456,6 +511,7 @@ impl<'a> Inproc<'a> {
             BeginError::Restore(_) | BeginError::Mismatch(_) => anyhow::anyhow!("{e}"),
             e => anyhow::Error::new(e),
         })?;
+        b.world.set_threads(plan.inproc_threads);
         let events = match out_dir {
             Some(dir) => {
                 let path = dir.join(firefleet_common::rundir::EVENTS_JSONL);

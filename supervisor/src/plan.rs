@@ -61,6 +61,17 @@ pub struct SwarmPlan {
     /// The key the run's other hosts know (`scenario.hosts`, `docs/hosts.md`); required
     /// when there are hosts.
     pub key_file: Option<PathBuf>,
+    /// In-process: how many threads the agents' laws are computed on each tick (1: in turn,
+    /// on the driver's thread). The result is the same whatever the count (each law reads
+    /// only its own observation; the commands are taken in id order). `eval` gives each of
+    /// its side-by-side runs its share of the cores.
+    pub inproc_threads: usize,
+}
+
+/// The cores this machine offers (at most 8): what a single in-process run computes its
+/// agents' laws on.
+pub fn default_inproc_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get().min(8))
 }
 
 impl SwarmPlan {
@@ -88,6 +99,7 @@ impl SwarmPlan {
             resume: false,
             wake,
             key_file: None,
+            inproc_threads: default_inproc_threads(),
         }
     }
 

@@ -16,11 +16,11 @@
 //!
 //! Invariants are checked at the step's entry and exit.
 
-use std::cell::OnceCell;
+use std::sync::OnceLock as OnceCell;
 
 use firefleet_common::cellgrid::CellGrid;
 use firefleet_common::farfield::{CellTree, FarField};
-use firefleet_common::potential::{R_MIN_M, ln_plus_inverse, psi_parts, task_potential};
+use firefleet_common::potential::{R_MIN_M, ln_plus_inverse, psi_parts_on, task_potential};
 use firefleet_common::rng::SplitMix64;
 use firefleet_common::rundir::TickRow;
 use firefleet_common::scenario::{FireModel, Scenario, Task, WindChange};
@@ -64,6 +64,10 @@ pub enum WorldError {
     #[error("stopped during the fire's pre-burn, before tick 0 (nothing was recorded)")]
     Stopped,
 }
+
+/// Below this many vehicles per thread they are integrated in turn: starting a thread costs
+/// more than stepping a few double integrators.
+const MIN_VEHICLES_PER_THREAD: usize = 32;
 
 /// A UAV refilled its tank at a base (reported through the tick driver to `events.jsonl`).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -115,6 +119,9 @@ pub struct World {
     suppressant_used: u64,
     /// Refills of the last step, for the driver to report.
     refill_events: Vec<Refill>,
+    /// Threads the vehicles are integrated on (1: in turn). Not state: a restored world
+    /// integrates the same whatever its count, so checkpoints do not carry it.
+    threads: usize,
     /// Ticks with a pair closer than `safety.min_separation_m`.
     near_miss_ticks: u64,
     /// Every pair (lower id first) that ever was.
@@ -245,6 +252,7 @@ impl World {
             refills: 0,
             suppressant_used: 0,
             refill_events: Vec::new(),
+            threads: 1,
             near_miss_ticks: 0,
             near_miss_pairs: Default::default(),
             closest: None,
@@ -598,19 +606,47 @@ impl World {
 
     /// Stage 1: every vehicle under its command, or the failsafe brake. Returns how many
     /// vehicles the failsafe flew.
+    /// Each vehicle is stepped alone from its own state and command, so the result is the
+    /// same on any number of threads ([`World::set_threads`]).
     fn integrate(&mut self, commands: &[Option<Control>]) -> usize {
-        let mut failsafe = 0;
-        for (v, cmd) in self.vehicles.iter_mut().zip(commands) {
-            let u = match cmd {
-                Some(u) => *u,
-                None => {
-                    failsafe += 1;
-                    vehicle::failsafe(v, self.sc.control.c_damping)
-                }
-            };
-            vehicle::step(v, u, &self.sc.vehicle, self.sc.dt_s);
+        let (model, dt_s, c) = (&self.sc.vehicle, self.sc.dt_s, self.sc.control.c_damping);
+        let fly = move |vs: &mut [VehicleState], cmds: &[Option<Control>]| -> usize {
+            let mut failsafe = 0;
+            for (v, cmd) in vs.iter_mut().zip(cmds) {
+                let u = match cmd {
+                    Some(u) => *u,
+                    None => {
+                        failsafe += 1;
+                        vehicle::failsafe(v, c)
+                    }
+                };
+                vehicle::step(v, u, model, dt_s);
+            }
+            failsafe
+        };
+        let n = self.vehicles.len();
+        let threads = self.threads.min(n / MIN_VEHICLES_PER_THREAD).max(1);
+        if threads == 1 {
+            return fly(&mut self.vehicles, commands);
         }
-        failsafe
+        let share = n.div_ceil(threads);
+        std::thread::scope(|s| {
+            let mut parts = self.vehicles.chunks_mut(share).zip(commands.chunks(share));
+            let (mine, cmds) = parts.next().expect("at least one vehicle");
+            let others: Vec<_> = parts.map(|(vs, cs)| s.spawn(move || fly(vs, cs))).collect();
+            let mut failsafe = fly(mine, cmds);
+            for h in others {
+                failsafe += h.join().expect("a vehicle step panicked");
+            }
+            failsafe
+        })
+    }
+
+    /// Integrates the vehicles on up to `threads` threads (the in-process run: the cores its
+    /// agents' laws use too; the world process of an ipc run keeps 1, leaving the cores to
+    /// the agent processes). The trajectories do not depend on it.
+    pub fn set_threads(&mut self, threads: usize) {
+        self.threads = threads.max(1);
     }
 
     /// Stage 2: each live UAV puts out the burning cells within its suppression radius (at
@@ -812,7 +848,8 @@ impl World {
     /// Stage 5: what this tick measured, as its `ticks.csv` row. `u_before` is U at the
     /// start of the tick (for the total derivative).
     fn measure(&mut self, failsafe: usize, u_before: f64, laps: &mut dyn Laps) {
-        let mut psi = psi_parts(
+        let mut psi = psi_parts_on(
+            self.threads,
             self.sc.task,
             &self.sc.control,
             &self.vehicles,

@@ -198,6 +198,8 @@ impl EvalPlan {
             .map_err(|e| anyhow::anyhow!("fault plan: {e}"))?;
         let agents = sc.agents;
         let mut plan = SwarmPlan::new(sc, self.exe.clone(), law);
+        // The runs side by side share the cores: each its share (1 with a job per core).
+        plan.inproc_threads = (plan.inproc_threads / self.jobs.max(1)).max(1);
         plan.faults = faults.clone();
         plan.schedule = schedule;
         if let Some(command) = command {
