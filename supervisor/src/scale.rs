@@ -55,6 +55,10 @@ pub struct ScaleArgs {
     /// The law every UAV flies (default: each preset's own).
     #[arg(long, value_name = "NAME")]
     pub controller: Option<String>,
+    /// Threads each run computes its laws, vehicle steps and Ψ on (`run --threads`; default:
+    /// every core, at most 8).
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
     /// Where the results go (JSON); the table goes to the terminal.
     #[arg(long, value_name = "FILE.json")]
     pub out: PathBuf,
@@ -75,6 +79,11 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<ScaleReport> {
     if let Some(law) = &args.controller {
         firefleet_agent::controller::law(law).map_err(|e| anyhow::anyhow!("--controller: {e}"))?;
     }
+    let threads = match args.threads {
+        None => crate::plan::default_inproc_threads(),
+        Some(n) if (1..=64).contains(&n) => n,
+        Some(n) => bail!("--threads: must be 1..=64, found {n}"),
+    };
     let mut bases = Vec::new();
     for p in &args.presets {
         bases.push(Scenario::preset(p).map_err(|e| anyhow::anyhow!("--presets: {e}"))?);
@@ -113,7 +122,7 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<ScaleReport> {
                 sc.agents,
                 cells_of(&sc)
             );
-            rows.push(fly_row(sc, args.controller.as_deref(), &work)?);
+            rows.push(fly_row(sc, args.controller.as_deref(), threads, &work)?);
         }
         Ok(rows)
     })();
@@ -148,6 +157,8 @@ pub struct ScaleRow {
     /// Wall time of the whole run with its set-up (the pre-burn), s.
     pub wall_s: f64,
     pub cost: TickCost,
+    /// `--threads` of the run.
+    pub threads: usize,
 }
 
 /// A power law fitted to the tick's cost: cost ∝ x^exponent over the `points` runs whose
@@ -236,7 +247,12 @@ pub fn power_law_exponent(points: &[(f64, f64)]) -> Option<f64> {
 }
 
 /// Flies one row in a fresh directory under `work` (removed after).
-pub fn fly_row(sc: Scenario, law: Option<&str>, work: &Path) -> anyhow::Result<ScaleRow> {
+pub fn fly_row(
+    sc: Scenario,
+    law: Option<&str>,
+    threads: usize,
+    work: &Path,
+) -> anyhow::Result<ScaleRow> {
     let name = sc.preset.clone().unwrap_or_else(|| "scenario".into());
     let dir = work.join(format!("{name}-n{}-c{}", sc.agents, cells_of(&sc)));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -245,7 +261,8 @@ pub fn fly_row(sc: Scenario, law: Option<&str>, work: &Path) -> anyhow::Result<S
     // `run --controller` records it.
     let mut sc = sc;
     sc.control.controller = law.clone();
-    let plan = SwarmPlan::new(sc.clone(), "firefleet".into(), &law);
+    let mut plan = SwarmPlan::new(sc.clone(), "firefleet".into(), &law);
+    plan.inproc_threads = threads;
     let t0 = Instant::now();
     let r = inproc::run(&plan, &dir, &mut |_| {}, &crate::signals::stop_requested);
     let wall_s = t0.elapsed().as_secs_f64();
@@ -266,6 +283,7 @@ pub fn fly_row(sc: Scenario, law: Option<&str>, work: &Path) -> anyhow::Result<S
         },
         wall_s: (wall_s * 100.0).round() / 100.0,
         cost,
+        threads,
     })
 }
 
