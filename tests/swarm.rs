@@ -414,7 +414,10 @@ fn an_in_process_run_is_the_same_on_any_number_of_threads() {
                 plan,
             ],
         ),
-        ("lattice", &["--preset", "lattice-100-capped", "--duration", "120"]),
+        (
+            "lattice",
+            &["--preset", "lattice-100-capped", "--duration", "120"],
+        ),
     ];
     for (name, args) in cases {
         let mut files = Vec::new();
@@ -450,5 +453,9 @@ fn an_in_process_run_is_the_same_on_any_number_of_threads() {
         T,
     );
     assert!(!out.status.success());
-    assert!(text(&out).contains("--threads: only with --transport inproc"), "{}", text(&out));
+    assert!(
+        text(&out).contains("--threads: only with --transport inproc"),
+        "{}",
+        text(&out)
+    );
 }

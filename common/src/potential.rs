@@ -143,7 +143,11 @@ pub fn psi_parts_on(
             })
             .collect();
         let mut all = vec![values(cuts[0], cuts[1])];
-        all.extend(others.into_iter().map(|h| h.join().expect("a Ψ share panicked")));
+        all.extend(
+            others
+                .into_iter()
+                .map(|h| h.join().expect("a Ψ share panicked")),
+        );
         all
     });
     for v in chunks.iter().flatten() {
