@@ -301,20 +301,13 @@ impl Controller for Frontier {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use firefleet_common::{CellIndex, FrontEllipse, VehicleState};
+    use crate::laws::lattice_view::fixture::{self, at_cell};
+    use firefleet_common::{CellIndex, VehicleState};
 
     fn sc(agents: usize) -> Scenario {
         let mut sc = Scenario::preset("lattice-10").unwrap();
         sc.agents = agents;
         sc
-    }
-
-    fn at_cell(x: i32, y: i32) -> VehicleState {
-        VehicleState {
-            x_m: (x as f64 + 0.5) * 10.0,
-            y_m: (y as f64 + 0.5) * 10.0,
-            ..VehicleState::default()
-        }
     }
 
     /// Where the command takes the UAV in one tick (the dead-beat double integrator).
@@ -332,20 +325,7 @@ mod tests {
         ages: &'a [u32],
         burning: &'a [CellIndex],
     ) -> Observation<'a> {
-        Observation {
-            id,
-            tick: 1,
-            sim_time_s: 1.0,
-            vehicles: vs,
-            alive,
-            age_ticks: ages,
-            front: FrontEllipse::default(),
-            burning,
-            cell_m: 10.0,
-            far_field: None,
-            tank: None,
-            bases: &[],
-        }
+        fixture::obs(id, vs, alive, ages, burning, &[])
     }
 
     fn cells(list: &[(u32, u32)]) -> Vec<CellIndex> {

@@ -370,16 +370,9 @@ fn hex_slots(spacing_m: f64, radius_m: f64) -> Vec<[f64; 2]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::laws::lattice_view::fixture::{self, at_cell};
+    use firefleet_common::VehicleState;
     use firefleet_common::scenario::Base;
-    use firefleet_common::{FrontEllipse, VehicleState};
-
-    fn at_cell(x: i32, y: i32) -> VehicleState {
-        VehicleState {
-            x_m: (x as f64 + 0.5) * 10.0,
-            y_m: (y as f64 + 0.5) * 10.0,
-            ..VehicleState::default()
-        }
-    }
 
     fn obs<'a>(
         id: usize,
@@ -388,20 +381,7 @@ mod tests {
         ages: &'a [u32],
         bases: &'a [Base],
     ) -> Observation<'a> {
-        Observation {
-            id,
-            tick: 1,
-            sim_time_s: 1.0,
-            vehicles: vs,
-            alive,
-            age_ticks: ages,
-            front: FrontEllipse::default(),
-            burning: &[],
-            cell_m: 10.0,
-            far_field: None,
-            tank: None,
-            bases,
-        }
+        fixture::obs(id, vs, alive, ages, &[], bases)
     }
 
     /// Where a command takes UAV `id` in one tick (the dead-beat double integrator).

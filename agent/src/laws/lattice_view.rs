@@ -138,3 +138,46 @@ pub fn nearest_base(obs: &Observation, p: [f64; 2]) -> Option<[f64; 2]> {
         d(a).total_cmp(&d(b))
     })
 }
+
+/// The lattice laws' tests' fixtures: a UAV on a cell centre of the 10 m lattice, and an
+/// observation of a few UAVs.
+#[cfg(test)]
+pub(crate) mod fixture {
+    use firefleet_common::scenario::Base;
+    use firefleet_common::{CellIndex, FrontEllipse, VehicleState};
+
+    use crate::controller::Observation;
+
+    pub fn at_cell(x: i32, y: i32) -> VehicleState {
+        VehicleState {
+            x_m: (x as f64 + 0.5) * 10.0,
+            y_m: (y as f64 + 0.5) * 10.0,
+            ..VehicleState::default()
+        }
+    }
+
+    /// What UAV `id` observes at tick 1 on the 10 m lattice (unlimited tanks).
+    pub fn obs<'a>(
+        id: usize,
+        vs: &'a [VehicleState],
+        alive: &'a [bool],
+        ages: &'a [u32],
+        burning: &'a [CellIndex],
+        bases: &'a [Base],
+    ) -> Observation<'a> {
+        Observation {
+            id,
+            tick: 1,
+            sim_time_s: 1.0,
+            vehicles: vs,
+            alive,
+            age_ticks: ages,
+            front: FrontEllipse::default(),
+            burning,
+            cell_m: 10.0,
+            far_field: None,
+            tank: None,
+            bases,
+        }
+    }
+}
