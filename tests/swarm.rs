@@ -384,7 +384,7 @@ fn ctrl_c_stops_an_ipc_run_cleanly_and_keeps_what_was_measured() {
 
 /// An in-process run computes its agents' laws and steps its vehicles on `--threads`
 /// threads (default: every core); the run is the same on any number: with faults (kills,
-/// restarts, a hang, a lossy radio) on 120 UAVs, and on a 100-UAV lattice with tanks, the
+/// restarts, a hang, a lossy radio) on 160 UAVs, and on a 100-UAV lattice with tanks, the
 /// hash and every per-tick file match those of the run on one thread and of the ipc run, whose
 /// world steps on one. `--threads` over ipc is refused.
 #[test]
@@ -407,7 +407,7 @@ fn an_in_process_run_is_the_same_on_any_number_of_threads() {
                 "--preset",
                 "paper-suppress-double",
                 "--agents",
-                "120",
+                "160",
                 "--duration",
                 "20",
                 "--faults",

@@ -76,7 +76,9 @@ pub fn psi_parts_on(
     cell_m: f64,
 ) -> PsiParts {
     let mut parts = PsiParts {
-        u: task_potential(task, gains, vehicles, alive, front, burning, cell_m),
+        u: task_potential_on(
+            threads, task, gains, vehicles, alive, front, burning, cell_m,
+        ),
         ..PsiParts::default()
     };
     for (vi, &alive_i) in vehicles.iter().zip(alive) {
@@ -189,6 +191,65 @@ pub fn task_potential(
                 }
             }
         }
+    }
+    u
+}
+
+/// Below this many UAV–cell terms U is summed on one thread.
+const MIN_TERMS_FOR_THREADS: usize = 16_384;
+
+/// [`task_potential`], its terms (one per live UAV and burning cell) computed on up to
+/// `threads` threads and added on this one in [`task_potential`]'s order: the same bits.
+#[allow(clippy::too_many_arguments)]
+pub fn task_potential_on(
+    threads: usize,
+    task: Task,
+    gains: &Gains,
+    vehicles: &[VehicleState],
+    alive: &[bool],
+    front: FrontEllipse,
+    burning: &[CellIndex],
+    cell_m: f64,
+) -> f64 {
+    let live: Vec<[f64; 2]> = vehicles
+        .iter()
+        .zip(alive)
+        .filter(|(_, a)| **a)
+        .map(|(v, _)| v.pos())
+        .collect();
+    let threads = threads.min(live.len()).max(1);
+    if task != Task::Suppress || threads == 1 || live.len() * burning.len() < MIN_TERMS_FOR_THREADS
+    {
+        return task_potential(task, gains, vehicles, alive, front, burning, cell_m);
+    }
+    assert_eq!(vehicles.len(), alive.len(), "alive mask length");
+    let terms = |qs: &[[f64; 2]]| {
+        let mut out = Vec::with_capacity(qs.len() * burning.len());
+        for q in qs {
+            for cell in burning {
+                let qc = cell.centre_m(cell_m);
+                let r = (qc[0] - q[0]).hypot(qc[1] - q[1]);
+                out.push(ln_plus_inverse(gains.suppress_b, gains.suppress_d_m, r.max(R_MIN_M)).0);
+            }
+        }
+        out
+    };
+    let share = live.len().div_ceil(threads);
+    let parts: Vec<Vec<f64>> = std::thread::scope(|s| {
+        let mut chunks = live.chunks(share);
+        let mine = chunks.next().expect("a live UAV");
+        let others: Vec<_> = chunks.map(|qs| s.spawn(move || terms(qs))).collect();
+        let mut all = vec![terms(mine)];
+        all.extend(
+            others
+                .into_iter()
+                .map(|h| h.join().expect("a U share panicked")),
+        );
+        all
+    });
+    let mut u = 0.0;
+    for t in parts.iter().flatten() {
+        u += t;
     }
     u
 }
@@ -379,7 +440,13 @@ mod tests {
             })
             .collect();
         let alive: Vec<bool> = (0..200).map(|i| i % 7 != 3).collect();
-        let burning = [CellIndex { ix: 40, iy: 50 }, CellIndex { ix: 41, iy: 50 }];
+        // Enough cells that U's terms (UAVs × cells) are summed on the threads too.
+        let burning: Vec<CellIndex> = (0..100)
+            .map(|k| CellIndex {
+                ix: 30 + k % 10,
+                iy: 40 + k / 10,
+            })
+            .collect();
         for task in [Task::Track, Task::Suppress] {
             let f = FrontEllipse {
                 xc_m: 50.0,
@@ -393,6 +460,7 @@ mod tests {
             for threads in [2, 3, 8] {
                 let p = psi_parts_on(threads, task, &gains(), &vs, &alive, f, &burning, 1.0);
                 assert_eq!(p.v.to_bits(), one.v.to_bits(), "{task:?} on {threads}");
+                assert_eq!(p.u.to_bits(), one.u.to_bits(), "U, {task:?} on {threads}");
                 assert_eq!(p.psi().to_bits(), one.psi().to_bits());
             }
         }

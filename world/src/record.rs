@@ -21,6 +21,9 @@ pub const SNAPSHOTS_PER_RUN: f64 = 120.0;
 /// …but fewer on big grids: at most this many grid cells written over the run (≥ 6 snapshots).
 pub const SNAPSHOT_CELL_BUDGET: f64 = 30.0e6;
 
+/// Below this many vehicles per thread their rows are formatted on one.
+const MIN_ROWS_PER_THREAD: usize = 64;
+
 /// The default snapshot interval: the first round number of seconds (1, 2, 5, 10, 20, 30, 60, …)
 /// giving about [`SNAPSHOTS_PER_RUN`] snapshots over the run's duration.
 pub fn default_snapshot_every_s(sc: &Scenario) -> f64 {
@@ -324,21 +327,52 @@ impl Recorder {
         self.line.clear();
         row.write(&mut self.line);
         writeln!(f.ticks, "{}", self.line)?;
-        for (id, (v, a)) in w.vehicles().iter().zip(w.alive()).enumerate() {
-            let t = TrajectoryRow {
-                tick: row.tick,
-                sim_time_s: row.sim_time_s,
-                id,
-                x_m: v.x_m,
-                y_m: v.y_m,
-                heading_rad: v.heading_rad,
-                speed_mps: v.speed_mps,
-                alive: *a,
-                tank_cells: w.tank_capacity().map(|_| w.tank_left()[id]),
-            };
-            self.line.clear();
-            t.write(&mut self.line);
-            writeln!(f.traj, "{}", self.line)?;
+        // The vehicles' rows, formatted on the world's threads (formatting the numbers is the
+        // cost) in contiguous shares and written in id order: the same bytes on any number.
+        let rows = |ids: std::ops::Range<usize>| {
+            let mut out = String::with_capacity(ids.len() * 64);
+            for id in ids {
+                let v = &w.vehicles()[id];
+                TrajectoryRow {
+                    tick: row.tick,
+                    sim_time_s: row.sim_time_s,
+                    id,
+                    x_m: v.x_m,
+                    y_m: v.y_m,
+                    heading_rad: v.heading_rad,
+                    speed_mps: v.speed_mps,
+                    alive: w.alive()[id],
+                    tank_cells: w.tank_capacity().map(|_| w.tank_left()[id]),
+                }
+                .write(&mut out);
+                out.push('\n');
+            }
+            out
+        };
+        let n = w.vehicles().len();
+        let threads = w.threads().min(n / MIN_ROWS_PER_THREAD).max(1);
+        if threads == 1 {
+            f.traj.write_all(rows(0..n).as_bytes())?;
+        } else {
+            let share = n.div_ceil(threads);
+            let parts: Vec<String> = std::thread::scope(|s| {
+                let others: Vec<_> = (1..threads)
+                    .map(|k| {
+                        let ids = (k * share).min(n)..((k + 1) * share).min(n);
+                        s.spawn(move || rows(ids))
+                    })
+                    .collect();
+                let mut all = vec![rows(0..share.min(n))];
+                all.extend(
+                    others
+                        .into_iter()
+                        .map(|h| h.join().expect("a row share panicked")),
+                );
+                all
+            });
+            for p in &parts {
+                f.traj.write_all(p.as_bytes())?;
+            }
         }
         if f.snaps.every_ticks == 0 {
             let sc = w.scenario();

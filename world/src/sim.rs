@@ -20,7 +20,7 @@ use std::sync::OnceLock as OnceCell;
 
 use firefleet_common::cellgrid::CellGrid;
 use firefleet_common::farfield::{CellTree, FarField};
-use firefleet_common::potential::{R_MIN_M, ln_plus_inverse, psi_parts_on, task_potential};
+use firefleet_common::potential::{R_MIN_M, ln_plus_inverse, psi_parts_on, task_potential_on};
 use firefleet_common::rng::SplitMix64;
 use firefleet_common::rundir::TickRow;
 use firefleet_common::scenario::{FireModel, Scenario, Task, WindChange};
@@ -68,6 +68,10 @@ pub enum WorldError {
 /// Below this many vehicles per thread they are integrated in turn: starting a thread costs
 /// more than stepping a few double integrators.
 const MIN_VEHICLES_PER_THREAD: usize = 32;
+
+/// Below this many live UAVs per thread their U queries of the far-field tree stay on one
+/// (a query is a few microseconds; a thread's start tens).
+const MIN_UAVS_PER_U_THREAD: usize = 32;
 
 /// A UAV refilled its tank at a base (reported through the tick driver to `events.jsonl`).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -649,6 +653,11 @@ impl World {
         self.threads = threads.max(1);
     }
 
+    /// [`World::set_threads`]'s count (the recorder formats the rows on as many).
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
     /// Stage 2: each live UAV puts out the burning cells within its suppression radius (at
     /// most its suppressant flow allows).
     fn suppress(&mut self, held: &[VehicleState]) {
@@ -806,14 +815,36 @@ impl World {
     fn task_potential_at(&self, vehicles: &[VehicleState]) -> f64 {
         if let (Some(tree), Some(ff)) = (self.far_field(), self.far_field_setting()) {
             let (b, d) = (self.sc.control.suppress_b, self.sc.control.suppress_d_m);
-            return vehicles
+            let at: Vec<[f64; 2]> = vehicles
                 .iter()
                 .zip(&self.alive)
                 .filter(|(_, a)| **a)
-                .map(|(v, _)| tree.potential(v.pos(), b, d, ff))
-                .sum();
+                .map(|(v, _)| v.pos())
+                .collect();
+            let u = |qs: &[[f64; 2]]| -> Vec<f64> {
+                qs.iter().map(|&q| tree.potential(q, b, d, ff)).collect()
+            };
+            // Each UAV's U is a query of the tree of its own: on the threads, then added here
+            // in id order, the one-thread sum's bits.
+            let threads = self.threads.min(at.len() / MIN_UAVS_PER_U_THREAD).max(1);
+            if threads == 1 {
+                return u(&at).into_iter().sum();
+            }
+            let share = at.len().div_ceil(threads);
+            let values: Vec<f64> = std::thread::scope(|s| {
+                let mut parts = at.chunks(share);
+                let mine = parts.next().expect("at least one UAV");
+                let others: Vec<_> = parts.map(|qs| s.spawn(move || u(qs))).collect();
+                let mut all = u(mine);
+                for h in others {
+                    all.extend(h.join().expect("a U share panicked"));
+                }
+                all
+            });
+            return values.into_iter().sum();
         }
-        task_potential(
+        task_potential_on(
+            self.threads,
             self.sc.task,
             &self.sc.control,
             vehicles,
