@@ -23,6 +23,7 @@ pub mod relay_to_world;
 pub mod rng;
 pub mod rundir;
 pub mod scenario;
+pub mod shares;
 pub mod state;
 pub mod supervisor_to_world;
 pub mod wake;

@@ -128,29 +128,13 @@ pub fn psi_parts_on(
     }
     cuts.push(n);
     cuts.dedup();
-    let values = |lo: usize, hi: usize| {
-        let mut out = Vec::with_capacity((lo..hi).map(|i| n - i).sum());
-        for i in lo..hi {
+    let ranges: Vec<std::ops::Range<usize>> = cuts.windows(2).map(|w| w[0]..w[1]).collect();
+    let chunks = crate::shares::on_ranges(&ranges, |rows| {
+        let mut out = Vec::with_capacity(rows.clone().map(|i| n - i).sum());
+        for i in rows {
             row(i, &mut |v| out.push(v));
         }
         out
-    };
-    let chunks: Vec<Vec<f64>> = std::thread::scope(|s| {
-        let others: Vec<_> = cuts
-            .windows(2)
-            .skip(1)
-            .map(|w| {
-                let (lo, hi) = (w[0], w[1]);
-                s.spawn(move || values(lo, hi))
-            })
-            .collect();
-        let mut all = vec![values(cuts[0], cuts[1])];
-        all.extend(
-            others
-                .into_iter()
-                .map(|h| h.join().expect("a Ψ share panicked")),
-        );
-        all
     });
     for v in chunks.iter().flatten() {
         parts.v += v;
@@ -185,14 +169,19 @@ pub fn task_potential(
             }
             Task::Suppress => {
                 for cell in burning {
-                    let qc = cell.centre_m(cell_m);
-                    let r = (qc[0] - q[0]).hypot(qc[1] - q[1]);
-                    u += ln_plus_inverse(gains.suppress_b, gains.suppress_d_m, r.max(R_MIN_M)).0;
+                    u += suppress_term(gains, q, cell, cell_m);
                 }
             }
         }
     }
     u
+}
+
+/// One burning cell's term of U for a UAV at `q`.
+fn suppress_term(gains: &Gains, q: [f64; 2], cell: &CellIndex, cell_m: f64) -> f64 {
+    let qc = cell.centre_m(cell_m);
+    let r = (qc[0] - q[0]).hypot(qc[1] - q[1]);
+    ln_plus_inverse(gains.suppress_b, gains.suppress_d_m, r.max(R_MIN_M)).0
 }
 
 /// Below this many UAV–cell terms U is summed on one thread.
@@ -223,29 +212,14 @@ pub fn task_potential_on(
         return task_potential(task, gains, vehicles, alive, front, burning, cell_m);
     }
     assert_eq!(vehicles.len(), alive.len(), "alive mask length");
-    let terms = |qs: &[[f64; 2]]| {
-        let mut out = Vec::with_capacity(qs.len() * burning.len());
-        for q in qs {
+    let parts = crate::shares::on_ranges(&crate::shares::equal_ranges(live.len(), threads), |r| {
+        let mut out = Vec::with_capacity(r.len() * burning.len());
+        for q in &live[r] {
             for cell in burning {
-                let qc = cell.centre_m(cell_m);
-                let r = (qc[0] - q[0]).hypot(qc[1] - q[1]);
-                out.push(ln_plus_inverse(gains.suppress_b, gains.suppress_d_m, r.max(R_MIN_M)).0);
+                out.push(suppress_term(gains, *q, cell, cell_m));
             }
         }
         out
-    };
-    let share = live.len().div_ceil(threads);
-    let parts: Vec<Vec<f64>> = std::thread::scope(|s| {
-        let mut chunks = live.chunks(share);
-        let mine = chunks.next().expect("a live UAV");
-        let others: Vec<_> = chunks.map(|qs| s.spawn(move || terms(qs))).collect();
-        let mut all = vec![terms(mine)];
-        all.extend(
-            others
-                .into_iter()
-                .map(|h| h.join().expect("a U share panicked")),
-        );
-        all
     });
     let mut u = 0.0;
     for t in parts.iter().flatten() {

@@ -380,8 +380,7 @@ impl InprocControllers<'_> {
                 _ => None,
             })
             .collect();
-        let share = work.len().div_ceil(threads);
-        let answer = move |part: &mut [(usize, &mut FlightComputer, &mut Senses)]| {
+        firefleet_common::shares::on_shares_mut(&mut work, threads, |_, part| {
             let (mut heard, mut ages) = (Vec::new(), Vec::new());
             part.iter_mut()
                 .map(|(id, fc, senses)| {
@@ -389,17 +388,8 @@ impl InprocControllers<'_> {
                     (*id, fc.command(&obs))
                 })
                 .collect::<Vec<_>>()
-        };
-        std::thread::scope(|s| {
-            let mut parts = work.chunks_mut(share);
-            let mine = parts.next().expect("at least one agent");
-            let others: Vec<_> = parts.map(|part| s.spawn(move || answer(part))).collect();
-            let mut all = answer(mine);
-            for h in others {
-                all.extend(h.join().expect("a law panicked on its thread"));
-            }
-            all
         })
+        .concat()
     }
 }
 

@@ -354,22 +354,10 @@ impl Recorder {
         if threads == 1 {
             f.traj.write_all(rows(0..n).as_bytes())?;
         } else {
-            let share = n.div_ceil(threads);
-            let parts: Vec<String> = std::thread::scope(|s| {
-                let others: Vec<_> = (1..threads)
-                    .map(|k| {
-                        let ids = (k * share).min(n)..((k + 1) * share).min(n);
-                        s.spawn(move || rows(ids))
-                    })
-                    .collect();
-                let mut all = vec![rows(0..share.min(n))];
-                all.extend(
-                    others
-                        .into_iter()
-                        .map(|h| h.join().expect("a row share panicked")),
-                );
-                all
-            });
+            let parts = firefleet_common::shares::on_ranges(
+                &firefleet_common::shares::equal_ranges(n, threads),
+                rows,
+            );
             for p in &parts {
                 f.traj.write_all(p.as_bytes())?;
             }

@@ -633,17 +633,11 @@ impl World {
         if threads == 1 {
             return fly(&mut self.vehicles, commands);
         }
-        let share = n.div_ceil(threads);
-        std::thread::scope(|s| {
-            let mut parts = self.vehicles.chunks_mut(share).zip(commands.chunks(share));
-            let (mine, cmds) = parts.next().expect("at least one vehicle");
-            let others: Vec<_> = parts.map(|(vs, cs)| s.spawn(move || fly(vs, cs))).collect();
-            let mut failsafe = fly(mine, cmds);
-            for h in others {
-                failsafe += h.join().expect("a vehicle step panicked");
-            }
-            failsafe
+        firefleet_common::shares::on_shares_mut(&mut self.vehicles, threads, |first, vs| {
+            fly(vs, &commands[first..first + vs.len()])
         })
+        .into_iter()
+        .sum()
     }
 
     /// Integrates the vehicles on up to `threads` threads (the in-process run: the cores its
@@ -830,17 +824,11 @@ impl World {
             if threads == 1 {
                 return u(&at).into_iter().sum();
             }
-            let share = at.len().div_ceil(threads);
-            let values: Vec<f64> = std::thread::scope(|s| {
-                let mut parts = at.chunks(share);
-                let mine = parts.next().expect("at least one UAV");
-                let others: Vec<_> = parts.map(|qs| s.spawn(move || u(qs))).collect();
-                let mut all = u(mine);
-                for h in others {
-                    all.extend(h.join().expect("a U share panicked"));
-                }
-                all
-            });
+            let values: Vec<f64> = firefleet_common::shares::on_ranges(
+                &firefleet_common::shares::equal_ranges(at.len(), threads),
+                |r| u(&at[r]),
+            )
+            .concat();
             return values.into_iter().sum();
         }
         task_potential_on(
